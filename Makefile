@@ -1,0 +1,39 @@
+# cosim: two commands on a fresh machine: `make run`, then `make test`.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+FMU_DIR := build/fmus
+FMUS    := $(FMU_DIR)/Road.fmu $(FMU_DIR)/QuarterTruck.fmu $(FMU_DIR)/ControllableDamper.fmu \
+           $(FMU_DIR)/PassiveDamper.fmu $(FMU_DIR)/Controller.fmu
+FMU_SRC := $(wildcard fmus/*.py) $(wildcard models/*.py)
+DEFAULT_SCENARIO := scenarios/stochastic_first_order.yaml
+
+.PHONY: all env fmus run test bench clean
+
+all: run
+
+env: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+fmus: $(FMUS)
+
+$(FMUS) &: $(STAMP) $(FMU_SRC)
+	$(BIN)/python fmus/build.py --dest $(FMU_DIR)
+
+run: fmus
+	$(BIN)/cosim run $(DEFAULT_SCENARIO) --out results/default
+
+test: fmus
+	$(BIN)/python -m pytest -q
+
+bench: fmus
+	$(BIN)/python bench/run.py --out bench/results.json
+
+clean:
+	rm -rf build results .pytest_cache

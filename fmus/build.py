@@ -1,0 +1,188 @@
+"""Build our FMUs with pythonfmu, then complete their model descriptions.
+
+Usage: ``python fmus/build.py [--dest build/fmus] [NAME ...]``
+
+pythonfmu writes no ``unit`` attributes (PythonFMU issue #33), no ``UnitDefinitions``,
+no output dependencies and no ``InitialUnknowns``. After building, this script
+rewrites ``modelDescription.xml`` from each slave's :class:`cosim_slave.Var`
+declarations: SI ``UnitDefinitions`` (base-unit exponents), ``unit`` and a description
+on every variable, a ``DefaultExperiment``, ``ModelStructure`` outputs with their
+direct dependencies, ``InitialUnknowns``, and a ``documentation/index.html`` page
+listing ports, units and sign conventions.
+"""
+from __future__ import annotations
+
+import argparse
+import html
+import importlib
+import io
+import sys
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree import ElementTree as ET
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+#: FMU name -> slave script in fmus/
+SLAVES = {
+    "Road": "road_slave.py",
+    "QuarterTruck": "vehicle_slave.py",
+    "ControllableDamper": "damper_slave.py",
+    "PassiveDamper": "passive_slave.py",
+    "Controller": "controller_slave.py",
+}
+
+#: SI base-unit exponents of every unit our slaves use.
+SI_UNITS = {
+    "1": {},
+    "m": {"m": 1},
+    "m2": {"m": 2},
+    "m3": {"m": 3},
+    "1/m": {"m": -1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "K": {"K": 1},
+    "W/K": {"kg": 1, "m": 2, "s": -3, "K": -1},
+    "J/(kg.K)": {"m": 2, "s": -2, "K": -1},
+    "J/K": {"kg": 1, "m": 2, "s": -2, "K": -1},
+}
+
+CONVENTION = (
+    "Sign convention: stroke q and stroke velocity v are positive in compression; damper force F is "
+    "positive when it resists compression (a passive damper has F*v >= 0); heights and accelerations "
+    "are positive up. All values SI."
+)
+
+
+def complete_model_description(xml_bytes: bytes, slave_cls, default_experiment=(0.0, 8.0, 0.001)) -> bytes:
+    """Return the model description with units, descriptions, dependencies and experiment added."""
+    root = ET.fromstring(xml_bytes)
+    spec_of = slave_cls.interface()
+    mv = root.find("ModelVariables")
+    svs = list(mv)
+    index = {sv.get("name"): i + 1 for i, sv in enumerate(svs)}
+    used = []
+    for sv in svs:
+        name = sv.get("name")
+        spec = spec_of[name]
+        if spec.description:
+            sv.set("description", spec.description)
+        real = sv.find("Real")
+        if real is not None:
+            if spec.unit not in SI_UNITS:
+                raise ValueError(f"{slave_cls.__name__}.{name}: unit {spec.unit!r} has no SI definition in fmus/build.py")
+            real.set("unit", spec.unit)
+            if spec.unit not in used:
+                used.append(spec.unit)
+    # UnitDefinitions must precede TypeDefinitions/LogCategories/DefaultExperiment/ModelVariables
+    old = root.find("UnitDefinitions")
+    if old is not None:
+        root.remove(old)
+    ud = ET.Element("UnitDefinitions")
+    for u in used:
+        e = ET.SubElement(ud, "Unit", name=u)
+        ET.SubElement(e, "BaseUnit", **{k: str(v) for k, v in SI_UNITS[u].items()})
+    children = list(root)
+    pos = children.index(root.find("CoSimulation")) + 1
+    root.insert(pos, ud)
+    de = root.find("DefaultExperiment")
+    if de is None:
+        de = ET.Element("DefaultExperiment")
+        root.insert(list(root).index(mv), de)
+    de.set("startTime", repr(default_experiment[0]))
+    de.set("stopTime", repr(default_experiment[1]))
+    de.set("stepSize", repr(default_experiment[2]))
+    ms = root.find("ModelStructure")
+    for child in list(ms):
+        ms.remove(child)
+    outputs = [sv for sv in svs if sv.get("causality") == "output"]
+    if outputs:
+        out_el = ET.SubElement(ms, "Outputs")
+        init_el = ET.SubElement(ms, "InitialUnknowns")
+        for sv in outputs:
+            spec = spec_of[sv.get("name")]
+            deps = " ".join(str(index[d]) for d in spec.depends)
+            attrs = {"index": str(index[sv.get("name")]), "dependencies": deps}
+            if deps:
+                attrs["dependenciesKind"] = " ".join("dependent" for _ in spec.depends)
+            ET.SubElement(out_el, "Unknown", **attrs)
+            ET.SubElement(init_el, "Unknown", index=str(index[sv.get("name")]))
+    for el in root.iter():
+        if el.text is not None and not el.text.strip():
+            el.text = None
+        if el.tail is not None and not el.tail.strip():
+            el.tail = None
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+def documentation_page(name: str, slave_cls) -> str:
+    """HTML page of the FMU's ports, parameters, units and conventions."""
+    rows = []
+    for spec in slave_cls.VARIABLES:
+        label = spec.name if spec.size == 1 else f"{spec.name}[1..{spec.size}]"
+        start = "" if spec.causality == "output" else (spec.start if spec.size == 1 else "table")
+        rows.append(
+            f"<tr><td>{html.escape(label)}</td><td>{spec.causality}</td><td>{spec.type}</td>"
+            f"<td>{html.escape(spec.unit if spec.type == 'Real' else '')}</td><td>{html.escape(str(start))}</td>"
+            f"<td>{html.escape(spec.description)}</td></tr>"
+        )
+    doc = html.escape((sys.modules[slave_cls.__module__].__doc__ or "").strip())
+    return (
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{name}</title></head><body>"
+        f"<h1>{name}</h1><p>{html.escape(getattr(slave_cls, 'description', ''))}</p><pre>{doc}</pre>"
+        f"<p>{CONVENTION}</p><table border='1'><tr><th>variable</th><th>causality</th><th>type</th>"
+        f"<th>unit</th><th>start</th><th>description</th></tr>{''.join(rows)}</table>"
+        "<p>Built with pythonfmu by the cosim project. Runs in a Python process with the "
+        "packages of the cosim environment (numpy, scipy).</p></body></html>"
+    )
+
+
+def build(name: str, dest: Path) -> Path:
+    """Build one FMU into ``dest`` and complete its model description."""
+    from pythonfmu import FmuBuilder
+
+    script = HERE / SLAVES[name]
+    dest.mkdir(parents=True, exist_ok=True)
+    if str(HERE) not in sys.path:
+        sys.path.insert(0, str(HERE))
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    fmu = Path(FmuBuilder.build_FMU(script, dest=dest / f"{name}.fmu",
+                                   project_files=[HERE / "cosim_slave.py", ROOT / "models"]))
+    slave_cls = getattr(importlib.import_module(script.stem), name)
+    with zipfile.ZipFile(fmu) as z:
+        items = {i.filename: z.read(i.filename) for i in z.infolist() if "__pycache__" not in i.filename}
+    items["modelDescription.xml"] = complete_model_description(items["modelDescription.xml"], slave_cls)
+    items["documentation/index.html"] = documentation_page(name, slave_cls).encode()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for fn, data in items.items():
+            z.writestr(fn, data)
+    fmu.write_bytes(buf.getvalue())
+    return fmu
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("names", nargs="*", help=f"FMUs to build (default all: {', '.join(SLAVES)})")
+    ap.add_argument("--dest", default=str(ROOT / "build" / "fmus"))
+    a = ap.parse_args(argv)
+    for n in a.names or list(SLAVES):
+        if n not in SLAVES:
+            print(f"build: unknown FMU {n!r}; known: {', '.join(SLAVES)}", file=sys.stderr)
+            return 2
+        print(f"built {build(n, Path(a.dest))}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Controller FMU: PID force tracking that makes the controllable damper imitate a passive one.
+
+Inputs: ``v`` stroke velocity (positive in compression), ``F`` measured total damper
+force (positive resisting compression). Output: control voltage ``u`` [V] for the
+damper, clamped to ``[u_min, u_max]``. See :mod:`models.controller` for [53]-[55] and
+the regularisation near ``v = 0``.
+"""
+import math
+
+from cosim_slave import CosimSlave, Var
+from models.controller import Controller as Model, ControllerParams, pid_gains
+from models.curves import F_HARD, F_PASSIVE, F_SOFT, N_TABLE, V_GRID
+
+#: Ultimate gain and period of the sampled loop with the nominal second-order valve
+#: at h = 1 ms (``models.tuning.ultimate_point``; pinned in tests/test_controller.py).
+G0_NOMINAL = 1.9226
+T0_NOMINAL = 0.019344
+
+
+class Controller(CosimSlave):
+    description = "PID force-tracking controller for passive-damper imitation [53]-[55]; cosim project"
+    VARIABLES = (
+        Var("v", "input", "m/s", "Stroke velocity, positive in compression"),
+        Var("F", "input", "N", "Measured total damper force, positive when resisting compression"),
+        Var("u", "output", "V", "Control voltage for the controllable damper", 1.5, depends=("v", "F")),
+        Var("F_d", "output", "N", "Desired force: passive characteristic at v", depends=("v",)),
+        Var("f_d", "output", "1", "Desired setting [53] (regularised)", depends=("v",)),
+        Var("e", "output", "1", "Normalised tracking error [54] (regularised)", depends=("v", "F")),
+        Var("tuning", "parameter", "", "PID tuning: optimised | ziegler_nichols | manual", "optimised", "String"),
+        Var("g_0", "parameter", "1", "Ultimate gain of the loop (for the named tunings)", G0_NOMINAL),
+        Var("T_0", "parameter", "s", "Ultimate period of the loop (for the named tunings)", T0_NOMINAL),
+        Var("K_p", "parameter", "1", "manual tuning: proportional gain", 1.0),
+        Var("K_i", "parameter", "s", "manual tuning: integral time (<= 0: integral off)", 0.05),
+        Var("K_d", "parameter", "s", "manual tuning: derivative time", 0.0),
+        Var("N_d", "parameter", "1", "Derivative filter ratio N", 10.0),
+        Var("dF_eps", "parameter", "N", "Regularisation force of [53]/[54] near v = 0", 100.0),
+        Var("f_0", "parameter", "1", "Setting used where the damper has no authority (v ~ 0)", 0.4),
+        Var("n_parallel", "parameter", "1", "Number of controllable dampers in parallel", 2.0),
+        Var("scale", "parameter", "1", "Multiplier of the passive curve to imitate", 1.0),
+        Var("u_min", "parameter", "V", "Lowest output voltage", 0.5),
+        Var("u_max", "parameter", "V", "Highest output voltage", 3.235),
+        Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
+        Var("F_passive", "parameter", "N", "Passive curve to imitate (total at the wheel)", F_PASSIVE, size=N_TABLE),
+        Var("F_hard", "parameter", "N", "Hard curve of one controllable damper", F_HARD, size=N_TABLE),
+        Var("F_soft", "parameter", "N", "Soft curve of one controllable damper", F_SOFT, size=N_TABLE),
+    )
+
+    def setup(self, start_time):
+        if self.tuning == "manual":
+            K_p, K_i, K_d = self.K_p, self.K_i, self.K_d
+        else:
+            K_p, K_i, K_d = pid_gains(self.tuning, self.g_0, self.T_0)
+        self.model = Model(ControllerParams(
+            tuple(self.v_table), tuple(self.F_passive), tuple(self.F_hard), tuple(self.F_soft),
+            self.n_parallel, self.scale, K_p, K_i if K_i > 0 else math.inf, K_d, self.N_d, self.dF_eps,
+            self.f_0, self.u_min, self.u_max))
+        self.model.step(self.v, self.F, 0.0)
+        self.model.reset()
+
+    def outputs(self):
+        m = self.model
+        m2 = Model(m.p)  # outputs at initialisation without touching the PID state
+        m2.step(self.v, self.F, 0.0)
+        self.u, self.F_d, self.f_d, self.e = m2.u, m2.F_d, m2.f_d, m2.e
+
+    def step(self, t, h):
+        m = self.model
+        m.step(self.v, self.F, h)
+        self.u, self.F_d, self.f_d, self.e = m.u, m.F_d, m.f_d, m.e

@@ -1,0 +1,54 @@
+"""ControllableDamper FMU: black-box Öhlins damper (thin wrapper of :mod:`models.damper`).
+
+Ports: ``v`` stroke velocity and ``q`` stroke, positive in **compression**; ``u``
+control voltage [V]; ``F`` total force of ``n_parallel`` dampers, positive when it
+**resists compression** (a passive damper has ``F*v >= 0``). Below 0.5 V the valve
+goes to the fail-safe setting ``f_failsafe`` (default 0.6, the 2 V medium setting).
+"""
+from cosim_slave import CosimSlave, Var
+from models.curves import F_HARD, F_SOFT, N_TABLE, V_GRID
+from models.damper import ControllableDamper as Model, DamperParams
+from models.valve import ValveParams
+
+
+class ControllableDamper(CosimSlave):
+    description = "Controllable (Öhlins) damper: hard/soft interpolation [39], voltage scaling [40], valve dynamics [41]/[42]; cosim project"
+    VARIABLES = (
+        Var("v", "input", "m/s", "Stroke velocity, positive in compression"),
+        Var("q", "input", "m", "Stroke from ride height, positive in compression"),
+        Var("u", "input", "V", "Control voltage (0.5 V soft .. 3.0 V hard; below 0.5 V fail-safe)", 1.5),
+        Var("F", "output", "N", "Total damper force, positive when resisting compression", depends=("v", "q")),
+        Var("f", "output", "1", "Internal setting f (0 soft, 1 hard)"),
+        Var("v_sc", "output", "1", "Scaled voltage [40] after the fail-safe rule", depends=("u",)),
+        Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom", "first_order", "String"),
+        Var("valve_order", "parameter", "", "custom valve: 1 (eq. [41]) or 2 (eq. [42])", 1, "Integer"),
+        Var("tau", "parameter", "s", "custom valve: time constant", 0.0065),
+        Var("zeta", "parameter", "1", "custom valve: damping ratio (order 2)", 0.6267),
+        Var("t_d", "parameter", "s", "custom valve: dead time", 0.0),
+        Var("n_parallel", "parameter", "1", "Number of identical dampers acting in parallel", 2.0),
+        Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6),
+        Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
+        Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
+        Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
+    )
+
+    def setup(self, start_time):
+        if self.valve == "custom":
+            order = int(self.valve_order)
+            if order not in (1, 2):
+                raise ValueError(f"valve_order: must be 1 or 2, got {order}")
+            vp = ValveParams("first_order" if order == 1 else "second_order", self.tau, self.zeta, self.t_d)
+        else:
+            vp = ValveParams.preset(self.valve)
+        self.model = Model(DamperParams(tuple(self.v_table), tuple(self.F_hard), tuple(self.F_soft),
+                                        self.n_parallel, vp, self.f_failsafe))
+        self.model.reset(self.u, self.v, self.q)
+
+    def outputs(self):
+        m = self.model
+        self.F, self.f, self.v_sc = m.F, m.f, m.v_sc
+
+    def step(self, t, h):
+        m = self.model
+        m.step(self.v, self.q, self.u, h)
+        self.F, self.f, self.v_sc = m.F, m.f, m.v_sc

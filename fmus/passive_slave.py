@@ -1,0 +1,29 @@
+"""PassiveDamper FMU: the reference damper to imitate, ``F = scale * F_table(v)``.
+
+``v`` positive in compression, ``F`` positive when resisting compression.
+"""
+from cosim_slave import CosimSlave, Var
+from models.curves import F_PASSIVE, N_TABLE, V_GRID
+from models.damper import PassiveDamper as Model
+
+
+class PassiveDamper(CosimSlave):
+    description = "Passive damper from a force-velocity table (DAF 95 reconstruction by default); cosim project"
+    VARIABLES = (
+        Var("v", "input", "m/s", "Stroke velocity, positive in compression"),
+        Var("q", "input", "m", "Stroke, positive in compression (unused by the table model)"),
+        Var("F", "output", "N", "Damper force, positive when resisting compression", depends=("v",)),
+        Var("scale", "parameter", "1", "Multiplier of the table force", 1.0),
+        Var("v_table", "parameter", "m/s", "Velocity grid", V_GRID, size=N_TABLE),
+        Var("F_table", "parameter", "N", "Force of the passive damper", F_PASSIVE, size=N_TABLE),
+    )
+
+    def setup(self, start_time):
+        self.model = Model(tuple(self.v_table), tuple(self.F_table), self.scale)
+        self.model.step(self.v)
+
+    def outputs(self):
+        self.F = self.model.F
+
+    def step(self, t, h):
+        self.F = self.model.step(self.v)

@@ -1,0 +1,131 @@
+"""Force-tracking controller that makes the controllable damper imitate a passive one (study section 6).
+
+Per sample (period ``h`` = the communication step), with inputs stroke velocity ``v``
+[m/s] and measured total damper force ``F`` [N] (sign convention of :mod:`models`)::
+
+    F_d  = scale * F_passive(v)                          desired force
+    F_h  = n_parallel * F_hard(v),  F_s = n_parallel * F_soft(v),  D = F_h - F_s
+    f_d  = ((F_d - F_s) D + f_0 eps^2) / (D^2 + eps^2)   [53], regularised
+    e    = (F_d - F) D / (D^2 + eps^2)                   [54], regularised
+    f_c  = clip(f_d + PID(e), 0, 1)                      [55]
+    u    = clip(0.5 + 2.5 f_c, u_min, u_max)             inverse of [40], in volts
+
+**Regularisation (our choice).** [53] and [54] divide by ``D = F_h - F_s``, which
+vanishes at ``v = 0`` where all curves meet. We use the Tikhonov form above with
+``eps = dF_eps`` (default 100 N): where the damper has much more authority than
+``eps`` (``|D| >> eps``) this equals [53]/[54]; where it has none (``D -> 0``) the
+feedforward goes to the rest setting ``f_0`` and the feedback error to zero, so the
+controller does not wind up on an error it cannot influence. ``D`` carries its sign,
+so rebound (``D < 0``) needs no special case.
+
+PID [55] ``C(s) = K_p (1 + s K_d / (1 + s K_d / N) + 1 / (s K_i))`` with ``K_i``,
+``K_d`` in seconds and a derivative filter ``N = 10``; discretised exactly for a
+held error (integral by rectangle rule, filter by its exponential). Anti-windup by
+conditional integration: the integrator holds while the output is saturated and
+the error drives it further into saturation.
+
+Tunings [55]: from the ultimate gain ``g_0`` and period ``T_0`` of the loop,
+Ziegler-Nichols ``K_p = 0.6 g_0, K_i = 0.5 T_0, K_d = 0.125 T_0`` and the study's
+optimised ``K_i = 0.35 T_0, K_d = 0.22 T_0`` (same ``K_p``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .curves import F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table
+from .damper import U_HARD, U_HARD_STUDY, U_SOFT
+
+TUNINGS = {
+    "ziegler_nichols": (0.6, 0.5, 0.125),
+    "optimised": (0.6, 0.35, 0.22),
+}
+
+
+def pid_gains(tuning: str, g_0: float, T_0: float) -> tuple[float, float, float]:
+    """``(K_p, K_i [s], K_d [s])`` of a named tuning from ``g_0`` [-] and ``T_0`` [s]."""
+    if tuning not in TUNINGS:
+        raise ValueError(f"tuning: must be one of {sorted(TUNINGS)} or 'manual', got {tuning!r}")
+    a, b, c = TUNINGS[tuning]
+    return a * g_0, b * T_0, c * T_0
+
+
+@dataclass
+class ControllerParams:
+    """Controller parameters (SI). ``K_i = inf`` switches the integral off."""
+
+    v_table: tuple = V_GRID
+    F_passive: tuple = F_PASSIVE
+    F_hard: tuple = F_HARD
+    F_soft: tuple = F_SOFT
+    n_parallel: float = 2.0
+    scale: float = 1.0
+    K_p: float = 1.0
+    K_i: float = 0.05
+    K_d: float = 0.0
+    N_d: float = 10.0
+    dF_eps: float = 100.0
+    f_0: float = 0.4
+    u_min: float = U_SOFT
+    u_max: float = U_HARD_STUDY
+
+    def __post_init__(self):
+        if not self.K_i > 0:
+            raise ValueError(f"K_i: must be > 0 s (inf switches the integral off), got {self.K_i}")
+        if not self.K_d >= 0:
+            raise ValueError(f"K_d: must be >= 0 s, got {self.K_d}")
+        if not self.dF_eps > 0:
+            raise ValueError(f"dF_eps: must be > 0 N, got {self.dF_eps}")
+        if not self.u_min < self.u_max:
+            raise ValueError(f"u_min < u_max required, got {self.u_min} and {self.u_max}")
+
+
+class Controller:
+    """Sampled PID force-tracking controller; :meth:`reset` then :meth:`step` per sample.
+
+    Attributes after a step: ``u`` [V], ``F_d`` [N], ``f_d`` [-], ``e`` [-], ``f_c`` [-].
+    """
+
+    def __init__(self, params: ControllerParams | None = None):
+        self.p = params or ControllerParams()
+        p = self.p
+        self.passive = Table(p.v_table, p.F_passive)
+        self.hard = Table(p.v_table, p.F_hard)
+        self.soft = Table(p.v_table, p.F_soft)
+        self.reset()
+
+    def reset(self) -> None:
+        self.xi = 0.0  # integral part of the PID output [-]
+        self.xD = 0.0  # derivative-filter state [-]
+        self._first = True
+        self.u = U_SOFT
+        self.F_d = self.f_d = self.e = self.f_c = 0.0
+
+    def step(self, v: float, F: float, h: float) -> float:
+        """Compute the voltage [V] for inputs ``v`` [m/s], ``F`` [N]; advance the PID by ``h`` [s]."""
+        p = self.p
+        F_d = p.scale * self.passive(v)
+        n = p.n_parallel
+        F_s = n * self.soft(v)
+        D = n * self.hard(v) - F_s
+        den = D * D + p.dF_eps * p.dF_eps
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        if self._first:  # start the derivative filter at rest
+            self.xD = e
+            self._first = False
+        Kp = p.K_p
+        if p.K_d > 0.0:
+            Tf = p.K_d / p.N_d
+            D_out = Kp * p.K_d * (e - self.xD) / Tf
+            self.xD = e + (self.xD - e) * math.exp(-h / Tf)
+        else:
+            D_out = 0.0
+        raw = f_d + Kp * e + self.xi + D_out
+        f_c = 1.0 if raw > 1.0 else (0.0 if raw < 0.0 else raw)
+        if math.isfinite(p.K_i) and not ((raw > 1.0 and e > 0.0) or (raw < 0.0 and e < 0.0)):
+            self.xi += Kp / p.K_i * e * h
+        u = U_SOFT + (U_HARD - U_SOFT) * f_c
+        u = p.u_max if u > p.u_max else (p.u_min if u < p.u_min else u)
+        self.F_d, self.f_d, self.e, self.f_c, self.u = F_d, f_d, e, f_c, u
+        return u

@@ -1,0 +1,130 @@
+"""Black-box controllable (Öhlins) damper, study section 4.
+
+Force of the damper assembly (``n_parallel`` identical dampers acting on one wheel;
+the study uses two), sign convention of :mod:`models`::
+
+    F = n_parallel * ( f * F_hard(v) + (1 - f) * F_soft(v) )          [39]
+
+with the internal setting ``f`` in [0, 1] following the scaled voltage ``v_sc``
+through the valve dynamics of :mod:`models.valve` ([41] or [42]).
+
+Scaled voltage [40] from the control voltage ``u`` [V]::
+
+    v_sc = (u - 0.5) / 2.5   for 0.5 V <= u <= 3.0 V,   1 above 3.0 V.
+
+**Fail-safe (our choice, the study does not say).** Below ``u_failsafe = 0.5 V`` the
+real damper enters a fail-safe mode. We model it as the valve going to a fixed medium
+setting ``v_sc = f_failsafe`` (default 0.6, the 2.0 V "medium" setting), so a cut
+wire leaves the vehicle with a medium damper rather than a soft one.
+
+**Extension point.** Further physical effects (the discrepancy workflow's catalogue)
+are added as terms of :meth:`ControllableDamper.extra_force`; in this core model it is
+zero.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .curves import F_HARD, F_SOFT, V_GRID, Table
+from .valve import Valve, ValveParams
+
+U_SOFT = 0.5  # [V] lower end of the linear range [40]
+U_HARD = 3.0  # [V] upper end of the linear range [40]
+U_MEDIUM = 2.0  # [V]
+U_HARD_STUDY = 3.235  # [V] the study's "hard" setting
+
+
+def scaled_voltage(u: float, f_failsafe: float = 0.6) -> float:
+    """Scaled voltage ``v_sc`` [-] of eq. [40] with the documented fail-safe.
+
+    Parameters
+    ----------
+    u : float
+        Control voltage [V].
+    f_failsafe : float
+        Setting used below 0.5 V (fail-safe mode) [-].
+    """
+    if u < U_SOFT:
+        return f_failsafe
+    if u > U_HARD:
+        return 1.0
+    return (u - U_SOFT) / (U_HARD - U_SOFT)
+
+
+@dataclass
+class DamperParams:
+    """Parameters of :class:`ControllableDamper` (SI units).
+
+    ``v_table`` [m/s], ``F_hard`` and ``F_soft`` [N] are the single-damper curves;
+    ``n_parallel`` multiplies them.
+    """
+
+    v_table: tuple = V_GRID
+    F_hard: tuple = F_HARD
+    F_soft: tuple = F_SOFT
+    n_parallel: float = 2.0
+    valve: ValveParams = field(default_factory=ValveParams)
+    f_failsafe: float = 0.6
+
+    def __post_init__(self):
+        if not 0.0 <= self.f_failsafe <= 1.0:
+            raise ValueError(f"f_failsafe: must be in [0, 1], got {self.f_failsafe}")
+        if not self.n_parallel > 0:
+            raise ValueError(f"n_parallel: must be > 0, got {self.n_parallel}")
+
+
+class ControllableDamper:
+    """Stateful damper; call :meth:`reset` then :meth:`step` once per communication step.
+
+    After each call the attributes ``F`` [N] (total force, positive resisting
+    compression), ``f`` [-] and ``v_sc`` [-] hold the values at the end of the step.
+    """
+
+    def __init__(self, params: DamperParams | None = None):
+        self.p = params or DamperParams()
+        self.hard = Table(self.p.v_table, self.p.F_hard)
+        self.soft = Table(self.p.v_table, self.p.F_soft)
+        self.valve = Valve(self.p.valve)
+        self.F = 0.0
+        self.f = 0.0
+        self.v_sc = 0.0
+
+    def reset(self, u0: float, v0: float = 0.0, q0: float = 0.0) -> None:
+        """Start at rest in the steady state of control voltage ``u0`` [V]."""
+        self.v_sc = scaled_voltage(u0, self.p.f_failsafe)
+        self.valve.reset(self.v_sc)
+        self.f = self.v_sc
+        self.F = self.force(v0, q0)
+
+    def force(self, v: float, q: float) -> float:
+        """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
+        f = self.f
+        Fh = self.hard(v)
+        Fs = self.soft(v)
+        return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
+
+    def extra_force(self, v: float, q: float) -> float:
+        """Force of switched-on extra effects [N]; none in the core model."""
+        return 0.0
+
+    def step(self, v: float, q: float, u: float, h: float) -> float:
+        """Advance ``h`` [s] with inputs held; return the force [N] at the end of the step."""
+        self.v_sc = scaled_voltage(u, self.p.f_failsafe)
+        self.f = self.valve.step(self.v_sc, h)
+        self.F = self.force(v, q)
+        return self.F
+
+
+class PassiveDamper:
+    """Passive reference damper: ``F = scale * F_passive(v)`` from a table, no state."""
+
+    def __init__(self, v_table=V_GRID, F_table=None, scale: float = 1.0):
+        from .curves import F_PASSIVE
+
+        self.table = Table(v_table, F_PASSIVE if F_table is None else F_table)
+        self.scale = scale
+        self.F = 0.0
+
+    def step(self, v: float) -> float:
+        self.F = self.scale * self.table(v)
+        return self.F

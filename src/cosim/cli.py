@@ -1,0 +1,123 @@
+"""The ``cosim`` command line. Each subcommand is registered by a small function here.
+
+Exit codes: 0 success; 1 an expectation failed or a check found problems; 2 invalid
+input (scenario, FMU, data); 3 a run failed (partial results are still written).
+Errors are printed as messages, never as Python tracebacks.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import CosimError, SimulationError
+from .fmu import REPO_ROOT, locate_fmu, read_fmu
+
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+
+def _run(args) -> int:
+    from .master import simulate
+    from .plots import standard_plots
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or Path("results") / scenario.name)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        result = simulate(scenario, progress=not args.quiet)
+    except SimulationError as exc:
+        if exc.result is not None:
+            exc.result.write_csv(out / "results.csv")
+            exc.result.write_summary(out / "summary.json")
+            print(f"partial results (up to t={exc.result.time[-1] if len(exc.result.time) else scenario.experiment.start:.6g} s) "
+                  f"written to {out}", file=sys.stderr)
+        raise
+    csv_path = result.write_csv(out / "results.csv")
+    checks = check_expectations(scenario, result)
+    result.metadata["expectations"] = checks
+    json_path = result.write_summary(out / "summary.json")
+    plots = standard_plots(result, out)
+    md = result.metadata
+    print(f"scenario   {scenario.name}: {md['n_steps']} steps of {md['step']} s, {md['algorithm']}, "
+          f"order {' -> '.join(md['order'])}")
+    print(f"wall time  {md['wall_time_s']:.2f} s  (real-time factor {(md['stop'] - md['start']) / md['wall_time_s']:.1f}x)")
+    for k, v in result.metrics.items():
+        print(f"metric     {k} = {v:.6g}")
+    failed = [c for c in checks if not c["ok"]]
+    for c in checks:
+        print(f"expect     {c['metric']} = {c['value']:.6g} in [{c['min']}, {c['max']}]: {'ok' if c['ok'] else 'FAILED'}")
+    print(f"results    {csv_path}")
+    print(f"summary    {json_path}")
+    for p in plots:
+        print(f"plot       {p}")
+    return 1 if failed else 0
+
+
+def check_expectations(scenario, result) -> list[dict]:
+    """Compare metrics with the scenario's ``expect:`` bounds."""
+    out = []
+    for name, b in scenario.expect.items():
+        v = result.metrics[name]
+        ok = (b.min is None or v >= b.min) and (b.max is None or v <= b.max)
+        out.append({"metric": name, "value": v, "min": b.min, "max": b.max, "ok": bool(ok), "line": b.line})
+    return out
+
+
+def _list(args) -> int:
+    for p in sorted(SCENARIO_DIR.glob("*.yaml")):
+        print(p.relative_to(Path.cwd()) if p.is_relative_to(Path.cwd()) else p)
+    return 0
+
+
+def _info(args) -> int:
+    info = read_fmu(locate_fmu(args.fmu, Path.cwd()))
+    md = info.md
+    print(f"{md.modelName}  (FMI {md.fmiVersion}, GUID {md.guid}, {md.generationTool})")
+    if md.description:
+        print(md.description)
+    de = md.defaultExperiment
+    if de is not None:
+        print(f"default experiment: start {de.startTime}, stop {de.stopTime}, step {de.stepSize}")
+    w = max(len(v.name) for v in md.modelVariables)
+    print(f"{'variable':<{w}}  {'causality':<10} {'type':<8} {'unit':<7} {'start':<12} description")
+    for v in md.modelVariables:
+        start = "" if v.start is None else str(v.start)
+        print(f"{v.name:<{w}}  {v.causality:<10} {v.type:<8} {(v.unit or ''):<7} {start[:12]:<12} {v.description or ''}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a scenario YAML")
+    r.add_argument("scenario")
+    r.add_argument("--out", help="output folder (default results/<scenario name>)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(fn=_run)
+    l_ = sub.add_parser("list", help="list the shipped scenarios")
+    l_.set_defaults(fn=_list)
+    i = sub.add_parser("info", help="show an FMU's variables")
+    i.add_argument("fmu", help="FMU file or name of a built FMU")
+    i.set_defaults(fn=_info)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code = args.fn(args)
+    except CosimError as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        code = exc.exit_code
+    except KeyboardInterrupt:
+        print("cosim: interrupted", file=sys.stderr)
+        code = 130
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Leave without interpreter finalisation: pythonfmu binaries loaded in this
+    # process were seen to corrupt the heap during finalisation (rarely), turning a
+    # finished run into an abort. All output is flushed and files are closed here.
+    os._exit(code)

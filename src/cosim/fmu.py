@@ -1,0 +1,227 @@
+"""FMU access: finding FMUs, reading model descriptions, units, and fast raw FMI 2.0 calls.
+
+Our master binds fmpy's raw ctypes layer (``fmi2DoStep(component, ...)``) with
+preallocated arrays in the hot loop; everything else uses fmpy's Pythonic layer.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from .errors import FMUError
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def fmu_search_path() -> list[Path]:
+    """Folders searched for an FMU given by name: ``$COSIM_FMU_PATH`` (``:``-separated),
+    ``./build/fmus`` and the repository's ``build/fmus``."""
+    dirs = [Path(p) for p in os.environ.get("COSIM_FMU_PATH", "").split(os.pathsep) if p]
+    dirs += [Path.cwd() / "build" / "fmus", REPO_ROOT / "build" / "fmus"]
+    out = []
+    for d in dirs:
+        if d not in out:
+            out.append(d)
+    return out
+
+
+def locate_fmu(ref: str, base_dir: Path | None = None) -> Path:
+    """Resolve an FMU reference: a path ending in ``.fmu`` (relative to ``base_dir``) or a name.
+
+    Raises
+    ------
+    FMUError
+        If no such file exists; the message lists where it looked.
+    """
+    if ref.endswith(".fmu") or "/" in ref:
+        p = Path(ref)
+        if not p.is_absolute() and base_dir is not None:
+            p = base_dir / p
+        if p.is_file():
+            return p.resolve()
+        raise FMUError(f"unknown FMU {ref!r}: no file {p}")
+    tried = []
+    for d in fmu_search_path():
+        p = d / f"{ref}.fmu"
+        tried.append(str(d))
+        if p.is_file():
+            return p.resolve()
+    raise FMUError(f"unknown FMU {ref!r}: no {ref}.fmu in {', '.join(tried)} (run 'make fmus' to build ours)")
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    """What the master needs of one scalar variable."""
+
+    name: str
+    vr: int
+    type: str  # Real | Integer | Boolean | String | Enumeration
+    causality: str
+    variability: str
+    unit: str | None
+    start: object
+    description: str | None
+
+
+@dataclass
+class FMUInfo:
+    """A read FMU: path, model description, variables by name, output dependencies."""
+
+    path: Path
+    md: object
+    variables: dict[str, VarInfo] = field(default_factory=dict)
+    #: output name -> tuple of input names it depends on directly (None: all inputs)
+    depends: dict[str, tuple | None] = field(default_factory=dict)
+
+    @property
+    def guid(self) -> str:
+        return self.md.guid
+
+    @property
+    def model_identifier(self) -> str:
+        return self.md.coSimulation.modelIdentifier
+
+
+@lru_cache(maxsize=64)
+def _read(path: str, mtime: float) -> FMUInfo:
+    try:
+        md = read_model_description(path, validate=False)
+    except Exception as exc:  # fmpy raises plain Exceptions for bad archives/XML
+        raise FMUError(f"FMU {path}: cannot read modelDescription.xml: {exc}") from None
+    if md.fmiVersion != "2.0":
+        raise FMUError(f"FMU {path}: FMI version {md.fmiVersion}, cosim needs 2.0")
+    if md.coSimulation is None:
+        raise FMUError(f"FMU {path}: has no CoSimulation interface")
+    info = FMUInfo(Path(path), md)
+    for v in md.modelVariables:
+        unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
+        info.variables[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality, v.variability, unit,
+                                         v.start, v.description)
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    for unk in md.outputs:
+        deps = unk.dependencies
+        info.depends[unk.variable.name] = tuple(d.name for d in deps) if deps is not None else None
+    for name, vi in info.variables.items():
+        if vi.causality == "output" and name not in info.depends:
+            info.depends[name] = tuple(inputs)
+    return info
+
+
+def read_fmu(path: Path) -> FMUInfo:
+    """Read (and cache) an FMU's model description."""
+    path = Path(path)
+    return _read(str(path), path.stat().st_mtime)
+
+
+_EXTRACTED: dict[tuple, str] = {}
+
+
+def extracted_dir(path: Path) -> str:
+    """Extract an FMU once per process (cached by path and mtime)."""
+    key = (str(path), Path(path).stat().st_mtime)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = extract(str(path))
+    return _EXTRACTED[key]
+
+
+class LogSink:
+    """Collects FMU log messages per instance (the FMI logger callback).
+
+    Use :meth:`shared`: fmpy's variadic-format proxy keeps **one** process-wide target
+    (a C static), so every sink after the first would redirect all FMUs' messages and
+    a garbage-collected sink would leave that pointer dangling (heap corruption at the
+    next message). One sink lives for the whole process.
+    """
+
+    _shared = None
+
+    @classmethod
+    def shared(cls) -> "LogSink":
+        if cls._shared is None:
+            cls._shared = cls()
+        return cls._shared
+
+    def clear(self, instances) -> None:
+        for n in instances:
+            self.messages.pop(n, None)
+
+    def __init__(self):
+        self.messages: dict[str, list[str]] = {}
+        self._cb = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = self._cb
+        from fmpy import calloc, free
+
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(self.callbacks))
+        except Exception:  # no proxy on this platform: messages arrive unformatted
+            self.proxy = False
+
+    def _log(self, env, instance, status, category, message):
+        name = instance.decode("utf-8", "replace") if instance else "?"
+        text = message.decode("utf-8", "replace") if message else ""
+        self.messages.setdefault(name, []).append(text.strip())
+
+    def last(self, instance: str) -> str | None:
+        msgs = self.messages.get(instance) or []
+        return msgs[-1] if msgs else None
+
+
+def instantiate(info: FMUInfo, instance_name: str, sink: LogSink) -> FMU2Slave:
+    """Load and instantiate one co-simulation instance (logging on, into ``sink``)."""
+    try:
+        fmu = FMU2Slave(guid=info.guid, unzipDirectory=extracted_dir(info.path),
+                        modelIdentifier=info.model_identifier, instanceName=instance_name)
+        fmu.instantiate(callbacks=sink.callbacks, loggingOn=True)
+    except Exception as exc:
+        raise FMUError(f"{instance_name}: cannot instantiate FMU {info.path.name}: {exc}") from None
+    return fmu
+
+
+_UNIT_RE = re.compile(r"([A-Za-z])(\d)")
+
+
+def pint_unit(fmi_unit: str | None) -> str:
+    """Translate an FMI unit string (``m/s2``, ``N.s/m``, ``1``) into pint syntax."""
+    if fmi_unit in (None, "", "1", "-"):
+        return "dimensionless"
+    return _UNIT_RE.sub(r"\1**\2", fmi_unit.replace(".", "*"))
+
+
+@lru_cache(maxsize=1)
+def ureg():
+    """The shared pint registry."""
+    import pint
+
+    return pint.UnitRegistry()
+
+
+def unit_factor(from_unit: str | None, to_unit: str | None) -> tuple[float, float]:
+    """``(gain, offset)`` converting values in ``from_unit`` to ``to_unit``.
+
+    Raises
+    ------
+    ValueError
+        If the units are unknown to pint or of different dimensions.
+    """
+    if (from_unit or "1") == (to_unit or "1"):
+        return 1.0, 0.0
+    u = ureg()
+    try:
+        a = u.Quantity(0.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
+        b = u.Quantity(1.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
+    except Exception as exc:
+        raise ValueError(f"units {from_unit!r} and {to_unit!r} are not compatible ({type(exc).__name__})") from None
+    return b - a, a

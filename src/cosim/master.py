@@ -1,0 +1,365 @@
+"""Fixed-step co-simulation master on fmpy's FMI 2.0 API.
+
+Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
+
+1. instantiate every component (several instances of one FMU are allowed), call
+   ``setupExperiment``, set parameter and start values;
+2. ``enterInitializationMode``; propagate initial outputs to connected inputs in
+   dependency order (twice, so values that travel along cycle-closing connections
+   arrive too); ``exitInitializationMode``; read the outputs at ``t = start``;
+3. for macro steps ``k = 0 .. n-1`` with ``t_k = start + k*h`` (integer step count,
+   no accumulated time):
+
+   * **Gauss-Seidel** (default): in the order of
+     :func:`~cosim.scenario.gauss_seidel_order`, each component gets its inputs from
+     the latest outputs (``t_{k+1}`` for components already stepped, ``t_k`` for the
+     rest), then ``doStep(t_k, h)``, then its outputs are read;
+   * **Jacobi**: every component gets its inputs from the outputs at ``t_k``, then all
+     step;
+
+   inputs are held constant over the step (zero-order hold). Connections apply
+   ``dst = gain*src + offset`` (which includes unit conversions).
+4. Every step, all connected and recorded values are copied into a block buffer; at
+   the end of each block they are checked for NaN/Inf and the recorded columns are
+   kept at the output interval.
+
+Failures (an FMU call returning error or fatal, an exception in a slave - which our
+slaves turn into an error status with a logged message - or a non-finite value)
+stop the run and raise :class:`~cosim.errors.SimulationError` naming the component,
+the variable (for non-finite values), the time and the step, with the partial
+result up to the last good step.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FMUError, SimulationError
+from .fmu import LogSink, instantiate
+from .results import RunResult
+from .scenario import Scenario
+
+BLOCK = 1000  # macro steps per buffer block (NaN check, progress update)
+_STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+class _Fail(Exception):
+    def __init__(self, comp, call, status, k):
+        self.comp, self.call, self.status, self.k = comp, call, status, k
+
+
+@dataclass
+class _Inst:
+    name: str
+    fmu: object
+    c: object  # fmi2Component
+    set_real: object
+    do_step: object
+    get_real: object
+    in_vrs: object
+    in_buf: object
+    n_in: int
+    ident: list
+    linear: list
+    out_vrs: object
+    out_ptr: object
+    n_out: int
+
+
+def _status_name(s: int) -> str:
+    return _STATUS[s] if 0 <= s < len(_STATUS) else f"illegal {s}"
+
+
+class Master:
+    """Runs one scenario. ``progress``: show a tqdm bar for runs longer than ~2 s."""
+
+    def __init__(self, scenario: Scenario, progress: bool = False):
+        self.s = scenario
+        self.progress = progress
+        self.sink = LogSink.shared()
+        self.sink.clear(scenario.components)
+        self.order = list(scenario.experiment.order)
+
+    # ------------------------------------------------------------------ set-up
+    def _instantiate(self):
+        s = self.s
+        self.fmus = {}
+        for name in self.order:
+            comp = s.components[name]
+            self.fmus[name] = instantiate(comp.info, name, self.sink)
+
+    def _call(self, name, what, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as exc:
+            msg = self.sink.last(name)
+            raise SimulationError(f"{what} failed: {msg or exc}", name, self.s.experiment.start, 0) from None
+
+    def _initialise(self):
+        s, e = self.s, self.s.experiment
+        for name in self.order:
+            fmu = self.fmus[name]
+            self._call(name, "fmi2SetupExperiment", fmu.setupExperiment, None, e.start, e.stop)
+            by_type: dict[str, list] = {}
+            for pv in s.components[name].params:
+                by_type.setdefault(pv.var.type, []).append(pv)
+            for t, pvs in by_type.items():
+                vrs = [p.var.vr for p in pvs]
+                vals = [p.value for p in pvs]
+                setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Enumeration": fmu.setInteger,
+                          "Boolean": fmu.setBoolean, "String": fmu.setString}[t]
+                for p in pvs:  # set one by one so a failure names the variable
+                    self._call(name, f"setting {name}.{p.var.name} = {p.value!r}", setter, [p.var.vr], [p.value])
+        for name in self.order:
+            self._call(name, "fmi2EnterInitializationMode", self.fmus[name].enterInitializationMode)
+        incoming: dict[str, list] = {n: [] for n in self.order}
+        for c in s.connections:
+            incoming[c.dst.component].append(c)
+        getter = {"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean", "String": "getString",
+                  "Enumeration": "getInteger"}
+        setter = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean", "String": "setString",
+                  "Enumeration": "setInteger"}
+        for _ in range(2):
+            for name in self.order:
+                for c in incoming[name]:
+                    src = self.fmus[c.src.component]
+                    val = self._call(c.src.component, f"reading initial {c.src.name}",
+                                     getattr(src, getter[c.src.var.type]), [c.src.var.vr])[0]
+                    if c.dst.var.type == "Real":
+                        val = c.gain * val + c.offset
+                    self._call(name, f"setting initial {c.dst.name}", getattr(self.fmus[name], setter[c.dst.var.type]),
+                               [c.dst.var.vr], [val])
+        for name in self.order:
+            self._call(name, "fmi2ExitInitializationMode", self.fmus[name].exitInitializationMode)
+
+    def _bind(self):
+        """Preallocate ctypes arrays and bind the raw FMI functions for the hot loop."""
+        s = self.s
+        cols: list[tuple[str, object]] = []  # (component, VarInfo) per value column
+        per: dict[str, list] = {n: [] for n in self.order}
+        for c in s.connections:
+            if c.src.var.type != "Real":
+                raise FMUError(f"{c.src.name}: only Real connections are supported in the stepping loop")
+            if c.src.var not in per[c.src.component]:
+                per[c.src.component].append(c.src.var)
+        for p in s.record:
+            if p.var not in per[p.component]:
+                per[p.component].append(p.var)
+        offset: dict[str, int] = {}
+        for name in self.order:
+            offset[name] = len(cols)
+            cols += [(name, v) for v in per[name]]
+        self.cols = cols
+        col_of = {f"{n}.{v.name}": i for i, (n, v) in enumerate(cols)}
+        self.col_of = col_of
+        self.vals = (ctypes.c_double * max(1, len(cols)))()
+        self.vals_np = np.frombuffer(self.vals, dtype=np.float64)
+        base = ctypes.addressof(self.vals)
+        dptr = ctypes.POINTER(ctypes.c_double)
+        self.insts: list[_Inst] = []
+        for name in self.order:
+            fmu = self.fmus[name]
+            ins = [c for c in s.connections if c.dst.component == name]
+            n_in = len(ins)
+            in_vrs = (ctypes.c_uint * max(1, n_in))(*[c.dst.var.vr for c in ins])
+            in_buf = (ctypes.c_double * max(1, n_in))()
+            ident = [(j, col_of[c.src.name]) for j, c in enumerate(ins) if (c.gain, c.offset) == (1.0, 0.0)]
+            linear = [(j, col_of[c.src.name], c.gain, c.offset) for j, c in enumerate(ins)
+                      if (c.gain, c.offset) != (1.0, 0.0)]
+            outs = per[name]
+            out_vrs = (ctypes.c_uint * max(1, len(outs)))(*[v.vr for v in outs])
+            out_ptr = ctypes.cast(base + 8 * offset[name], dptr)
+            f = fmu._functions
+            self.insts.append(_Inst(name, fmu, fmu.component, f["fmi2SetReal"], f["fmi2DoStep"], f["fmi2GetReal"],
+                                    in_vrs, in_buf, n_in, ident, linear, out_vrs, out_ptr, len(outs)))
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> RunResult:
+        """Run the scenario; return the result or raise :class:`SimulationError` (partial result attached)."""
+        s, e = self.s, self.s.experiment
+        wall0 = _time.perf_counter()
+        self.fmus = {}
+        try:
+            self._instantiate()
+            self._initialise()
+            self._bind()
+            return self._loop(wall0)
+        finally:
+            for fmu in self.fmus.values():
+                # fmi2FreeInstance only: the shared library stays loaded for the process.
+                # Unloading a pythonfmu binary (dlclose) while the interpreter lives on
+                # was seen to corrupt the heap at exit.
+                try:
+                    fmu.fmi2FreeInstance(fmu.component)
+                except Exception:  # an FMU that failed may refuse; nothing more to save
+                    pass
+
+    def _read_all(self, k):
+        for it in self.insts:
+            if it.n_out:
+                st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
+                if st > 1:
+                    raise _Fail(it.name, "fmi2GetReal", st, k)
+
+    def _loop(self, wall0) -> RunResult:
+        s, e = self.s, self.s.experiment
+        h, t0, N = e.step, e.start, e.n_steps
+        every = s.record_every
+        rec_cols = [self.col_of[p.name] for p in s.record]
+        kept: list[np.ndarray] = []  # recorded rows, shape (m, len(rec_cols))
+        kept_idx: list[np.ndarray] = []
+        block = np.empty((BLOCK, len(self.cols) or 1))
+        vals, vals_np, insts = self.vals, self.vals_np, self.insts
+        jacobi = e.algorithm == "jacobi"
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=N, unit="step", delay=2.0, leave=False, desc=s.name)
+        error: SimulationError | None = None
+        k = 0
+        try:
+            try:
+                self._read_all(0)
+            except _Fail as f:
+                raise SimulationError(self._fail_reason(f), f.comp, t0, 0) from None
+            self._check(vals_np[None, :], 0, t0, h)
+            kept.append(vals_np[rec_cols][None, :].copy())
+            kept_idx.append(np.array([0]))
+            while k < N and error is None:
+                nb = min(BLOCK, N - k)
+                done = 0
+                try:
+                    for b in range(nb):
+                        t = t0 + k * h
+                        if jacobi:
+                            for it in insts:
+                                buf = it.in_buf
+                                for j, col in it.ident:
+                                    buf[j] = vals[col]
+                                for j, col, g, o in it.linear:
+                                    buf[j] = vals[col] * g + o
+                            for it in insts:
+                                if it.n_in:
+                                    st = it.set_real(it.c, it.in_vrs, it.n_in, it.in_buf)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2SetReal", st, k)
+                                st = it.do_step(it.c, t, h, 1)
+                                if st > 1:
+                                    raise _Fail(it.name, "fmi2DoStep", st, k)
+                            for it in insts:
+                                if it.n_out:
+                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2GetReal", st, k)
+                        else:
+                            for it in insts:
+                                if it.n_in:
+                                    buf = it.in_buf
+                                    for j, col in it.ident:
+                                        buf[j] = vals[col]
+                                    for j, col, g, o in it.linear:
+                                        buf[j] = vals[col] * g + o
+                                    st = it.set_real(it.c, it.in_vrs, it.n_in, buf)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2SetReal", st, k)
+                                st = it.do_step(it.c, t, h, 1)
+                                if st > 1:
+                                    raise _Fail(it.name, "fmi2DoStep", st, k)
+                                if it.n_out:
+                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2GetReal", st, k)
+                        block[b] = vals_np
+                        k += 1
+                        done += 1
+                except _Fail as f:
+                    error = SimulationError(self._fail_reason(f), f.comp, t0 + f.k * h, f.k)
+                # rows block[:done] hold steps k-done+1 .. k
+                first = k - done + 1
+                bad = self._check(block[:done], first, t0, h, raise_=False)
+                if bad is not None:
+                    error, done = bad, bad.step - first
+                idx = np.arange(first, first + done)
+                sel = idx % every == 0
+                if sel.any():
+                    kept.append(block[:done][sel][:, rec_cols].copy())
+                    kept_idx.append(idx[sel])
+                if bar is not None:
+                    bar.update(done)
+        except SimulationError as exc:
+            error = exc
+        finally:
+            if bar is not None:
+                bar.close()
+        wall = _time.perf_counter() - wall0
+        idx = np.concatenate(kept_idx) if kept_idx else np.zeros(0, int)
+        rows = np.concatenate(kept) if kept else np.zeros((0, len(rec_cols)))
+        result = RunResult(
+            time=t0 + idx * h,
+            data={p.name: rows[:, i].copy() for i, p in enumerate(s.record)},
+            units={p.name: p.var.unit or "1" for p in s.record},
+            metadata=self._metadata(wall, int(idx[-1]) if len(idx) else 0, error),
+        )
+        if error is not None:
+            error.result = result
+            raise error
+        for it in insts:
+            try:
+                it.fmu.terminate()
+            except Exception as exc:
+                raise SimulationError(f"fmi2Terminate failed: {self.sink.last(it.name) or exc}", it.name,
+                                      e.stop, N, result=result) from None
+        return result
+
+    def _fail_reason(self, f: _Fail) -> str:
+        msg = self.sink.last(f.comp)
+        return f"{f.call} returned {f.status} ({_status_name(f.status)})" + (f": {msg}" if msg else "")
+
+    def _check(self, rows: np.ndarray, first: int, t0: float, h: float, raise_: bool = True):
+        """Locate the first non-finite value in ``rows`` (step indices from ``first``)."""
+        if len(rows) == 0 or np.isfinite(rows).all():
+            return None
+        bad = ~np.isfinite(rows)
+        r = int(np.argmax(bad.any(axis=1)))
+        c = int(np.argmax(bad[r]))
+        comp, var = self.cols[c]
+        k = first + r
+        err = SimulationError(f"non-finite value {rows[r, c]} (diverging run?)", comp, t0 + k * h, k, var.name)
+        if raise_:
+            raise err
+        return err
+
+    def _metadata(self, wall: float, last_step: int, error) -> dict:
+        import fmpy
+
+        from . import __version__
+
+        s, e = self.s, self.s.experiment
+        comps = {}
+        for name, c in s.components.items():
+            md = c.info.md
+            comps[name] = {"fmu": str(c.fmu_path), "guid": md.guid, "model": md.modelName,
+                           "generation_tool": md.generationTool, "version": md.version,
+                           "parameters": {p.var.name: p.value for p in c.params}}
+        return {
+            "scenario": s.name, "file": str(s.file) if s.file else None, "description": s.description,
+            "algorithm": e.algorithm, "order": list(e.order), "start": e.start, "stop": e.stop, "step": e.step,
+            "n_steps": e.n_steps, "steps_done": last_step, "record_interval": e.step * s.record_every,
+            "components": comps, "wall_time_s": wall, "cosim_version": __version__, "fmpy_version": fmpy.__version__,
+            "status": "ok" if error is None else "failed", "error": str(error) if error else None,
+        }
+
+
+def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
+    """Run ``scenario`` and evaluate its metrics; see :class:`Master`."""
+    from .metrics import evaluate
+
+    result = Master(scenario, progress=progress).run()
+    for name, m in scenario.metrics.items():
+        result.metrics[name] = evaluate(m, result)
+    return result
