@@ -147,7 +147,7 @@ class StochasticProfile(Profile):
         return True
 
     def height(self, x: float) -> float:
-        while x > self.x[-1]:
+        while x >= self.x[-1]:
             self._extend(x)
         if x <= self.x[0]:
             return self.z[0]
@@ -156,7 +156,7 @@ class StochasticProfile(Profile):
         return self.z[i] + (self.z[i + 1] - self.z[i]) * s / self.dx
 
     def integral(self, x: float) -> float:
-        while x > self.x[-1]:
+        while x >= self.x[-1]:
             self._extend(x)
         if x <= self.x[0]:
             return self.z[0] * (x - self.x[0])

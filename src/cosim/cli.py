@@ -121,3 +121,7 @@ def main(argv=None) -> int:
     # process were seen to corrupt the heap during finalisation (rarely), turning a
     # finished run into an abort. All output is flushed and files are closed here.
     os._exit(code)
+
+
+if __name__ == "__main__":
+    main()

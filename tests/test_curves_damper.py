@@ -1,0 +1,88 @@
+"""Curves [34]-style laws, interpolation [39], voltage scaling [40], fail-safe, passivity."""
+import math
+
+import numpy as np
+import pytest
+
+from models.curves import F_HARD, F_PASSIVE, F_SOFT, OHLINS_HARD, PASSIVE_DAF95, V_GRID, Table
+from models.damper import ControllableDamper, DamperParams, PassiveDamper, scaled_voltage
+from models.valve import ValveParams
+
+
+def test_passive_blow_off_targets():
+    # design targets of the study: blow-off from 2500 N at 0.1 m/s to 8000 N at 1.1 m/s (rebound)
+    assert PASSIVE_DAF95.force(-0.1) == pytest.approx(-2500.0)
+    assert PASSIVE_DAF95.force(-1.1) == pytest.approx(-8000.0)
+    # compression: the pressure drop cut to 1/3
+    assert PASSIVE_DAF95.force(0.5) == pytest.approx(PASSIVE_DAF95.force(-0.5) / -3.0)
+
+
+@pytest.mark.parametrize("v", np.linspace(-3.5, 3.5, 1401))
+def test_two_ohlins_bracket_the_passive_damper(v):
+    """2 F_soft <= F_passive <= 2 F_hard in magnitude, for the interpolated tables."""
+    hard, soft, pas = Table(V_GRID, F_HARD), Table(V_GRID, F_SOFT), Table(V_GRID, F_PASSIVE)
+    lo, hi = sorted((2 * soft(v), 2 * hard(v)), key=abs)
+    assert abs(lo) <= abs(pas(v)) + 1e-9 <= abs(hi) + 2e-9
+    assert pas(v) * v >= 0.0 and hard(v) * v >= 0.0 and soft(v) * v >= 0.0
+
+
+def test_table_is_exact_on_grid_and_linear_between():
+    t = Table([0.0, 1.0, 3.0], [0.0, 2.0, 4.0])
+    assert t(0.5) == 1.0 and t(2.0) == 3.0 and t(1.0) == 2.0
+    assert t(4.0) == 5.0 and t(-1.0) == -2.0  # linear extrapolation of the end segments
+
+
+def test_table_rejects_bad_input():
+    with pytest.raises(ValueError, match=r"strictly increasing, v\[1\]=1.0 >= v\[2\]=1.0"):
+        Table([0.0, 1.0, 1.0], [0, 1, 2])
+    with pytest.raises(ValueError, match="v has 2 points but F has 3"):
+        Table([0.0, 1.0], [0, 1, 2])
+
+
+@pytest.mark.parametrize("u, expected", [(0.5, 0.0), (1.75, 0.5), (3.0, 1.0), (3.235, 1.0), (5.0, 1.0)])
+def test_scaled_voltage(u, expected):
+    assert scaled_voltage(u) == pytest.approx(expected, abs=1e-15)
+
+
+@pytest.mark.parametrize("u", [0.0, 0.2, 0.4999])
+def test_fail_safe_below_half_a_volt_is_medium(u):
+    assert scaled_voltage(u) == 0.6  # the 2.0 V medium setting
+    assert scaled_voltage(u, f_failsafe=0.25) == 0.25
+    d = ControllableDamper()
+    d.reset(u)
+    for _ in range(100):
+        d.step(-0.3, 0.0, u, 1e-3)
+    medium = 2 * (0.6 * OHLINS_HARD.force(-0.3) + 0.4 * Table(V_GRID, F_SOFT)(-0.3))
+    assert d.F == pytest.approx(2 * (0.6 * Table(V_GRID, F_HARD)(-0.3) + 0.4 * Table(V_GRID, F_SOFT)(-0.3)), rel=1e-12)
+    assert math.isfinite(medium)
+
+
+@pytest.mark.parametrize("v", [-1.0, -0.2, -0.01, 0.0, 0.03, 0.8])
+def test_interpolation_limits(v):
+    """f = 0 gives the soft curve, f = 1 the hard one, each times n_parallel [39]."""
+    for u, curve in ((0.5, F_SOFT), (3.0, F_HARD)):
+        d = ControllableDamper(DamperParams(n_parallel=2.0))
+        d.reset(u, v)
+        assert d.F == pytest.approx(2.0 * Table(V_GRID, curve)(v), rel=1e-14, abs=1e-12)
+
+
+def test_controllable_damper_is_passive_for_any_setting():
+    rng = np.random.default_rng(0)
+    d = ControllableDamper(DamperParams(valve=ValveParams.preset("nominal")))
+    d.reset(1.5)
+    for _ in range(2000):
+        v = rng.normal(0, 0.5)
+        F = d.step(v, 0.0, rng.uniform(0, 3.5), 1e-3)
+        assert F * v >= 0.0 and -1e-12 <= d.f <= 1 + 0.2  # second order may overshoot 1 a little
+
+
+def test_params_are_checked():
+    with pytest.raises(ValueError, match=r"f_failsafe: must be in \[0, 1\], got 1.5"):
+        DamperParams(f_failsafe=1.5)
+    with pytest.raises(ValueError, match="valve preset: must be first_order, minimal, nominal or maximal, got 'fast'"):
+        ValveParams.preset("fast")
+
+
+def test_passive_damper_scale():
+    p = PassiveDamper(scale=1.5)
+    assert p.step(-0.1) == pytest.approx(-3750.0)

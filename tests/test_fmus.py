@@ -1,0 +1,113 @@
+"""Our FMUs: model descriptions complete (units, descriptions, validation) and round trips vs the plain models."""
+import math
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+from cosim.master import simulate
+from cosim.scenario import parse_scenario_text
+from models.controller import Controller, ControllerParams, pid_gains
+from models.damper import ControllableDamper, DamperParams
+from models.road import make_profile
+from models.valve import ValveParams
+from models.vehicle import QuarterTruck, VehicleParams
+
+NAMES = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_model_description_is_complete(fmu_dir, name):
+    path = fmu_dir / f"{name}.fmu"
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, f"{name}.{v.name} has no description"
+        if v.type == "Real":
+            assert v.unit in units, f"{name}.{v.name} has no declared unit"
+    assert md.defaultExperiment is not None and md.defaultExperiment.stepSize == "0.001" or \
+        float(md.defaultExperiment.stepSize) == 0.001
+    with zipfile.ZipFile(path) as z:
+        doc = z.read("documentation/index.html").decode()
+    assert "positive in compression" in doc
+
+
+def test_every_declared_variable_is_bound(fmu_dir):
+    """PythonFMU binds variables to attributes by name: every getter must resolve."""
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "fmus"))
+    import importlib
+
+    from build import SLAVES
+
+    for name, script in SLAVES.items():
+        cls = getattr(importlib.import_module(script[:-3]), name)
+        inst = cls(instance_name="probe")
+        vals = [g() for g in inst._rget.values()]
+        assert len(vals) == sum(1 for v in inst.vars.values() if type(v).__name__ == "Real")
+
+
+def _run(text):
+    return simulate(parse_scenario_text(text))
+
+
+def test_damper_round_trip(fmu_dir):
+    """Damper FMU driven by recorded inputs (through a Road-free scenario) equals the plain model."""
+    text = """
+components:
+  damper: {fmu: ControllableDamper, parameters: {valve: nominal, v: -0.3, q: 0.0, u: 2.5}}
+experiment: {start: 0, stop: 0.1, step: 0.001}
+record: {variables: [damper.F, damper.f]}
+"""
+    r = _run(text)
+    d = ControllableDamper(DamperParams(valve=ValveParams.preset("nominal")))
+    d.reset(2.5, -0.3)
+    F = [d.F] + [d.step(-0.3, 0.0, 2.5, 1e-3) for _ in range(100)]
+    np.testing.assert_array_equal(r["damper.F"], F)
+
+
+def test_controller_round_trip(fmu_dir):
+    text = """
+components:
+  c: {fmu: Controller, parameters: {tuning: ziegler_nichols, v: -0.2, F: -500.0}}
+experiment: {start: 0, stop: 0.05, step: 0.001}
+record: {variables: [c.u, c.F_d]}
+"""
+    r = _run(text)
+    from fmus_constants import G0, T0
+
+    Kp, Ki, Kd = pid_gains("ziegler_nichols", G0, T0)
+    c = Controller(ControllerParams(K_p=Kp, K_i=Ki, K_d=Kd))
+    u = [Controller(ControllerParams(K_p=Kp, K_i=Ki, K_d=Kd)).step(-0.2, -500.0, 0.0)]
+    u += [c.step(-0.2, -500.0, 1e-3) for _ in range(50)]
+    np.testing.assert_array_equal(r["c.u"], u)
+
+
+def test_vehicle_and_road_round_trip(fmu_dir):
+    text = """
+components:
+  road: {fmu: Road, parameters: {profile: hump, speed: 20 km/h, t1: 0.1, t2: 1.0}}
+  vehicle: {fmu: QuarterTruck, parameters: {speed: 20 km/h, F_d: 300.0}}
+connections: [road.z -> vehicle.z_road]
+experiment: {start: 0, stop: 1.5, step: 0.001}
+record: {variables: [road.z, vehicle.a_d, vehicle.q]}
+"""
+    r = _run(text)
+    V = 20 / 3.6
+    prof = make_profile("hump", V, 0.1, 1.0)
+    veh = QuarterTruck(VehicleParams(speed=V))
+    veh.reset(prof.height(0.0))
+    veh.outputs(prof.height(0.0), 300.0)
+    a = [veh.a_d]
+    for k in range(1500):
+        z = prof.mean(V * k * 1e-3, V * (k + 1) * 1e-3)
+        veh.step(z, 300.0, 1e-3)
+        a.append(veh.a_d)
+    np.testing.assert_allclose(r["vehicle.a_d"], a, rtol=0, atol=1e-12)
+    assert math.isclose(r["road.z"].max(), 0.1, rel_tol=1e-12)
