@@ -32,7 +32,7 @@ class Controller(CosimSlave):
         Var("K_p", "parameter", "1", "manual tuning: proportional gain", 1.0),
         Var("K_i", "parameter", "s", "manual tuning: integral time (<= 0: integral off)", 0.05),
         Var("K_d", "parameter", "s", "manual tuning: derivative time", 0.0),
-        Var("N_d", "parameter", "1", "Derivative filter ratio N", 10.0),
+        Var("N_d", "parameter", "1", "Derivative filter ratio N (filter time constant K_d/N)", 2.0),
         Var("dF_eps", "parameter", "N", "Regularisation force of [53]/[54] near v = 0", 100.0),
         Var("f_0", "parameter", "1", "Setting used where the damper has no authority (v ~ 0)", 0.4),
         Var("n_parallel", "parameter", "1", "Number of controllable dampers in parallel", 2.0),

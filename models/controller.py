@@ -19,8 +19,14 @@ controller does not wind up on an error it cannot influence. ``D`` carries its s
 so rebound (``D < 0``) needs no special case.
 
 PID [55] ``C(s) = K_p (1 + s K_d / (1 + s K_d / N) + 1 / (s K_i))`` with ``K_i``,
-``K_d`` in seconds and a derivative filter ``N = 10``; discretised exactly for a
-held error (integral by rectangle rule, filter by its exponential). Anti-windup by
+``K_d`` in seconds and a derivative filter ``N = 2``; discretised exactly for a
+held error (integral by rectangle rule, filter by its exponential). ``N = 2`` keeps
+the filter time constant ``K_d/N`` (2.1 ms with the optimised tuning) above the 1 ms
+sample period. With the textbook ``N = 10`` the filter is faster than the sampling,
+its high-frequency gain ``K_p N`` approaches the sampled loop's ultimate gain, and
+the sampled controller departed from the continuous PID by 14 % RMS force (measured
+against the monolithic reference, ``tests/test_monolithic_reference.py``; 4 % with
+``N = 2``). Anti-windup by
 conditional integration: the integrator holds while the output is saturated and
 the error drives it further into saturation.
 
@@ -63,7 +69,7 @@ class ControllerParams:
     K_p: float = 1.0
     K_i: float = 0.05
     K_d: float = 0.0
-    N_d: float = 10.0
+    N_d: float = 2.0
     dF_eps: float = 100.0
     f_0: float = 0.4
     u_min: float = U_SOFT

@@ -359,6 +359,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
 
     conns: list[Connection] = []
     seen_dst: dict[str, int] = {}
+    attempted: set[str] = set()  # inputs named by any connection, valid or not (no cascade errors)
     for i, c in enumerate(spec.connections):
         loc = ("connections", i)
         if isinstance(c, str):
@@ -369,6 +370,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             src_ref, dst_ref, gain, offset = f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0
         else:
             src_ref, dst_ref, gain, offset = c.src, c.dst, c.gain, c.offset
+        attempted.add(dst_ref.strip())
         s = port(src_ref, loc, "output")
         d = port(dst_ref, loc, "input")
         if s is None or d is None:
@@ -397,7 +399,8 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
 
     for cname, comp in comps.items():
         for vname, vi in comp.info.variables.items():
-            if vi.causality == "input" and f"{cname}.{vname}" not in seen_dst and (cname, vname) not in fixed_inputs:
+            if (vi.causality == "input" and f"{cname}.{vname}" not in attempted
+                    and (cname, vname) not in fixed_inputs):
                 add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
                     "components", cname, where=f"{cname}.{vname}")
 
@@ -469,6 +472,13 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
                 add(f"metric {role} {ref} is not recorded (add it to record.variables)", *loc, role,
                     where=f"metrics.{mname}")
                 ok = False
+        dt_rec = e.step * record_every
+        if ok and m.lag_step is not None and n_steps:
+            r = m.lag_step / dt_rec
+            if round(r) < 1 or not math.isclose(r, round(r), rel_tol=1e-9):
+                add(f"lag_step {m.lag_step} s must be a whole multiple of the record interval {dt_rec} s", *loc,
+                    "lag_step", where=f"metrics.{mname}")
+                ok = False
         if ok:
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (e.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}
@@ -510,6 +520,9 @@ def _close(name: str, names) -> str | None:
 def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
     """Convert one YAML parameter entry to typed start values (raises ValueError)."""
     if isinstance(value, list):
+        if pname in info.variables:
+            vi = info.variables[pname]
+            raise ValueError(f"{pname} is {vi.type} [{vi.unit or '1'}], got a list of {len(value)} values")
         names = [f"{pname}[{i + 1}]" for i in range(len(value))]
         if names and names[0] not in info.variables:
             raise ValueError(f"unknown array parameter {pname!r}")
@@ -551,8 +564,8 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
             raise ValueError(f"{pname} is Boolean, got {value!r}")
         return [ParamValue(vi, value)]
     if t == "String":
-        if not isinstance(value, (str, int, float)) or isinstance(value, bool):
-            raise ValueError(f"{pname} is String, got {value!r}")
+        if not isinstance(value, str):
+            raise ValueError(f"{pname} is String, got {type(value).__name__} {value!r}")
         return [ParamValue(vi, str(value))]
     raise ValueError(f"{pname}: unsupported type {t}")
 

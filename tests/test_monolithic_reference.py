@@ -1,0 +1,107 @@
+"""Independent reference: the whole loop (quarter truck + controllable damper + PID controller on
+the stochastic road) solved monolithically with scipy's solve_ivp, against our co-simulation.
+
+The reference writes the equations again in continuous time (continuous PID with the same
+derivative filter, first-order valve [41], point road height), so the only differences
+are the co-simulation's: zero-order-hold coupling with one macro step of delay around the
+loops, the sampled controller, and step-averaged road input. These are O(h).
+
+Tolerance (numerics): with an O(h) method the Richardson estimate of the error at h is
+``2 |y_h - y_{h/2}|``; we require the measured error at h = 1 ms to be within 1.5 times
+that estimate (so the error really is the coupling error, first order) and to shrink
+when h is halved.
+"""
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from cosim.master import simulate
+from cosim.scenario import parse_scenario_text
+from models.controller import ControllerParams, pid_gains
+from models.curves import F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table
+from models.road import make_profile
+from models.vehicle import G, P_ATM, VehicleParams
+
+T_END = 4.0
+V = 60 / 3.6
+
+
+def reference(t_eval):
+    p = VehicleParams(speed=V)
+    from fmus_constants import G0, T0
+
+    Kp, Ki, Kd = pid_gains("optimised", G0, T0)
+    cp = ControllerParams(K_p=Kp, K_i=Ki, K_d=Kd)
+    Tf = Kd / cp.N_d
+    tau = 0.0065
+    road = make_profile("stochastic", V, sigma=0.0052, seed=1)
+    hard, soft, pas = Table(V_GRID, F_HARD), Table(V_GRID, F_SOFT), Table(V_GRID, F_PASSIVE)
+    W_sd, W = (p.m_s + p.m_d) * G, (p.m_s + p.m_d + p.m_u) * G
+    p_abs0 = P_ATM + W_sd / p.A_e
+    tau_fp = p.footprint / (3 * V)
+    eps2 = cp.dF_eps**2
+
+    def ctrl(v, F, xi, xD):
+        F_d = pas(v)
+        F_s = 2 * soft(v)
+        D = 2 * hard(v) - F_s
+        f_d = ((F_d - F_s) * D + cp.f_0 * eps2) / (D * D + eps2)
+        e = (F_d - F) * D / (D * D + eps2)
+        raw = f_d + Kp * e + xi + Kp * Kd * (e - xD) / Tf
+        return F_d, e, raw
+
+    def rhs(t, y):
+        z_s, v_s, z_u, v_u, z_d, v_d, z_f, f, xi, xD = y
+        q, v = z_u - z_s, v_u - v_s
+        F = 2 * (f * hard(v) + (1 - f) * soft(v))
+        F_d, e, raw = ctrl(v, F, xi, xD)
+        f_c = min(1.0, max(0.0, raw))
+        hold = (raw > 1 and e > 0) or (raw < 0 and e < 0)
+        F_air = p.A_e * (p_abs0 * (p.V_0 / (p.V_0 - p.A_e * q)) ** p.n_poly - P_ATM) - W_sd
+        F_seat = p.k_seat * (z_d - z_s) + p.c_seat * (v_d - v_s)
+        F_t = max(0.0, W + p.k_t * (z_f - z_u))
+        return [v_s, (F_air + F + F_seat) / p.m_s, v_u, (F_t - W - F_air - F) / p.m_u, v_d, -F_seat / p.m_d,
+                (road.height(V * t) - z_f) / tau_fp, (f_c - f) / tau, 0.0 if hold else Kp / Ki * e, (e - xD) / Tf]
+
+    z0 = road.height(0.0)
+    y0 = [z0, 0, z0, 0, z0, 0, z0, cp.f_0, 0.0, 0.0]
+    sol = solve_ivp(rhs, (0, T_END), y0, method="LSODA", t_eval=t_eval, rtol=1e-8, atol=1e-10, max_step=2e-4)
+    assert sol.success, sol.message
+    y = sol.y
+    v = y[3] - y[1]
+    F = np.array([2 * (f * hard(vv) + (1 - f) * soft(vv)) for f, vv in zip(y[7], v)])
+    a_d = -(VehicleParams().k_seat * (y[4] - y[0]) + VehicleParams().c_seat * (y[5] - y[1])) / p.m_d
+    return {"damper.F": F, "vehicle.a_d": a_d}
+
+
+def cosim(h):
+    text = open("scenarios/stochastic_first_order.yaml").read().replace("stop: 60", f"stop: {T_END}")
+    text = text.replace("step: 0.001, algorithm", f"step: {h}, algorithm")
+    return simulate(parse_scenario_text(text))
+
+
+@pytest.fixture(scope="module")
+def runs():
+    r1, r2 = cosim(0.001), cosim(0.0005)
+    ref = reference(r1.time)
+    return r1, r2, ref
+
+
+@pytest.mark.parametrize("signal", ["damper.F", "vehicle.a_d"])
+def test_cosimulation_agrees_with_monolithic_solve(runs, signal):
+    r1, r2, ref = runs
+    y_ref = ref[signal]
+    scale = np.sqrt(np.mean(y_ref**2))
+    e1 = np.sqrt(np.mean((r1[signal] - y_ref) ** 2))
+    e2 = np.sqrt(np.mean((r2[signal] - y_ref) ** 2))
+    richardson = 2 * np.sqrt(np.mean((r1[signal] - r2[signal]) ** 2))
+    assert e2 < e1, (e1, e2)
+    assert e1 <= 1.5 * richardson, (e1, richardson)
+    assert e1 / scale < 0.10, e1 / scale  # stated: within 10 % RMS at 1 ms
+    print(f"{signal}: rms error {e1:.4g} at 1 ms ({100 * e1 / scale:.2f} % of rms {scale:.4g}), {e2:.4g} at 0.5 ms")
