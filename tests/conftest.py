@@ -5,6 +5,9 @@ import sys
 from pathlib import Path
 
 import pytest
+# Import the real pythonfmu before any FMU is loaded: loading one of our FMUs puts its
+# resources folder (which embeds a copy of pythonfmu without the binaries) on sys.path.
+from pythonfmu import FmuBuilder  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "build" / "fmus"

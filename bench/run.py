@@ -1,0 +1,162 @@
+"""Benchmark: the 60 s stochastic-road scenario against the bare FMI floor, per-FMU doStep costs.
+
+Usage: ``python bench/run.py [--out bench/results.json]`` (``make bench``).
+
+Measured in one process, one run:
+
+* ``scenario``: wall time of ``scenarios/stochastic_first_order.yaml`` (road, vehicle,
+  controller, damper; 60 000 macro steps of 1 ms), total and stepping loop only, and
+  the real-time factor ``60 s / wall``;
+* ``floor``: a bare loop making the *same* raw FMI calls (same number of
+  set/doStep/get calls with the same array sizes, in the same order) on trivial
+  pythonfmu FMUs that do nothing: the cost of this architecture (ctypes -> C++ ->
+  Python) without physics or master logic;
+* ``ratio_loop_to_floor``: our stepping loop over the floor (target <= 2);
+* ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
+  inputs held at typical values.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import io
+import json
+import platform
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmus"))
+sys.path.insert(0, str(ROOT / "bench"))
+# The real pythonfmu first: a loaded FMU puts its embedded copy (no binaries) on sys.path.
+from pythonfmu import FmuBuilder  # noqa: E402,F401
+
+
+def build_trivial(dest: Path) -> Path:
+    import importlib
+
+    from pythonfmu import FmuBuilder
+
+    import build as fmu_build
+
+    fmu = Path(FmuBuilder.build_FMU(ROOT / "bench" / "trivial_slave.py", dest=dest / "Trivial.fmu",
+                                   project_files=[ROOT / "fmus" / "cosim_slave.py"]))
+    cls = getattr(importlib.import_module("trivial_slave"), "Trivial")
+    with zipfile.ZipFile(fmu) as z:
+        items = {i.filename: z.read(i.filename) for i in z.infolist()}
+    items["modelDescription.xml"] = fmu_build.complete_model_description(items["modelDescription.xml"], cls)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for k, v in items.items():
+            z.writestr(k, v)
+    fmu.write_bytes(buf.getvalue())
+    return fmu
+
+
+def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: float) -> float:
+    """Seconds for ``n_steps`` of raw set/doStep/get on trivial instances with the given (n_in, n_out)."""
+    from cosim.fmu import LogSink, instantiate, read_fmu
+
+    info = read_fmu(fmu_path)
+    sink = LogSink.shared()
+    insts = []
+    for i, (n_in, n_out) in enumerate(shapes):
+        f = instantiate(info, f"floor{i}", sink)
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        fn = f._functions
+        in_vrs = (ctypes.c_uint * max(1, n_in))(*range(n_in))
+        out_vrs = (ctypes.c_uint * max(1, n_out))(*range(4, 4 + n_out))
+        insts.append((f.component, fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"], in_vrs, n_in,
+                      (ctypes.c_double * max(1, n_in))(), out_vrs, n_out, (ctypes.c_double * max(1, n_out))()))
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        t = k * h
+        for c, sr, ds, gr, iv, ni, ib, ov, no, ob in insts:
+            if ni:
+                sr(c, iv, ni, ib)
+            ds(c, t, h, 1)
+            if no:
+                gr(c, ov, no, ob)
+    wall = time.perf_counter() - t0
+    for inst in insts:
+        pass
+    return wall
+
+
+def do_step_costs(scenario, n: int = 20000) -> dict:
+    """Mean fmi2DoStep time [us] of each component, alone, inputs held at their initial values."""
+    from cosim.master import Master
+
+    m = Master(scenario)
+    m._instantiate()
+    m._initialise()
+    out = {}
+    h = scenario.experiment.step
+    for name, fmu in m.fmus.items():
+        ds, c = fmu._functions["fmi2DoStep"], fmu.component
+        t0 = time.perf_counter()
+        for k in range(n):
+            ds(c, k * h, h, 1)
+        out[name] = 1e6 * (time.perf_counter() - t0) / n
+    for fmu in m.fmus.values():
+        fmu.fmi2FreeInstance(fmu.component)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="cosim benchmark")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    a = ap.parse_args(argv)
+    from cosim.master import Master, simulate
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml")
+    e = sc.experiment
+    simulate(sc)  # warm-up: FMU extraction, imports inside the FMUs
+    t0 = time.perf_counter()
+    m = Master(sc)
+    result = m.run()
+    total = time.perf_counter() - t0
+    # stepping loop only: total minus instantiation/initialisation, measured separately
+    t1 = time.perf_counter()
+    m2 = Master(sc)
+    m2._instantiate()
+    m2._initialise()
+    setup = time.perf_counter() - t1
+    for fmu in m2.fmus.values():
+        fmu.fmi2FreeInstance(fmu.component)
+    loop = total - setup
+    shapes = [(it.n_in, it.n_out) for it in m.insts]
+    trivial = build_trivial(ROOT / "build" / "bench")
+    floor = floor_loop(trivial, shapes, e.n_steps, e.step)
+    costs = do_step_costs(sc)
+    sim_time = e.stop - e.start
+    res = {
+        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
+                    "platform": platform.platform()},
+        "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
+                     "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
+                     "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
+                     "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
+                     "recorded": len(result.data)},
+        "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
+        "ratio_loop_to_floor": loop / floor,
+        "ratio_total_to_floor": total / floor,
+        "do_step_us": costs,
+        "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(res, indent=2))
+    print(json.dumps(res, indent=2))
+    sys.stdout.flush()
+    import os
+
+    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
+
+
+if __name__ == "__main__":
+    main()
