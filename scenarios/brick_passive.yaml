@@ -22,6 +22,7 @@ record:
 metrics:
   rms_F_d: {kind: rms, signal: damper.F}
   rms_a_d: {kind: rms, signal: vehicle.a_d}
+  aw_a_d: {kind: comfort_wk, signal: vehicle.a_d}
   vdv_a_d: {kind: vdv, signal: vehicle.a_d}
 expect:
   rms_F_d:

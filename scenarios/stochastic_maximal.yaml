@@ -30,6 +30,7 @@ metrics:
   rms_F_d: {kind: rms, signal: controller.F_d}
   rms_F: {kind: rms, signal: damper.F}
   rms_a_d: {kind: rms, signal: vehicle.a_d}
+  aw_a_d: {kind: comfort_wk, signal: vehicle.a_d}
   rms_err: {kind: rms_err, signal: damper.F, reference: controller.F_d}
   rms_comp: {kind: rms_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}
   ecov_comp: {kind: ecov_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}

@@ -111,3 +111,41 @@ record: {variables: [road.z, vehicle.a_d, vehicle.q]}
         a.append(veh.a_d)
     np.testing.assert_allclose(r["vehicle.a_d"], a, rtol=0, atol=1e-12)
     assert math.isclose(r["road.z"].max(), 0.1, rel_tol=1e-12)
+
+
+def test_road_from_csv(fmu_dir, tmp_path):
+    csv = tmp_path / "road.csv"
+    csv.write_text("x,z\n0,0\n1,0.01\n2,0.01\n3,0\n")
+    text = f"""
+components:
+  road: {{fmu: Road, parameters: {{profile: csv, csv_file: "{csv}", speed: 1.0}}}}
+experiment: {{start: 0, stop: 3, step: 0.5}}
+record: {{variables: [road.z, road.z_point]}}
+"""
+    r = _run(text)
+    np.testing.assert_allclose(r["road.z_point"], [0, 0.005, 0.01, 0.01, 0.01, 0.005, 0.0], atol=1e-15)
+    np.testing.assert_allclose(r["road.z"][1:], [0.0025, 0.0075, 0.01, 0.01, 0.0075, 0.0025], atol=1e-15)
+
+
+def test_road_csv_errors_name_file_and_row(tmp_path):
+    from models.road import from_csv
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,z\n0,0\n1,abc\n")
+    with pytest.raises(ValueError, match=r"bad.csv:3: x and z must be numbers"):
+        from_csv(bad)
+
+
+def test_one_ms_is_accurate_for_the_brick(fmu_dir):
+    """Brick at 80 km/h (2.9 ms on the brick): 1 ms against 0.125 ms macro steps.
+
+    Tolerance: the first-order coupling error scales with h; the loop's fastest relevant
+    dynamics (axle hop 8.8 Hz, seat 5 Hz) give h*omega ~ 0.06 at 1 ms, so a few percent
+    of the RMS driver acceleration is the expected size; we require 5 %."""
+    base = open("scenarios/brick_passive.yaml").read().replace("stop: 8", "stop: 2.5")
+    fine = base.replace("step: 0.001", "step: 0.000125")
+    a = simulate(parse_scenario_text(base))
+    b = simulate(parse_scenario_text(fine))
+    for sig in ("vehicle.a_d", "damper.F"):
+        ya, yb = a[sig], b[sig]
+        assert np.sqrt(np.mean((ya - yb) ** 2)) <= 0.05 * np.sqrt(np.mean(yb**2)), sig

@@ -119,3 +119,115 @@ def evaluate(metric, result) -> float:
     y = result[metric.reference][sel] if metric.reference else None
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
     return float(KINDS[metric.kind].fn(x, y, dt, metric.options))
+
+
+# ---------------------------------------------------------------- spectra and averaging
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """One-sided power spectral density: ``f`` [Hz], shape (m,), and ``psd`` [unit^2/Hz], shape (m,)."""
+
+    f: np.ndarray
+    psd: np.ndarray
+
+
+def psd(x: np.ndarray, dt: float, segment: float = 4.0) -> Spectrum:
+    """Welch PSD (Hann window, 50 % overlap, segments of ``segment`` seconds), one-sided.
+
+    ``sum(psd) * df`` equals the signal's variance (Parseval), so white noise of
+    variance ``s^2`` sampled at ``fs = 1/dt`` has a flat ``psd = 2 s^2 / fs``.
+    """
+    from scipy.signal import welch
+
+    x = np.asarray(x, float)
+    nper = min(len(x), max(8, int(round(segment / dt))))
+    f, p = welch(x, fs=1.0 / dt, nperseg=nper)
+    return Spectrum(f, p)
+
+
+def weighted_psd_norm(spec: Spectrum, weight) -> float:
+    """The study's comfort norm [46], ``J = sum W(f) PSD(f) df``, with a weight function ``W(f)``."""
+    df = spec.f[1] - spec.f[0]
+    return float(np.sum(weight(spec.f) * spec.psd) * df)
+
+
+def iso2631_wk(fs: float):
+    """ISO 2631-1 frequency weighting Wk (vertical, seated) as a digital filter.
+
+    The standard's analogue definition (band limiting, acceleration-velocity
+    transition and upward step), discretised with the bilinear transform at ``fs``::
+
+        H_h(s) = s^2 / (s^2 + sqrt(2) w1 s + w1^2),          f1 = 0.4 Hz   (high pass)
+        H_l(s) = w2^2 / (s^2 + sqrt(2) w2 s + w2^2),         f2 = 100 Hz  (low pass)
+        H_t(s) = (1 + s/w3) / (1 + s/(Q4 w4) + s^2/w4^2),    f3 = 12.5 Hz, f4 = 12.5 Hz, Q4 = 0.63
+        H_s(s) = (s^2 + w5 s/Q5 + w5^2) / (s^2 + w6 s/Q6 + w6^2)     (upward step, 0.5 -> 1)
+                 with f5 = 2.37 Hz, Q5 = 0.91, f6 = 3.35 Hz, Q6 = 0.91
+
+    Returns ``(b, a)`` for :func:`scipy.signal.lfilter`. ``fs`` must exceed 2 f2; the
+    standard wants the high pass above f2 handled by the sampling, so at 1 kHz the
+    100 Hz band limit is kept.
+    """
+    from scipy.signal import bilinear
+
+    if fs <= 200.0:
+        raise ValueError(f"iso2631_wk: sampling rate must exceed 200 Hz, got {fs}")
+    w = lambda f: 2 * np.pi * f  # noqa: E731
+    w1, w2, w3, w4, w5, w6 = w(0.4), w(100.0), w(12.5), w(12.5), w(2.37), w(3.35)
+    Q4, Q5, Q6 = 0.63, 0.91, 0.91
+    num = np.polymul(np.polymul([1, 0, 0], [w2**2]), np.polymul([1 / w3, 1], [1, w5 / Q5, w5**2]))
+    den = np.polymul(np.polymul([1, np.sqrt(2) * w1, w1**2], [1, np.sqrt(2) * w2, w2**2]),
+                     np.polymul([1 / w4**2, 1 / (Q4 * w4), 1], [1, w6 / Q6, w6**2]))
+    return bilinear(num, den, fs=fs)
+
+
+def iso2631_wk_gain(f: np.ndarray) -> np.ndarray:
+    """Magnitude of the analogue Wk weighting at frequencies ``f`` [Hz] (see :func:`iso2631_wk`)."""
+    s = 2j * np.pi * np.asarray(f, float)
+    w = lambda f: 2 * np.pi * f  # noqa: E731
+    w1, w2, w3, w4, w5, w6 = w(0.4), w(100.0), w(12.5), w(12.5), w(2.37), w(3.35)
+    Hh = s**2 / (s**2 + np.sqrt(2) * w1 * s + w1**2)
+    Hl = w2**2 / (s**2 + np.sqrt(2) * w2 * s + w2**2)
+    Ht = (1 + s / w3) / (1 + s / (0.63 * w4) + s**2 / w4**2)
+    Hs = (s**2 + w5 / 0.91 * s + w5**2) / (s**2 + w6 / 0.91 * s + w6**2)
+    return np.abs(Hh * Hl * Ht * Hs)
+
+
+def comfort_wk(a: np.ndarray, dt: float) -> float:
+    """ISO 2631-1 frequency-weighted RMS acceleration ``a_w`` [m/s^2]: RMS of Wk-filtered ``a``."""
+    from scipy.signal import lfilter
+
+    b, den = iso2631_wk(1.0 / dt)
+    return rms(lfilter(b, den, np.asarray(a, float)))
+
+
+@dataclass(frozen=True)
+class WindowedAverage:
+    """Windowed progressive averaging: centre velocity ``v``, mean and std of force per window, shape (m,)."""
+
+    v: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+
+
+def windowed_average(v: np.ndarray, F: np.ndarray, n: int = 50) -> WindowedAverage:
+    """Sort samples by velocity and slide a window of ``2n + 1`` samples (the study: 101).
+
+    For each window position ``i`` (``n <= i < len - n``): ``v[i]`` (sorted), and the mean
+    and population standard deviation of the ``2n + 1`` forces around it.
+    """
+    v, F = np.asarray(v, float), np.asarray(F, float)
+    if len(v) < 2 * n + 1:
+        raise ValueError(f"windowed_average: needs at least 2n+1 = {2 * n + 1} samples, got {len(v)}")
+    order = np.argsort(v, kind="stable")
+    vs, Fs = v[order], F[order]
+    w = 2 * n + 1
+    c1 = np.concatenate([[0.0], np.cumsum(Fs)])
+    c2 = np.concatenate([[0.0], np.cumsum(Fs * Fs)])
+    mean = (c1[w:] - c1[:-w]) / w
+    var = np.maximum((c2[w:] - c2[:-w]) / w - mean**2, 0.0)
+    return WindowedAverage(vs[n:len(vs) - n], mean, np.sqrt(var))
+
+
+KINDS["comfort_wk"] = Kind(lambda x, y, dt, o: comfort_wk(x, dt), False,
+                           "ISO 2631-1 Wk-weighted RMS acceleration")
