@@ -19,12 +19,10 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import io
 import json
 import platform
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,24 +33,9 @@ from pythonfmu import FmuBuilder  # noqa: E402,F401
 
 
 def build_trivial(dest: Path) -> Path:
-    import importlib
-
-    from pythonfmu import FmuBuilder
-
     import build as fmu_build
 
-    fmu = Path(FmuBuilder.build_FMU(ROOT / "bench" / "trivial_slave.py", dest=dest / "Trivial.fmu",
-                                   project_files=[ROOT / "fmus" / "cosim_slave.py"]))
-    cls = getattr(importlib.import_module("trivial_slave"), "Trivial")
-    with zipfile.ZipFile(fmu) as z:
-        items = {i.filename: z.read(i.filename) for i in z.infolist()}
-    items["modelDescription.xml"] = fmu_build.complete_model_description(items["modelDescription.xml"], cls)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        for k, v in items.items():
-            z.writestr(k, v)
-    fmu.write_bytes(buf.getvalue())
-    return fmu
+    return fmu_build.build_script(ROOT / "bench" / "trivial_slave.py", "Trivial", dest)
 
 
 def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: float) -> float:
@@ -82,8 +65,6 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
             if no:
                 gr(c, ov, no, ob)
     wall = time.perf_counter() - t0
-    for inst in insts:
-        pass
     return wall
 
 

@@ -147,29 +147,37 @@ def documentation_page(name: str, slave_cls) -> str:
     )
 
 
-def build(name: str, dest: Path) -> Path:
-    """Build one FMU into ``dest`` and complete its model description."""
+def build_script(script: Path, name: str, dest: Path, project_files=(), documentation: bool = True) -> Path:
+    """Build the slave class ``name`` of ``script`` into ``dest/name.fmu`` and complete its model description.
+
+    ``cosim_slave.py`` is always packed; ``project_files`` adds more (e.g. ``models/``).
+    """
     from pythonfmu import FmuBuilder
 
-    script = HERE / SLAVES[name]
+    script = Path(script)
     dest.mkdir(parents=True, exist_ok=True)
-    if str(HERE) not in sys.path:
-        sys.path.insert(0, str(HERE))
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
+    for d in (str(HERE), str(ROOT), str(script.parent)):
+        if d not in sys.path:
+            sys.path.insert(0, d)
     fmu = Path(FmuBuilder.build_FMU(script, dest=dest / f"{name}.fmu",
-                                   project_files=[HERE / "cosim_slave.py", ROOT / "models"]))
+                                   project_files=[HERE / "cosim_slave.py", *project_files]))
     slave_cls = getattr(importlib.import_module(script.stem), name)
     with zipfile.ZipFile(fmu) as z:
         items = {i.filename: z.read(i.filename) for i in z.infolist() if "__pycache__" not in i.filename}
     items["modelDescription.xml"] = complete_model_description(items["modelDescription.xml"], slave_cls)
-    items["documentation/index.html"] = documentation_page(name, slave_cls).encode()
+    if documentation:
+        items["documentation/index.html"] = documentation_page(name, slave_cls).encode()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for fn, data in items.items():
             z.writestr(fn, data)
     fmu.write_bytes(buf.getvalue())
     return fmu
+
+
+def build(name: str, dest: Path) -> Path:
+    """Build one of our FMUs (:data:`SLAVES`) into ``dest``."""
+    return build_script(HERE / SLAVES[name], name, dest, [ROOT / "models"])
 
 
 def main(argv=None) -> int:

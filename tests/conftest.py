@@ -26,25 +26,8 @@ def fmu_dir() -> Path:
 @pytest.fixture(scope="session")
 def testode_fmu(tmp_path_factory) -> Path:
     """Build tests/fmus/testode_slave.py into a session temp dir (with our model-description completion)."""
-    import importlib
-    import io
-    import zipfile
-
-    from pythonfmu import FmuBuilder
-
     import build as fmu_build
 
-    sys.path.insert(0, str(ROOT / "tests" / "fmus"))
     dest = tmp_path_factory.mktemp("testfmus")
-    fmu = Path(FmuBuilder.build_FMU(ROOT / "tests" / "fmus" / "testode_slave.py", dest=dest / "TestODE.fmu",
-                                   project_files=[ROOT / "fmus" / "cosim_slave.py"]))
-    cls = getattr(importlib.import_module("testode_slave"), "TestODE")
-    with zipfile.ZipFile(fmu) as z:
-        items = {i.filename: z.read(i.filename) for i in z.infolist()}
-    items["modelDescription.xml"] = fmu_build.complete_model_description(items["modelDescription.xml"], cls)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
-        for k, v in items.items():
-            z.writestr(k, v)
-    fmu.write_bytes(buf.getvalue())
+    fmu = fmu_build.build_script(ROOT / "tests" / "fmus" / "testode_slave.py", "TestODE", dest)
     return fmu
