@@ -32,6 +32,7 @@ SLAVES = {
     "ControllableDamper": "damper_slave.py",
     "PassiveDamper": "passive_slave.py",
     "Controller": "controller_slave.py",
+    "WhiteboxDamper": "whitebox_slave.py",
 }
 
 #: SI base-unit exponents of every unit our slaves use.

@@ -15,7 +15,7 @@ from models.road import make_profile
 from models.valve import ValveParams
 from models.vehicle import QuarterTruck, VehicleParams
 
-NAMES = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller"]
+NAMES = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller", "WhiteboxDamper"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -149,3 +149,20 @@ def test_one_ms_is_accurate_for_the_brick(fmu_dir):
     for sig in ("vehicle.a_d", "damper.F"):
         ya, yb = a[sig], b[sig]
         assert np.sqrt(np.mean((ya - yb) ** 2)) <= 0.05 * np.sqrt(np.mean(yb**2)), sig
+
+
+def test_whitebox_round_trip(fmu_dir):
+    text = """
+components:
+  wb: {fmu: WhiteboxDamper, parameters: {v: 0.8, q: 0.1, T_tube: 300.0}}
+experiment: {start: 0, stop: 0.05, step: 0.001}
+record: {variables: [wb.F, wb.T_gas]}
+"""
+    r = _run(text)
+    from models.whitebox import WhiteboxDamper, WhiteboxParams
+
+    d = WhiteboxDamper(WhiteboxParams(T_tube=300.0))
+    d.reset(0.1, 0.8)
+    F = [d.F] + [d.step(0.8, 0.1, 1e-3) for _ in range(50)]
+    np.testing.assert_allclose(r["wb.F"], F, rtol=1e-13)
+    assert r["wb.T_gas"][-1] > 300.0  # compression heats the gas
