@@ -54,8 +54,6 @@ class Controller(CosimSlave):
             tuple(self.v_table), tuple(self.F_passive), tuple(self.F_hard), tuple(self.F_soft),
             self.n_parallel, self.scale, K_p, K_i if K_i > 0 else math.inf, K_d, self.N_d, self.dF_eps,
             self.f_0, self.u_min, self.u_max))
-        self.model.step(self.v, self.F, 0.0)
-        self.model.reset()
 
     def outputs(self):
         m = self.model
