@@ -33,6 +33,7 @@ SLAVES = {
     "PassiveDamper": "passive_slave.py",
     "Controller": "controller_slave.py",
     "WhiteboxDamper": "whitebox_slave.py",
+    "Rig": "rig_slave.py",
 }
 
 #: SI base-unit exponents of every unit our slaves use.

@@ -10,6 +10,8 @@ import math
 from cosim_slave import CosimSlave, Var
 from models.controller import Controller as Model, ControllerParams, pid_gains
 from models.curves import F_HARD, F_PASSIVE, F_SOFT, N_TABLE, V_GRID
+from models.tuning import ultimate_point
+from models.valve import ValveParams
 
 #: Ultimate gain and period of the sampled loop with the nominal second-order valve
 #: at h = 1 ms (``models.tuning.ultimate_point``; pinned in tests/test_controller.py).
@@ -27,8 +29,12 @@ class Controller(CosimSlave):
         Var("f_d", "output", "1", "Desired setting [53] (regularised)", depends=("v",)),
         Var("e", "output", "1", "Normalised tracking error [54] (regularised)", depends=("v", "F")),
         Var("tuning", "parameter", "", "PID tuning: optimised | ziegler_nichols | manual", "optimised", "String"),
-        Var("g_0", "parameter", "1", "Ultimate gain of the loop (for the named tunings)", G0_NOMINAL),
-        Var("T_0", "parameter", "s", "Ultimate period of the loop (for the named tunings)", T0_NOMINAL),
+        Var("tuning_valve", "parameter", "",
+            "Valve model whose sampled loop gives g_0, T_0 for the named tunings: first_order | minimal | "
+            "nominal | maximal, or 'given' to use the g_0 and T_0 parameters", "nominal", "String"),
+        Var("tuning_step", "parameter", "s", "Sample period for which the ultimate point is computed", 0.001),
+        Var("g_0", "parameter", "1", "Ultimate gain of the loop (tuning_valve = given)", G0_NOMINAL),
+        Var("T_0", "parameter", "s", "Ultimate period of the loop (tuning_valve = given)", T0_NOMINAL),
         Var("K_p", "parameter", "1", "manual tuning: proportional gain", 1.0),
         Var("K_i", "parameter", "s", "manual tuning: integral time (<= 0: integral off)", 0.05),
         Var("K_d", "parameter", "s", "manual tuning: derivative time", 0.0),
@@ -49,7 +55,11 @@ class Controller(CosimSlave):
         if self.tuning == "manual":
             K_p, K_i, K_d = self.K_p, self.K_i, self.K_d
         else:
-            K_p, K_i, K_d = pid_gains(self.tuning, self.g_0, self.T_0)
+            g_0, T_0 = self.g_0, self.T_0
+            if self.tuning_valve != "given":
+                up = ultimate_point(ValveParams.preset(self.tuning_valve), float(self.tuning_step))
+                g_0, T_0 = up.g_0, up.T_0
+            K_p, K_i, K_d = pid_gains(self.tuning, g_0, T_0)
         self.model = Model(ControllerParams(
             tuple(self.v_table), tuple(self.F_passive), tuple(self.F_hard), tuple(self.F_soft),
             self.n_parallel, self.scale, K_p, K_i if K_i > 0 else math.inf, K_d, self.N_d, self.dF_eps,

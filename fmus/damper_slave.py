@@ -7,7 +7,7 @@ goes to the fail-safe setting ``f_failsafe`` (default 0.6, the 2 V medium settin
 """
 from cosim_slave import CosimSlave, Var
 from models.curves import F_HARD, F_SOFT, N_TABLE, V_GRID
-from models.damper import ControllableDamper as Model, DamperParams
+from models.damper import BesingerDamper, ControllableDamper as Model, DamperParams
 from models.valve import ValveParams
 
 
@@ -20,6 +20,7 @@ class ControllableDamper(CosimSlave):
         Var("F", "output", "N", "Total damper force, positive when resisting compression", depends=("v", "q")),
         Var("f", "output", "1", "Internal setting f (0 soft, 1 hard)"),
         Var("v_sc", "output", "1", "Scaled voltage [40] after the fail-safe rule", depends=("u",)),
+        Var("damper_model", "parameter", "", "Damper model: table (interpolation [39] with valve dynamics) | besinger (linear, delayed)", "table", "String"),
         Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom", "first_order", "String"),
         Var("valve_order", "parameter", "", "custom valve: 1 (eq. [41]) or 2 (eq. [42])", 1, "Integer"),
         Var("tau", "parameter", "s", "custom valve: time constant", 0.0065),
@@ -27,12 +28,22 @@ class ControllableDamper(CosimSlave):
         Var("t_d", "parameter", "s", "custom valve: dead time", 0.0),
         Var("n_parallel", "parameter", "1", "Number of identical dampers acting in parallel", 2.0),
         Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6),
+        Var("c_soft", "parameter", "N.s/m", "besinger: soft damping of one damper (<= 0: fit to F_soft)", 0.0),
+        Var("c_hard", "parameter", "N.s/m", "besinger: hard damping of one damper (<= 0: fit to F_hard)", 0.0),
+        Var("t_delay", "parameter", "s", "besinger: delay on the voltage and velocity paths", 0.003),
         Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
     )
 
     def setup(self, start_time):
+        if self.damper_model == "besinger":
+            self.model = BesingerDamper(self.c_soft if self.c_soft > 0 else None, self.c_hard if self.c_hard > 0 else None,
+                                        self.t_delay, self.n_parallel, self.f_failsafe)
+            self.model.reset(self.u, self.v, self.q)
+            return
+        if self.damper_model != "table":
+            raise ValueError(f"damper_model: must be table or besinger, got {self.damper_model!r}")
         if self.valve == "custom":
             order = int(self.valve_order)
             if order not in (1, 2):
@@ -46,9 +57,9 @@ class ControllableDamper(CosimSlave):
 
     def outputs(self):
         m = self.model
-        self.F, self.f, self.v_sc = m.F, m.f, m.v_sc
+        self.F, self.f, self.v_sc = m.F, m.f, getattr(m, "v_sc", m.f)
 
     def step(self, t, h):
         m = self.model
         m.step(self.v, self.q, self.u, h)
-        self.F, self.f, self.v_sc = m.F, m.f, m.v_sc
+        self.F, self.f, self.v_sc = m.F, m.f, getattr(m, "v_sc", m.f)

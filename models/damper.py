@@ -128,3 +128,60 @@ class PassiveDamper:
     def step(self, v: float) -> float:
         self.F = self.scale * self.table(v)
         return self.F
+
+
+def _slope_through_origin(curve, v_max: float = 1.0) -> float:
+    """Least-squares damping coefficient [N s/m] of a table curve over ``|v| <= v_max``."""
+    from .curves import V_GRID
+
+    pts = [(v, F) for v, F in zip(V_GRID, curve) if abs(v) <= v_max]
+    return sum(v * F for v, F in pts) / sum(v * v for v, _ in pts)
+
+
+class BesingerDamper:
+    """Besinger et al. linear model (comparison variant, study section 4).
+
+    ``F = n_parallel * C(v_sc(t - t_delay)) * v(t - t_delay)`` with
+    ``C = c_soft + (c_hard - c_soft) v_sc``: linear in velocity, with the same delay
+    (3 ms) on the voltage-to-force and velocity-to-force paths. Defaults for
+    ``c_soft``/``c_hard``: least-squares slopes of the Öhlins soft/hard tables over
+    ``|v| <= 1 m/s``. Delays that are not whole steps interpolate linearly between
+    held samples.
+    """
+
+    def __init__(self, c_soft: float | None = None, c_hard: float | None = None, t_delay: float = 0.003,
+                 n_parallel: float = 2.0, f_failsafe: float = 0.6):
+        self.c_soft = _slope_through_origin(F_SOFT) if c_soft is None else c_soft
+        self.c_hard = _slope_through_origin(F_HARD) if c_hard is None else c_hard
+        if not t_delay >= 0:
+            raise ValueError(f"t_delay: must be >= 0 s, got {t_delay}")
+        self.t_delay, self.n, self.f_failsafe = t_delay, n_parallel, f_failsafe
+        self.F = 0.0
+        self.f = 0.0
+
+    def reset(self, u0: float, v0: float = 0.0, q0: float = 0.0) -> None:
+        s = scaled_voltage(u0, self.f_failsafe)
+        self._hist = [(s, v0)] * 2
+        self._h = None
+        self.f = s
+        self.F = self.n * (self.c_soft + (self.c_hard - self.c_soft) * s) * v0
+
+    def step(self, v: float, q: float, u: float, h: float) -> float:
+        from collections import deque
+
+        if self._h != h:
+            m = int(self.t_delay / h + 1e-9) + 2
+            self._hist = deque(list(self._hist)[-1:] * m, maxlen=m)
+            self._h = h
+        s_now = scaled_voltage(u, self.f_failsafe)
+        self._hist.append((s_now, v))
+        x = self.t_delay / h
+        k = int(x + 1e-9)
+        r = x - k
+        a = self._hist[-1 - k]
+        b = self._hist[-2 - k] if r > 1e-9 else a
+        s = (1 - r) * a[0] + r * b[0]
+        vd = (1 - r) * a[1] + r * b[1]
+        self.f = s
+        self.F = self.n * (self.c_soft + (self.c_hard - self.c_soft) * s) * vd
+        return self.F

@@ -10,7 +10,7 @@ components:
     parameters: {speed: 80 km/h}
   controller:
     fmu: Controller
-    parameters: {tuning: optimised}
+    parameters: {tuning: optimised, tuning_valve: maximal}
   damper:
     fmu: ControllableDamper
     parameters: {valve: maximal}

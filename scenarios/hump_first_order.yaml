@@ -1,4 +1,6 @@
 # Controlled Öhlins damper imitating the DAF 95 damper on the hump road (first-order valve [41], tau_c = 6.5 ms).
+# PID tuned from the nominal valve's ultimate point: the first-order valve alone has no finite
+# ultimate gain in continuous time, its sampled loop oscillates only at the Nyquist rate (T_0 = 2 h).
 name: hump_first_order
 description: PID-controlled Öhlins damper (first-order valve [41], tau_c = 6.5 ms) imitating the passive DAF 95 damper, two traffic humps (0.1 m, 0.6 m ramps, 1.4 m plateau) at 20 km/h, reached at t=1 s and t=4.5 s.
 components:
@@ -10,7 +12,7 @@ components:
     parameters: {speed: 20 km/h}
   controller:
     fmu: Controller
-    parameters: {tuning: optimised}
+    parameters: {tuning: optimised, tuning_valve: nominal}
   damper:
     fmu: ControllableDamper
     parameters: {valve: first_order}

@@ -1,4 +1,6 @@
 # Controlled Öhlins damper imitating the DAF 95 damper on the stochastic road (first-order valve [41], tau_c = 6.5 ms).
+# PID tuned from the nominal valve's ultimate point: the first-order valve alone has no finite
+# ultimate gain in continuous time, its sampled loop oscillates only at the Nyquist rate (T_0 = 2 h).
 name: stochastic_first_order
 description: PID-controlled Öhlins damper (first-order valve [41], tau_c = 6.5 ms) imitating the passive DAF 95 damper, stochastic 'DAF Bricks' road (first-order filtered white noise, seed 1) at 60 km/h for 60 s.
 components:
@@ -10,7 +12,7 @@ components:
     parameters: {speed: 60 km/h}
   controller:
     fmu: Controller
-    parameters: {tuning: optimised}
+    parameters: {tuning: optimised, tuning_valve: nominal}
   damper:
     fmu: ControllableDamper
     parameters: {valve: first_order}
