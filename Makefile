@@ -9,7 +9,7 @@ FMUS    := $(FMU_DIR)/Road.fmu $(FMU_DIR)/QuarterTruck.fmu $(FMU_DIR)/Controllab
 FMU_SRC := $(wildcard fmus/*.py) $(wildcard models/*.py)
 DEFAULT_SCENARIO := scenarios/stochastic_first_order.yaml
 
-.PHONY: all env fmus run test bench clean
+.PHONY: all env fmus run test bench report clean
 
 all: run
 
@@ -34,6 +34,9 @@ test: fmus
 
 bench: fmus
 	$(BIN)/python bench/run.py --out bench/results.json
+
+report: fmus
+	$(BIN)/cosim report study --out results/report
 
 clean:
 	rm -rf build results .pytest_cache

@@ -89,6 +89,44 @@ def _info(args) -> int:
     return 0
 
 
+def _report(args) -> int:
+    from .report import study_report
+
+    path = study_report(Path(args.out), progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    print(f"report     {path}")
+    return 0
+
+
+def _identify(args) -> int:
+    from . import identify as idf
+
+    if args.test == "vda":
+        r = idf.vda_test(args.damper, voltage=args.voltage)
+        print(f"{'hub [mm]':>8} {'rpm':>5} {'v_peak [m/s]':>12} {'F_comp [N]':>11} {'F_reb [N]':>11} {'work [J]':>9}")
+        for p in r.points:
+            print(f"{1000 * p.hub:8.0f} {p.rpm:5.0f} {p.v_peak:12.4f} {p.F_compression:11.1f} {p.F_rebound:11.1f} {p.work:9.2f}")
+    elif args.test == "warming":
+        w = idf.warming_table()
+        print(f"c_oil = {w.c_oil:.0f} J/(kg K), m_oil = {w.m_oil} kg")
+        for r in w.rows:
+            print(f"{r.rpm:5.0f} rpm  E = {r.energy:8.1f} J  dT = {r.dT:.3f} K  (study {r.dT_study} K)")
+    elif args.test == "constant-velocity":
+        for v, F in idf.constant_velocity_test(args.damper, voltage=args.voltage):
+            print(f"v = {v:+.3f} m/s  F = {F:+10.1f} N")
+    elif args.test == "step":
+        s = idf.voltage_step_test(args.velocity, args.u_from, args.u_to, valve=args.valve)
+        f = idf.fit_valve(s.t, s.y, "first_order" if args.valve == "first_order" else "second_order")
+        for k, v in f.values.items():
+            lo, hi = f.ci95[k]
+            print(f"{k:5s} = {v:.5g}  (95 % CI {lo:.5g} .. {hi:.5g})")
+    elif args.test == "tune":
+        z = idf.ziegler_nichols(args.valve)
+        print(f"g_0 = {z.g_0:.4f}, T_0 = {1000 * z.T_0:.3f} ms (valve {z.valve}, h = {z.step} s)")
+        print(f"Ziegler-Nichols: K_p = {z.ziegler_nichols[0]:.4f}, K_i = {z.ziegler_nichols[1]:.5f} s, K_d = {z.ziegler_nichols[2]:.5f} s")
+        print(f"optimised:       K_p = {z.optimised[0]:.4f}, K_i = {z.optimised[1]:.5f} s, K_d = {z.optimised[2]:.5f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -102,6 +140,20 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="show an FMU's variables")
     i.add_argument("fmu", help="FMU file or name of a built FMU")
     i.set_defaults(fn=_info)
+    rep = sub.add_parser("report", help="run all study scenarios and write a Markdown report")
+    rep.add_argument("what", choices=["study"])
+    rep.add_argument("--out", default="results/report")
+    rep.add_argument("--quiet", action="store_true")
+    rep.set_defaults(fn=_report)
+    idn = sub.add_parser("identify", help="identification tests on our damper FMUs")
+    idn.add_argument("test", choices=["vda", "warming", "constant-velocity", "step", "tune"])
+    idn.add_argument("--damper", default="whitebox", choices=["whitebox", "controllable", "besinger"])
+    idn.add_argument("--voltage", type=float, default=3.0)
+    idn.add_argument("--valve", default="nominal", choices=["first_order", "minimal", "nominal", "maximal"])
+    idn.add_argument("--velocity", type=float, default=-0.26)
+    idn.add_argument("--u-from", dest="u_from", type=float, default=0.5)
+    idn.add_argument("--u-to", dest="u_to", type=float, default=3.0)
+    idn.set_defaults(fn=_identify)
     return ap
 
 

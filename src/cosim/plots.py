@@ -56,3 +56,106 @@ def standard_plots(result: RunResult, out: Path) -> list[Path]:
     if vel and forces:
         paths.append(force_velocity(result, out / "force_velocity.png", vel[0], forces))
     return paths
+
+
+def desired_vs_realised(t, F_d, F, path: Path, title: str = "", window: tuple | None = None) -> Path:
+    """Desired and realised damper force over time (optionally a time window [s])."""
+    import numpy as np
+
+    sel = np.ones(len(t), bool) if window is None else (t >= window[0]) & (t <= window[1])
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    ax.plot(t[sel], F_d[sel], lw=1.0, label="desired F_d (passive curve)")
+    ax.plot(t[sel], F[sel], lw=0.8, label="realised F (controlled damper)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("force [N]  (+: resisting compression)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def fv_windowed(v, F, path: Path, title: str = "", n: int = 50, reference=None) -> Path:
+    """Force-velocity scatter with the windowed progressive average and +-1 std band."""
+    from .metrics import windowed_average
+
+    w = windowed_average(v, F, n)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    ax.plot(v, F, ".", ms=0.8, alpha=0.25, color="0.5", label="samples")
+    ax.plot(w.v, w.mean, lw=1.4, label=f"windowed mean ({2 * n + 1} samples)")
+    ax.fill_between(w.v, w.mean - w.std, w.mean + w.std, alpha=0.3, label="+-1 std")
+    if reference is not None:
+        import numpy as np
+
+        vr = np.linspace(min(v), max(v), 400)
+        ax.plot(vr, np.interp(vr, *reference), "k--", lw=1, label="passive curve")
+    ax.set_xlabel("stroke velocity [m/s]  (+: compression)")
+    ax.set_ylabel("force [N]  (+: resisting compression)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def work_diagram(loops: dict, path: Path, title: str = "") -> Path:
+    """Force-displacement (work) diagrams: ``{label: (q, F)}``."""
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    for label, (q, F) in loops.items():
+        ax.plot(1000 * (q - q.mean()), F, lw=0.9, label=label)
+    ax.set_xlabel("stroke about mid position [mm]  (+: compression)")
+    ax.set_ylabel("force [N]  (+: resisting compression)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def restoring_force_surface(q, v, F, path: Path, title: str = "", bins: int = 30) -> Path:
+    """Mean force over a grid of the displacement-velocity plane (empty cells blank)."""
+    import numpy as np
+
+    qe = np.linspace(q.min(), q.max(), bins + 1)
+    ve = np.linspace(v.min(), v.max(), bins + 1)
+    s, _, _ = np.histogram2d(q, v, [qe, ve], weights=F)
+    c, _, _ = np.histogram2d(q, v, [qe, ve])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.where(c > 0, s / c, np.nan)
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    pc = ax.pcolormesh(1000 * qe, ve, m.T, shading="flat", cmap="coolwarm")
+    fig.colorbar(pc, ax=ax, label="mean force [N]")
+    ax.set_xlabel("stroke [mm]  (+: compression)")
+    ax.set_ylabel("stroke velocity [m/s]  (+: compression)")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def psd_comparison(signals: dict, dt: float, path: Path, unit: str, title: str = "", f_max: float = 50.0) -> Path:
+    """Welch PSDs of ``{label: signal}`` on log axes, with the ISO 2631 4-8 Hz band shaded."""
+    from .metrics import psd
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, x in signals.items():
+        s = psd(x, dt)
+        sel = (s.f > 0) & (s.f <= f_max)
+        ax.loglog(s.f[sel], s.psd[sel], lw=1, label=label)
+    ax.axvspan(4, 8, alpha=0.1, color="k", label="4-8 Hz (ISO 2631)")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"PSD [({unit})^2/Hz]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
