@@ -34,7 +34,8 @@ def test_malformed_yaml_names_the_line():
 
 
 def test_unknown_fmu():
-    with pytest.raises(ScenarioError, match=r"scenario has 1 problem:\n  s.yaml:6: road: unknown FMU 'Rode'"):
+    line = next(i for i, t in enumerate(BASE.splitlines(), 1) if "fmu: Road" in t)
+    with pytest.raises(ScenarioError, match=rf"scenario has 1 problem:\n  s.yaml:{line}: road: unknown FMU 'Rode'"):
         load(BASE.replace("fmu: Road", "fmu: Rode"))
 
 
