@@ -88,6 +88,46 @@ def do_step_costs(scenario, n: int = 20000) -> dict:
     return out
 
 
+def _warm_worker(base: str) -> None:
+    from cosim.master import simulate
+    from cosim.scenario import load_scenario
+
+    simulate(load_scenario(base, overrides={"experiment.stop": 0.1}))
+
+
+def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2) -> dict:
+    """16 cases of 10 s: serial in this process vs an embedded LocalCluster (started before timing)."""
+    import tempfile
+
+    from cosim.sweep import Sweep, get_client, run_sweep
+
+    cases = [{"controller.scale": round(0.6 + 0.05 * i, 3)} for i in range(n_cases)]
+    sw = Sweep("bench", ROOT / "bench", ROOT / "scenarios" / "stochastic_first_order.yaml", {"stop": stop}, cases)
+    with tempfile.TemporaryDirectory() as d:
+        serial = run_sweep(sw, Path(d) / "serial", serial=True, progress=False)
+    client = get_client(n_workers=workers)
+    try:
+        # warm each worker as the serial run is warm: imports and one FMU extraction per worker process
+        client.run(_warm_worker, str(ROOT / "scenarios" / "stochastic_first_order.yaml"))
+        with tempfile.TemporaryDirectory() as d:
+            par = run_sweep(sw, Path(d) / "cluster", client=client, progress=False)
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    sim_serial = sum(r.get("sim_wall_s", 0.0) for r in serial.rows)
+    sim_par = sum(r.get("sim_wall_s", 0.0) for r in par.rows)
+    return {
+        "cases": n_cases, "case_stop_s": stop, "workers": workers,
+        "serial_wall_s": serial.wall_s, "cluster_wall_s": par.wall_s, "speedup": serial.wall_s / par.wall_s,
+        "serial_overhead_per_case_s": (serial.wall_s - sim_serial) / n_cases,
+        "cluster_overhead_per_case_s": (par.wall_s * workers - sim_par) / n_cases,
+        "mean_case_run_s": sim_par / n_cases,
+        "all_ok": all(r["status"] == "ok" for r in serial.rows + par.rows),
+        "targets": {"speedup_min": 1.8},
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
@@ -116,7 +156,9 @@ def main(argv=None) -> int:
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
     costs = do_step_costs(sc)
     sim_time = e.stop - e.start
+    sweep = sweep_bench()
     res = {
+        "sweep": sweep,
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
                     "platform": platform.platform()},
         "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,

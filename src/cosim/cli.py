@@ -127,6 +127,32 @@ def _identify(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from .sweep import get_client, load_sweep, run_sweep
+
+    sw = load_sweep(args.sweep)
+    out = Path(args.out or Path("results") / "sweeps" / sw.name)
+    client = None if args.serial else get_client(args.scheduler, args.workers)
+    try:
+        res = run_sweep(sw, out, client=client, serial=args.serial, progress=not args.quiet)
+    finally:
+        if client is not None:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    failed = [r for r in res.rows if r["status"] != "ok"]
+    print(f"sweep      {sw.name}: {len(res.rows)} cases, {res.ran} run, {res.skipped} resumed, {len(failed)} failed, "
+          f"{res.wall_s:.1f} s")
+    for i, r in enumerate(res.rows):
+        if r["status"] != "ok":
+            print(f"failed     case {i} {r['params']}: {r['error'].splitlines()[0][:200]}")
+    print(f"table      {res.table}")
+    for p in res.plots:
+        print(f"plot       {p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -140,6 +166,14 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="show an FMU's variables")
     i.add_argument("fmu", help="FMU file or name of a built FMU")
     i.set_defaults(fn=_info)
+    sw = sub.add_parser("sweep", help="run a sweep YAML on dask.distributed")
+    sw.add_argument("sweep")
+    sw.add_argument("--out", help="output folder (default results/sweeps/<name>)")
+    sw.add_argument("--scheduler", help="tcp://HOST:PORT of a running dask scheduler (or $COSIM_DASK_SCHEDULER)")
+    sw.add_argument("--workers", type=int, help="workers of the embedded LocalCluster (default: cores)")
+    sw.add_argument("--serial", action="store_true", help="run the cases in this process, no dask")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(fn=_sweep)
     rep = sub.add_parser("report", help="run all study scenarios and write a Markdown report")
     rep.add_argument("what", choices=["study"])
     rep.add_argument("--out", default="results/report")

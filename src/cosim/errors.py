@@ -75,3 +75,9 @@ class SimulationError(CosimError, RuntimeError):
         self.time, self.step, self.result = time, step, result
         where = component + (f".{variable}" if variable else "")
         super().__init__(f"run failed at t={time:.6g} s (step {step}) in {where}: {reason}")
+
+
+class MetricError(CosimError, ValueError):
+    """A metric that cannot be evaluated on the recorded result (names the metric)."""
+
+    exit_code = 2

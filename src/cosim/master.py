@@ -93,10 +93,12 @@ class Master:
             self.fmus[name] = instantiate(comp.info, name, self.sink)
 
     def _call(self, name, what, fn, *args):
+        before = len(self.sink.messages.get(name, []))
         try:
             return fn(*args)
         except Exception as exc:
-            msg = self.sink.last(name)
+            new = [m for m in self.sink.messages.get(name, [])[before:] if m]
+            msg = "; ".join(new)
             raise SimulationError(f"{what} failed: {msg or exc}", name, self.s.experiment.start, 0) from None
 
     def _initialise(self):
@@ -359,7 +361,12 @@ def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
     """Run ``scenario`` and evaluate its metrics; see :class:`Master`."""
     from .metrics import evaluate
 
+    from .errors import MetricError
+
     result = Master(scenario, progress=progress).run()
     for name, m in scenario.metrics.items():
-        result.metrics[name] = evaluate(m, result)
+        try:
+            result.metrics[name] = evaluate(m, result)
+        except ValueError as exc:
+            raise MetricError(f"metric {name} ({m.kind} of {m.signal}): {exc}") from None
     return result

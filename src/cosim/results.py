@@ -1,7 +1,6 @@
 """Run results: time, recorded variables, metadata; written as CSV and a JSON summary."""
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,12 +48,11 @@ class RunResult:
         """CSV with a header ``time [s], comp.var [unit], ...`` and one row per output time."""
         path = Path(path)
         names = list(self.data)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["time [s]"] + [f"{n} [{self.units.get(n) or '1'}]" for n in names])
-            cols = [self.time] + [self.data[n] for n in names]
-            for row in zip(*cols):
-                w.writerow([repr(float(v)) for v in row])
+        header = ",".join(["time [s]"] + [f"{n} [{self.units.get(n) or '1'}]" for n in names])
+        cols = np.column_stack([self.time] + [self.data[n] for n in names]) if len(self.time) else \
+            np.zeros((0, 1 + len(names)))
+        # 17 significant digits: every double survives the round trip
+        np.savetxt(path, cols, delimiter=",", header=header, comments="", fmt="%.17g")
         return path
 
     def summary(self) -> dict:

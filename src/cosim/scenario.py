@@ -246,7 +246,8 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
     path : str or Path
         The YAML file.
     overrides : dict, optional
-        ``{"component.parameter": value}`` applied over the file's parameters
+        ``{"component.parameter": value}`` applied over the file's parameters, and
+        ``{"experiment.stop": value}`` (any experiment field) over the experiment
         (used by sweeps).
 
     Raises
@@ -298,6 +299,10 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
         raise ScenarioError(problems) from None
 
     base = path.parent
+    overrides = dict(overrides or {})
+    exp_over = {k.split(".", 1)[1]: overrides.pop(k) for k in list(overrides) if k.startswith("experiment.")}
+    if exp_over:
+        spec = spec.model_copy(update={"experiment": spec.experiment.model_copy(update=exp_over)})
     comps: dict[str, Component] = {}
     for cname, c in spec.components.items():
         if not re.match(r"^[A-Za-z_]\w*$", cname):
@@ -479,6 +484,11 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
                 add(f"lag_step {m.lag_step} s must be a whole multiple of the record interval {dt_rec} s", *loc,
                     "lag_step", where=f"metrics.{mname}")
                 ok = False
+        if ok and KINDS[m.kind].needs_reference and m.kind.endswith("_comp") and n_steps and \
+                m.max_lag >= (e.stop - e.start):
+            add(f"max_lag {m.max_lag} s must be shorter than the run ({e.stop - e.start} s)", *loc, "max_lag",
+                where=f"metrics.{mname}")
+            ok = False
         if ok:
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (e.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}
