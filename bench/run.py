@@ -95,35 +95,49 @@ def _warm_worker(base: str) -> None:
     simulate(load_scenario(base, overrides={"experiment.stop": 0.1}))
 
 
-def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2) -> dict:
-    """16 cases of 10 s: serial in this process vs an embedded LocalCluster (started before timing)."""
+def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats: int = 3) -> dict:
+    """16 cases of 10 s: serial in this process vs an embedded LocalCluster, both warm.
+
+    Warm means imports done and FMUs extracted once in each process that runs cases
+    (per worker, not per case). Serial and cluster runs alternate ``repeats`` times;
+    the speed-up is the median over the pairs (this shared machine's timing varies by
+    tens of percent between runs, so every pair is reported too).
+    """
+    import statistics
     import tempfile
 
     from cosim.sweep import Sweep, get_client, run_sweep
 
+    base = ROOT / "scenarios" / "stochastic_first_order.yaml"
     cases = [{"controller.scale": round(0.6 + 0.05 * i, 3)} for i in range(n_cases)]
-    sw = Sweep("bench", ROOT / "bench", ROOT / "scenarios" / "stochastic_first_order.yaml", {"stop": stop}, cases)
-    with tempfile.TemporaryDirectory() as d:
-        serial = run_sweep(sw, Path(d) / "serial", serial=True, progress=False)
+    sw = Sweep("bench", ROOT / "bench", base, {"stop": stop}, cases)
+    _warm_worker(str(base))
     client = get_client(n_workers=workers)
+    pairs = []
     try:
-        # warm each worker as the serial run is warm: imports and one FMU extraction per worker process
-        client.run(_warm_worker, str(ROOT / "scenarios" / "stochastic_first_order.yaml"))
-        with tempfile.TemporaryDirectory() as d:
-            par = run_sweep(sw, Path(d) / "cluster", client=client, progress=False)
+        client.run(_warm_worker, str(base))
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as d:
+                serial = run_sweep(sw, Path(d) / "serial", serial=True, progress=False)
+                par = run_sweep(sw, Path(d) / "cluster", client=client, progress=False)
+            pairs.append((serial, par))
     finally:
         cluster = client.cluster
         client.close()
         cluster.close()
+    speedups = [s.wall_s / p.wall_s for s, p in pairs]
+    k = speedups.index(statistics.median(speedups))
+    serial, par = pairs[k]
     sim_serial = sum(r.get("sim_wall_s", 0.0) for r in serial.rows)
     sim_par = sum(r.get("sim_wall_s", 0.0) for r in par.rows)
     return {
-        "cases": n_cases, "case_stop_s": stop, "workers": workers,
-        "serial_wall_s": serial.wall_s, "cluster_wall_s": par.wall_s, "speedup": serial.wall_s / par.wall_s,
+        "cases": n_cases, "case_stop_s": stop, "workers": workers, "repeats": repeats,
+        "speedups_all": speedups, "speedup": speedups[k],
+        "serial_wall_s": serial.wall_s, "cluster_wall_s": par.wall_s,
         "serial_overhead_per_case_s": (serial.wall_s - sim_serial) / n_cases,
         "cluster_overhead_per_case_s": (par.wall_s * workers - sim_par) / n_cases,
-        "mean_case_run_s": sim_par / n_cases,
-        "all_ok": all(r["status"] == "ok" for r in serial.rows + par.rows),
+        "mean_case_run_serial_s": sim_serial / n_cases, "mean_case_run_cluster_s": sim_par / n_cases,
+        "all_ok": all(r["status"] == "ok" for s, p in pairs for r in s.rows + p.rows),
         "targets": {"speedup_min": 1.8},
     }
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -54,8 +55,9 @@ def _closed_loop(valve: ValveParams, h: float, K: float) -> np.ndarray:
     return A
 
 
+@lru_cache(maxsize=64)
 def ultimate_point(valve: ValveParams, h: float, K_max: float = 1e4) -> UltimatePoint:
-    """Ultimate gain and period of the sampled P loop (bisection on the spectral radius)."""
+    """Ultimate gain and period of the sampled P loop (bisection on the spectral radius; cached)."""
     def radius(K):
         return max(abs(np.linalg.eigvals(_closed_loop(valve, h, K))))
 
