@@ -164,6 +164,17 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print) ->
     L += ["Least-squares fit [44] of the valve to simulated soft-to-hard steps at 0.26 m/s rebound with noise "
           "(std 0.02 of the step), true / fitted +- 95 % interval:", "",
           _table(["preset", "tau (ms)", "zeta", "t_d (ms)"], fit_rows), ""]
+    progress("running voltage step tests")
+    step_rows = []
+    for label, u0, u1 in (("S->H", 0.5, 3.0), ("H->S", 3.0, 0.5), ("M->H", 2.0, 3.0), ("S->M", 0.5, 2.0)):
+        for v in (-1.0, -0.26, -0.052, 0.052, 0.26, 1.0):
+            s = voltage_step_test(v, u0, u1, valve="nominal", noise=0.01, seed=3 + len(step_rows))
+            f = fit_valve(s.t, s.y)
+            step_rows.append([label, v, 1000 * f.values["tau"], f.values["zeta"], 1000 * f.values["t_d"]])
+    L += ["Voltage step tests at the study's velocities (nominal valve, noise std 0.01), fitted parameters. Our "
+          "valve model does not depend on velocity or switch direction, so every fit should return the nominal set "
+          "(4.2 ms, 0.627, 2.9 ms); the study's appendix D shows both dependences, which our model leaves out:", "",
+          _table(["switch", "v (m/s)", "tau (ms)", "zeta", "t_d (ms)"], step_rows), ""]
     zrows = []
     for m in ("minimal", "nominal", "maximal"):
         z = ziegler_nichols(m)
