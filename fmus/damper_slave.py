@@ -8,6 +8,7 @@ goes to the fail-safe setting ``f_failsafe`` (default 0.6, the 2 V medium settin
 from cosim_slave import CosimSlave, Var
 from models.curves import F_HARD, F_SOFT, N_TABLE, V_GRID
 from models.damper import BesingerDamper, ControllableDamper as Model, DamperParams
+from models.effects import EffectChain, EffectValues
 from models.valve import ValveParams
 
 
@@ -27,6 +28,23 @@ class ControllableDamper(CosimSlave):
         Var("zeta", "parameter", "1", "custom valve: damping ratio (order 2)", 0.6267),
         Var("t_d", "parameter", "s", "custom valve: dead time", 0.0),
         Var("n_parallel", "parameter", "1", "Number of identical dampers acting in parallel", 2.0),
+        Var("u_lo", "parameter", "V", "Voltage of the soft end of the linear range [40]", 0.5),
+        Var("u_hi", "parameter", "V", "Voltage of the hard end of the linear range [40]", 3.0),
+        Var("u_failsafe", "parameter", "V", "Fail-safe threshold: below it the valve goes to f_failsafe", 0.5),
+        Var("gas_spring", "parameter", "", "effect gas_spring on (1) or off (0)", 0, "Integer"),
+        Var("F_g0", "parameter", "N", "gas_spring: static force at q = 0", 0.0),
+        Var("L_g", "parameter", "m", "gas_spring: gas column length as stroke", 0.3),
+        Var("coulomb_friction", "parameter", "", "effect coulomb_friction on (1) or off (0)", 0, "Integer"),
+        Var("F_c", "parameter", "N", "coulomb_friction: friction force", 0.0),
+        Var("v_s", "parameter", "m/s", "coulomb_friction: smoothing velocity of tanh(v/v_s)", 0.01),
+        Var("oil_compressibility", "parameter", "", "effect oil_compressibility on (1) or off (0)", 0, "Integer"),
+        Var("tau_c", "parameter", "s", "oil_compressibility: lag time constant of the hydraulic force", 0.002),
+        Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer"),
+        Var("F_h", "parameter", "N", "hysteresis: Dahl loop force", 0.0),
+        Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
+        Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer"),
+        Var("k_fade", "parameter", "1/J", "thermal_fade: fade per dissipated energy", 0.0),
+        Var("tau_th", "parameter", "s", "thermal_fade: cooling time constant", 20.0),
         Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6),
         Var("c_soft", "parameter", "N.s/m", "besinger: soft damping of one damper (<= 0: fit to F_soft)", 0.0),
         Var("c_hard", "parameter", "N.s/m", "besinger: hard damping of one damper (<= 0: fit to F_hard)", 0.0),
@@ -52,7 +70,12 @@ class ControllableDamper(CosimSlave):
         else:
             vp = ValveParams.preset(self.valve)
         self.model = Model(DamperParams(tuple(self.v_table), tuple(self.F_hard), tuple(self.F_soft),
-                                        self.n_parallel, vp, self.f_failsafe))
+                                        self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe))
+        on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade")
+                   if int(getattr(self, n)))
+        if on:
+            self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
+                                                          self.F_h, self.rho_h, self.k_fade, self.tau_th))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

@@ -34,7 +34,8 @@ U_MEDIUM = 2.0  # [V]
 U_HARD_STUDY = 3.235  # [V] the study's "hard" setting
 
 
-def scaled_voltage(u: float, f_failsafe: float = 0.6) -> float:
+def scaled_voltage(u: float, f_failsafe: float = 0.6, u_lo: float = U_SOFT, u_hi: float = U_HARD,
+                   u_failsafe: float = U_SOFT) -> float:
     """Scaled voltage ``v_sc`` [-] of eq. [40] with the documented fail-safe.
 
     Parameters
@@ -42,13 +43,20 @@ def scaled_voltage(u: float, f_failsafe: float = 0.6) -> float:
     u : float
         Control voltage [V].
     f_failsafe : float
-        Setting used below 0.5 V (fail-safe mode) [-].
+        Setting used below ``u_failsafe`` (fail-safe mode) [-].
+    u_lo, u_hi : float
+        Ends of the linear range [V] (0.5 and 3.0 V for the Öhlins damper; another
+        damper, e.g. the MR damper of our measurements, has its own).
+    u_failsafe : float
+        Fail-safe threshold [V] (0.5 V; below ``u_lo`` disables it).
     """
-    if u < U_SOFT:
+    if u < u_failsafe:
         return f_failsafe
-    if u > U_HARD:
+    if u <= u_lo:
+        return 0.0
+    if u >= u_hi:
         return 1.0
-    return (u - U_SOFT) / (U_HARD - U_SOFT)
+    return (u - u_lo) / (u_hi - u_lo)
 
 
 @dataclass
@@ -65,12 +73,17 @@ class DamperParams:
     n_parallel: float = 2.0
     valve: ValveParams = field(default_factory=ValveParams)
     f_failsafe: float = 0.6
+    u_lo: float = U_SOFT
+    u_hi: float = U_HARD
+    u_failsafe: float = U_SOFT
 
     def __post_init__(self):
         if not 0.0 <= self.f_failsafe <= 1.0:
             raise ValueError(f"f_failsafe: must be in [0, 1], got {self.f_failsafe}")
         if not self.n_parallel > 0:
             raise ValueError(f"n_parallel: must be > 0, got {self.n_parallel}")
+        if not self.u_hi > self.u_lo:
+            raise ValueError(f"u_hi > u_lo required, got u_lo={self.u_lo}, u_hi={self.u_hi}")
 
 
 class ControllableDamper:
@@ -85,16 +98,24 @@ class ControllableDamper:
         self.hard = Table(self.p.v_table, self.p.F_hard)
         self.soft = Table(self.p.v_table, self.p.F_soft)
         self.valve = Valve(self.p.valve)
+        self.effects = None  # an models.effects.EffectChain, switched on by the discrepancy workflow
         self.F = 0.0
         self.f = 0.0
         self.v_sc = 0.0
 
+    def scaled(self, u: float) -> float:
+        p = self.p
+        return scaled_voltage(u, p.f_failsafe, p.u_lo, p.u_hi, p.u_failsafe)
+
     def reset(self, u0: float, v0: float = 0.0, q0: float = 0.0) -> None:
         """Start at rest in the steady state of control voltage ``u0`` [V]."""
-        self.v_sc = scaled_voltage(u0, self.p.f_failsafe)
+        self.v_sc = self.scaled(u0)
         self.valve.reset(self.v_sc)
         self.f = self.v_sc
         self.F = self.force(v0, q0)
+        if self.effects is not None:
+            self.effects.reset(self.F, v0, q0)
+            self.F = self.effects.output(self.F, v0, q0)
 
     def force(self, v: float, q: float) -> float:
         """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
@@ -109,9 +130,11 @@ class ControllableDamper:
 
     def step(self, v: float, q: float, u: float, h: float) -> float:
         """Advance ``h`` [s] with inputs held; return the force [N] at the end of the step."""
-        self.v_sc = scaled_voltage(u, self.p.f_failsafe)
+        self.v_sc = self.scaled(u)
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
+        if self.effects is not None:
+            self.F = self.effects.step(self.F, v, q, h)
         return self.F
 
 

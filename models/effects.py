@@ -1,0 +1,203 @@
+"""Catalogue of physical effects the discrepancy workflow can switch on in the controllable damper.
+
+Each effect is a physically meaningful term with named parameters (SI units). In the
+damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dynamics):
+
+* ``gas_spring``  - static force of the gas compartment, [35]/[38] (isothermal):
+  ``F_gas = F_g0 * L_g / (L_g - q)``; ``F_g0`` [N] at ``q = 0``, ``L_g`` [m] the gas
+  column length expressed as stroke (the study's ``q_max - q0``). ``F_g0`` may be
+  negative to absorb a constant load-cell offset.
+* ``coulomb_friction`` - seal friction, smoothed sign: ``F_c tanh(v / v_s)``.
+* ``oil_compressibility`` - compliance in series: the hydraulic force lags,
+  ``tau_c dF_hyd/dt = F_base' - F_hyd`` (first order, exact per step).
+* ``hysteresis`` - rate-independent Dahl loop: ``dz/dq = rho (1 - z sign(dq))``,
+  ``F_hys = F_h z``, exact for a monotone stroke increment within a step:
+  ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``.
+* ``valve_dead_time`` - pure delay ``t_d`` [s] from voltage to valve input.
+* ``valve_second_order`` - overshooting valve [42] with damping ratio ``zeta``
+  (``tau`` shared with the first-order valve).
+* ``thermal_fade`` - the oil warms from the dissipated power and the hydraulic force
+  fades: ``F_base' = (1 - theta) F_base``, ``dtheta/dt = k_fade P - theta / tau_th``,
+  ``P = F_hyd v`` [W]; ``k_fade`` [1/J], ``tau_th`` [s].
+
+Per step (our FMU, inputs at the end of the step)::
+
+    F_hyd <- lag(F_base (1 - theta), tau_c);   F = F_hyd + F_gas + F_fric + F_hys
+
+and then ``theta`` advances with ``P = F_hyd v`` (exact exponential for held ``P``).
+:class:`EffectChain` is that scalar form (used by the FMU); :func:`simulate` the same
+equations over whole arrays (used for fitting), so both give the same numbers.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: effect name -> [(parameter, unit, lower bound, upper bound, initial guess), ...]
+CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
+    "gas_spring": [("F_g0", "N", -3000.0, 3000.0, 50.0), ("L_g", "m", 0.01, 2.0, 0.3)],
+    "coulomb_friction": [("F_c", "N", 0.0, 3000.0, 50.0), ("v_s", "m/s", 1e-4, 0.2, 0.01)],
+    "oil_compressibility": [("tau_c", "s", 1e-4, 0.05, 0.002)],
+    "hysteresis": [("F_h", "N", 0.0, 3000.0, 100.0), ("rho_h", "1/m", 10.0, 2e4, 1000.0)],
+    "valve_dead_time": [("t_d", "s", 0.0, 0.05, 0.005)],
+    "valve_second_order": [("zeta", "1", 0.05, 3.0, 0.5)],
+    "thermal_fade": [("k_fade", "1/J", 0.0, 1e-3, 1e-5), ("tau_th", "s", 0.5, 2000.0, 20.0)],
+}
+VALVE_EFFECTS = ("valve_dead_time", "valve_second_order")
+
+
+@dataclass
+class EffectValues:
+    """Switched-on effects and their parameters (missing ones off)."""
+
+    on: tuple = ()
+    F_g0: float = 0.0
+    L_g: float = 0.3
+    F_c: float = 0.0
+    v_s: float = 0.01
+    tau_c: float = 0.002
+    F_h: float = 0.0
+    rho_h: float = 1000.0
+    k_fade: float = 0.0
+    tau_th: float = 20.0
+
+
+class EffectChain:
+    """Scalar per-step effects for :class:`models.damper.ControllableDamper` (non-valve effects)."""
+
+    def __init__(self, ev: EffectValues):
+        self.e = ev
+        self.on = set(ev.on)
+        self.reset(0.0, 0.0, 0.0)
+
+    def _static(self, v, q):
+        e, add = self.e, 0.0
+        if "gas_spring" in self.on:
+            gap = e.L_g - q
+            if gap <= 0:
+                raise ValueError(f"gas_spring: stroke q={q} m reaches the gas column length L_g={e.L_g} m")
+            add += e.F_g0 * e.L_g / gap
+        if "coulomb_friction" in self.on:
+            add += e.F_c * math.tanh(v / e.v_s)
+        if "hysteresis" in self.on:
+            add += e.F_h * self.z
+        return add
+
+    def reset(self, F_base: float, v: float, q: float) -> None:
+        self.z = 0.0
+        self.theta = 0.0
+        self.q_prev = q
+        self.F_hyd = F_base
+
+    def output(self, F_base: float, v: float, q: float) -> float:
+        return self.F_hyd + self._static(v, q)
+
+    def step(self, F_base: float, v: float, q: float, h: float) -> float:
+        e, on = self.e, self.on
+        if "hysteresis" in on:
+            dq = q - self.q_prev
+            if dq != 0.0:
+                s = 1.0 if dq > 0 else -1.0
+                self.z = s + (self.z - s) * math.exp(-e.rho_h * abs(dq))
+        self.q_prev = q
+        F1 = F_base * (1.0 - self.theta) if "thermal_fade" in on else F_base
+        if "oil_compressibility" in on:
+            a = math.exp(-h / e.tau_c)
+            self.F_hyd = a * self.F_hyd + (1.0 - a) * F1
+        else:
+            self.F_hyd = F1
+        if "thermal_fade" in on:
+            b = math.exp(-h / e.tau_th)
+            self.theta = self.theta * b + e.tau_th * (1.0 - b) * e.k_fade * self.F_hyd * v
+        return self.F_hyd + self._static(v, q)
+
+
+def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0,
+             u_lo=0.5, u_hi=3.0, u_failsafe=0.5, f_failsafe=0.6, effects: EffectValues | None = None) -> np.ndarray:
+    """Damper force [N], shape (n,), for sampled inputs on a uniform time grid ``t`` [s], shape (n,).
+
+    Same equations and the same sampling as our damper FMU driven through the master by
+    a rig in Gauss-Seidel order: the step from ``t[k]`` to ``t[k+1]`` sees the inputs of
+    ``t[k+1]``; ``F[0]`` is the initial output in the steady state of ``u[0]``.
+    """
+    from scipy.signal import lfilter, ss2tf
+
+    from .valve import Valve, ValveParams
+
+    t, q, v, u = (np.asarray(a, float) for a in (t, q, v, u))
+    n = len(t)
+    h = float(t[1] - t[0])
+    vsc = np.clip((u - u_lo) / (u_hi - u_lo), 0.0, 1.0)
+    vsc = np.where(u < u_failsafe, f_failsafe, vsc)
+    vp = ValveParams("first_order" if order == 1 else "second_order", tau, zeta, t_d)
+    valve = Valve(vp)
+    valve.reset(vsc[0])
+    valve._prepare(h)
+    m = valve._m
+    f0 = vsc[0]
+    # the input of step k is w_k = vsc[k+1]; w_j = vsc[0] for j < 0; arr[j + m + 1] = w_j
+    arr = np.concatenate([np.full(m + 1, f0), vsc[1:]])
+    ub = arr[1:n]  # w_{k-m}, k = 0..n-2
+    ua = arr[0:n - 1]  # w_{k-m-1}
+    if order == 1:
+        P, Ga, Gb = valve._Phi[0][0], valve._Ga[0], valve._Gb[0]
+        g = Ga * (ua - f0) + Gb * (ub - f0)
+        f = f0 + np.concatenate([[0.0], lfilter([1.0], [1.0, -P], g)])
+    else:
+        Phi, Ga, Gb = np.array(valve._Phi), np.array(valve._Ga), np.array(valve._Gb)
+        C = np.array([1.0, 0.0])
+        y = np.zeros(n - 1)
+        for G, inp in ((Ga, ua), (Gb, ub)):
+            b, a = ss2tf(Phi, G[:, None], (C @ Phi)[None, :], [[C @ G]])
+            y += lfilter(b[0], a, inp - f0)
+        f = f0 + np.concatenate([[0.0], y])
+    Fh = np.interp(v, v_table, F_hard, left=np.nan, right=np.nan)
+    Fs = np.interp(v, v_table, F_soft, left=np.nan, right=np.nan)
+    vt, Ht, St = np.asarray(v_table), np.asarray(F_hard), np.asarray(F_soft)
+    for arr, tab in ((Fh, Ht), (Fs, St)):  # linear extrapolation of the end segments, as models.curves.Table
+        lo, hi = v < vt[0], v > vt[-1]
+        arr[lo] = tab[0] + (tab[1] - tab[0]) / (vt[1] - vt[0]) * (v[lo] - vt[0])
+        arr[hi] = tab[-1] + (tab[-1] - tab[-2]) / (vt[-1] - vt[-2]) * (v[hi] - vt[-1])
+    F_base = n_parallel * (f * Fh + (1.0 - f) * Fs)
+    if effects is None or not (set(effects.on) - set(VALVE_EFFECTS)):
+        return F_base
+    e, on = effects, set(effects.on)
+    add = np.zeros(n)
+    if "gas_spring" in on:
+        gap = e.L_g - q
+        if np.any(gap <= 0):
+            raise ValueError(f"gas_spring: stroke reaches the gas column length L_g={e.L_g} m")
+        add += e.F_g0 * e.L_g / gap
+    if "coulomb_friction" in on:
+        add += e.F_c * np.tanh(v / e.v_s)
+    if "hysteresis" in on:
+        z = np.zeros(n)
+        dq = np.diff(q)
+        decay = np.exp(-e.rho_h * np.abs(dq))
+        s = np.sign(dq)
+        zk = 0.0
+        for k in range(n - 1):  # z[k+1] = s + (z - s) exp(-rho |dq|): sequential, O(n)
+            if dq[k] != 0.0:
+                zk = s[k] + (zk - s[k]) * decay[k]
+            z[k + 1] = zk
+        add += e.F_h * z
+    if "thermal_fade" in on:
+        F_hyd = np.empty(n)
+        F_hyd[0] = F_base[0]
+        a = math.exp(-h / e.tau_c) if "oil_compressibility" in on else 0.0
+        b = math.exp(-h / e.tau_th)
+        c = e.tau_th * (1.0 - b) * e.k_fade
+        th, Fh_ = 0.0, F_base[0]
+        for k in range(1, n):
+            F1 = F_base[k] * (1.0 - th)
+            Fh_ = a * Fh_ + (1.0 - a) * F1
+            F_hyd[k] = Fh_
+            th = th * b + c * Fh_ * v[k]
+    elif "oil_compressibility" in on:
+        a = math.exp(-h / e.tau_c)
+        F_hyd = np.concatenate([[F_base[0]], lfilter([1.0 - a], [1.0, -a], F_base[1:], zi=[a * F_base[0]])[0]])
+    else:
+        F_hyd = F_base
+    return F_hyd + add

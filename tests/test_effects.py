@@ -1,0 +1,77 @@
+"""The effect catalogue: vectorised fitting model == scalar per-step model == damper FMU."""
+import numpy as np
+import pytest
+
+from cosim.master import simulate as run
+from cosim.scenario import parse_scenario_text
+from models.curves import F_HARD, F_SOFT, V_GRID
+from models.damper import ControllableDamper, DamperParams
+from models.effects import CATALOGUE, EffectChain, EffectValues, simulate
+from models.valve import ValveParams
+
+H = 1e-3
+EV = EffectValues(("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade"),
+                  F_g0=80.0, L_g=0.2, F_c=60.0, v_s=0.02, tau_c=0.004, F_h=120.0, rho_h=800.0, k_fade=2e-5,
+                  tau_th=5.0)
+
+
+def inputs(n=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * H
+    q = 0.01 * np.sin(2 * np.pi * 3 * t) + 0.004 * np.sin(2 * np.pi * 11 * t + 1)
+    v = np.gradient(q, H)
+    u = np.where((t // 0.25) % 2 == 0, 0.0, 2.25) + 0.0 * rng.normal(size=n)
+    return t, q, v, u
+
+
+def scalar(t, q, v, u, ev, valve, **kw):
+    d = ControllableDamper(DamperParams(V_GRID, F_HARD, F_SOFT, 1.0, valve, 0.6, kw.get("u_lo", 0.0),
+                                        kw.get("u_hi", 2.25), kw.get("u_fs", -1.0)))
+    if ev is not None and set(ev.on) - {"valve_dead_time", "valve_second_order"}:
+        d.effects = EffectChain(ev)
+    d.reset(u[0], v[0], q[0])
+    F = [d.F]
+    for k in range(1, len(t)):
+        F.append(d.step(v[k], q[k], u[k], H))
+    return np.array(F)
+
+
+@pytest.mark.parametrize("effect", list(CATALOGUE) + ["all"])
+def test_vectorised_equals_scalar(effect):
+    t, q, v, u = inputs()
+    if effect == "all":
+        ev, valve = EV, ValveParams("second_order", 0.004, 0.4, 0.0032)
+    else:
+        kw = {p[0]: p[4] * (3 if p[0] in ("F_g0", "F_c", "F_h") else 1) for p in CATALOGUE[effect]}
+        ev = EffectValues((effect,), **{k: v_ for k, v_ in kw.items() if k not in ("t_d", "zeta")})
+        valve = ValveParams("second_order" if effect == "valve_second_order" else "first_order", 0.0065,
+                            kw.get("zeta", 0.6), kw.get("t_d", 0.0))
+    Fs = scalar(t, q, v, u, ev, valve)
+    Fv = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=valve.tau, zeta=valve.zeta,
+                  order=1 if valve.model == "first_order" else 2, t_d=valve.t_d, u_lo=0.0, u_hi=2.25,
+                  u_failsafe=-1.0, effects=ev)
+    np.testing.assert_allclose(Fv, Fs, rtol=1e-9, atol=1e-7)
+
+
+def test_damper_fmu_with_all_effects(fmu_dir, tmp_path):
+    t, q, v, u = inputs(1000)
+    csv = tmp_path / "rig.csv"
+    np.savetxt(csv, np.column_stack([t, q, v, u]), delimiter=",", header="time,displacement,velocity,voltage",
+               comments="")
+    text = f"""
+components:
+  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
+  d:
+    fmu: ControllableDamper
+    parameters: {{n_parallel: 1.0, u_lo: 0.0, u_hi: 2.25, u_failsafe: -1.0, valve: custom, valve_order: 2, tau: 0.004,
+                 zeta: 0.4, t_d: 0.0032, gas_spring: 1, F_g0: 80.0, L_g: 0.2, coulomb_friction: 1, F_c: 60.0,
+                 v_s: 0.02, oil_compressibility: 1, tau_c: 0.004, hysteresis: 1, F_h: 120.0, rho_h: 800.0,
+                 thermal_fade: 1, k_fade: 2.0e-5, tau_th: 5.0}}
+connections: [rig.q -> d.q, rig.v -> d.v, rig.u -> d.u]
+experiment: {{start: 0.0, stop: 0.999, step: 0.001}}
+record: {{variables: [d.F]}}
+"""
+    r = run(parse_scenario_text(text))
+    Fv = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.004, zeta=0.4, order=2,
+                  t_d=0.0032, u_lo=0.0, u_hi=2.25, u_failsafe=-1.0, effects=EV)
+    np.testing.assert_allclose(r["d.F"], Fv, rtol=1e-9, atol=1e-6)
