@@ -66,6 +66,22 @@ class CosimSlave(Fmi2Slave):
         self._stop_time = None
         for spec in self.VARIABLES:
             self._declare(spec)
+        self._load_start_values(kwargs.get("resources"))
+
+    def _load_start_values(self, resources) -> None:
+        """Apply ``resources/start_values.json`` (written for calibrated FMUs) over the declared defaults."""
+        import json
+        import os
+
+        if not resources:
+            return
+        path = os.path.join(resources, "start_values.json")
+        if os.path.isfile(path):
+            with open(path) as fh:
+                for name, value in json.load(fh).items():
+                    if not hasattr(self, name):
+                        raise ValueError(f"start_values.json: unknown variable {name!r}")
+                    setattr(self, name, list(value) if isinstance(value, list) else value)
 
     # -- interface declaration -------------------------------------------------
     def _declare(self, spec: Var) -> None:
