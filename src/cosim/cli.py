@@ -153,6 +153,22 @@ def _sweep(args) -> int:
     return 0
 
 
+def _diagnose(args) -> int:
+    from .diagnose import diagnose
+
+    say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+    rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, workers=args.workers, progress=say)
+    b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]
+    print(f"baseline   nrmse {b:.4f}")
+    for s in rep["steps"]:
+        print(f"added      {s['name']}: nrmse {s['nrmse_before']:.4f} -> {s['nrmse_after']:.4f}")
+    print(f"final      nrmse {f:.4f} (re-simulated damper_calibrated.fmu), {100 * (1 - f / b):.0f} % below baseline")
+    print(f"unexplained residual: {'yes' if rep['unexplained'] else 'no'}")
+    print(f"report     {Path(args.out) / 'report.md'}")
+    print(f"fmu        {rep['final']['fmu']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -174,6 +190,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--serial", action="store_true", help="run the cases in this process, no dask")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(fn=_sweep)
+    dg = sub.add_parser("diagnose", help="discrepancy workflow on measured damper data")
+    dg.add_argument("data", help="native CSV or dataset card YAML")
+    dg.add_argument("--out", required=True)
+    dg.add_argument("--fs", type=float, default=1000.0, help="resampling rate [Hz] (default 1000)")
+    dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.10,
+                    help="relative held-out improvement needed to accept an effect (default 0.10)")
+    dg.add_argument("--workers", type=int, default=2, help="processes for candidate fits")
+    dg.add_argument("--quiet", action="store_true")
+    dg.set_defaults(fn=_diagnose)
     rep = sub.add_parser("report", help="run all study scenarios and write a Markdown report")
     rep.add_argument("what", choices=["study"])
     rep.add_argument("--out", default="results/report")

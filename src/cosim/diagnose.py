@@ -96,8 +96,12 @@ class Problem:
     def layout(self, effects):
         specs = list(BASE_PARAMS)
         ep = _effect_params()
+        q_max = float(np.max(self.d.q))
         for e in effects:
-            specs += ep[e]
+            for n, u, lo, hi, lg in ep[e]:
+                if n == "L_g":  # the gas column must stay open over the whole measured stroke
+                    lo = max(lo, 1.05 * q_max + 1e-3)
+                specs.append((n, u, lo, hi, lg))
         return specs
 
     def simulate(self, values: dict, effects, n: int | None = None) -> np.ndarray:
@@ -146,7 +150,10 @@ def _fit(problem: Problem, effects: tuple, start: dict) -> Fit:
     x0 = np.clip(to_x(start), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
     sol = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac", max_nfev=60 * (len(names) + 1), diff_step=1e-4)
     vals = to_vals(sol.x)
-    F = problem.simulate(vals, effects)
+    try:
+        F = problem.simulate(vals, effects)
+    except ValueError:  # parameters valid on the fit part only: this candidate cannot explain the record
+        return Fit(tuple(effects), vals, math.inf, math.inf, math.inf, len(names))
     nf = problem.nrmse(F, slice(0, n))
     nh = problem.nrmse(F, slice(n, None))
     rss = float(np.sum((F[:n] - Fm) ** 2))
@@ -323,6 +330,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float = 1000.0, min_gai
                 for n, _, lo, hi, init in CATALOGUE[e]:
                     start.setdefault(n, init)
                 if e == "gas_spring":
+                    start["L_g"] = max(start.get("L_g", 0.3), 1.1 * float(np.max(data.q)) + 2e-3)
                     start["F_g0"] = float(np.clip(-np.mean(prob.simulate(current.values, current.effects)[:prob.n_fit]
                                                           - data.F[:prob.n_fit]), -2900, 2900)) or 1.0
                 jobs.append((prob, current.effects + (e,), start))
