@@ -142,6 +142,32 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
     }
 
 
+def diagnose_bench() -> dict:
+    """Discrepancy workflow with the full catalogue: 20 s of 1 kHz synthetic data (two hidden effects)
+    and the real Dyke MR-damper record (24.6 s, resampled to 1 kHz), 2 worker processes."""
+    import tempfile
+
+    from cosim.diagnose import diagnose
+    from cosim.synthetic import make_dataset
+
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        s = make_dataset(Path(d) / "syn.csv", ("gas_spring", "hysteresis"), seed=12, duration=20.0)
+        t0 = time.perf_counter()
+        rep = diagnose(s.path, Path(d) / "syn", progress=lambda m: None)
+        out["synthetic_20s"] = {"wall_s": time.perf_counter() - t0, "effects_added": rep["effects_added"],
+                                "baseline_nrmse": rep["baseline"]["nrmse"], "final_nrmse": rep["final"]["nrmse"]}
+        card = ROOT.parent / "shared" / "data" / "dyke-mr-damper" / "dataset.yaml"
+        if card.is_file():
+            t0 = time.perf_counter()
+            rep = diagnose(card, Path(d) / "real", progress=lambda m: None)
+            out["dyke_mr_damper"] = {"wall_s": time.perf_counter() - t0, "effects_added": rep["effects_added"],
+                                     "baseline_nrmse": rep["baseline"]["nrmse"], "final_nrmse": rep["final"]["nrmse"],
+                                     "unexplained": rep["unexplained"]}
+    out["targets"] = {"wall_s_max": 120.0}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
@@ -171,7 +197,9 @@ def main(argv=None) -> int:
     costs = do_step_costs(sc)
     sim_time = e.stop - e.start
     sweep = sweep_bench()
+    diag = diagnose_bench()
     res = {
+        "diagnose": diag,
         "sweep": sweep,
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
                     "platform": platform.platform()},
