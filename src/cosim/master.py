@@ -127,14 +127,19 @@ class Master:
                   "Enumeration": "setInteger"}
         for _ in range(2):
             for name in self.order:
+                acc: dict = {}
                 for c in incoming[name]:
                     src = self.fmus[c.src.component]
                     val = self._call(c.src.component, f"reading initial {c.src.name}",
                                      getattr(src, getter[c.src.var.type]), [c.src.var.vr])[0]
                     if c.dst.var.type == "Real":
                         val = c.gain * val + c.offset
+                        acc[c.dst.var.vr] = (c, acc.get(c.dst.var.vr, (c, 0.0))[1] + val)
+                    else:
+                        acc[c.dst.var.vr] = (c, val)
+                for vr, (c, val) in acc.items():
                     self._call(name, f"setting initial {c.dst.name}", getattr(self.fmus[name], setter[c.dst.var.type]),
-                               [c.dst.var.vr], [val])
+                               [vr], [val])
         for name in self.order:
             self._call(name, "fmi2ExitInitializationMode", self.fmus[name].exitInitializationMode)
 
@@ -158,6 +163,11 @@ class Master:
         self.cols = cols
         col_of = {f"{n}.{v.name}": i for i, (n, v) in enumerate(cols)}
         self.col_of = col_of
+
+        def raw_col(port):
+            return col_of[f"{port.component}.{port.var.name}"]
+
+        self._raw_col = raw_col
         self.vals = (ctypes.c_double * max(1, len(cols)))()
         self.vals_np = np.frombuffer(self.vals, dtype=np.float64)
         base = ctypes.addressof(self.vals)
@@ -165,13 +175,18 @@ class Master:
         self.insts: list[_Inst] = []
         for name in self.order:
             fmu = self.fmus[name]
-            ins = [c for c in s.connections if c.dst.component == name]
-            n_in = len(ins)
-            in_vrs = (ctypes.c_uint * max(1, n_in))(*[c.dst.var.vr for c in ins])
+            ins_all = [c for c in s.connections if c.dst.component == name]
+            dsts: list = []  # one entry per input variable, several connections sum
+            for c in ins_all:
+                if c.dst.var.vr not in dsts:
+                    dsts.append(c.dst.var.vr)
+            n_in = len(dsts)
+            in_vrs = (ctypes.c_uint * max(1, n_in))(*dsts)
             in_buf = (ctypes.c_double * max(1, n_in))()
-            ident = [(j, col_of[c.src.name]) for j, c in enumerate(ins) if (c.gain, c.offset) == (1.0, 0.0)]
-            linear = [(j, col_of[c.src.name], c.gain, c.offset) for j, c in enumerate(ins)
-                      if (c.gain, c.offset) != (1.0, 0.0)]
+            srcs = {j: [(raw_col(c.src), c.gain, c.offset) for c in ins_all if c.dst.var.vr == vr]
+                    for j, vr in enumerate(dsts)}
+            ident = [(j, ss[0][0]) for j, ss in srcs.items() if len(ss) == 1 and ss[0][1:] == (1.0, 0.0)]
+            linear = [(j, ss) for j, ss in srcs.items() if not (len(ss) == 1 and ss[0][1:] == (1.0, 0.0))]
             outs = per[name]
             out_vrs = (ctypes.c_uint * max(1, len(outs)))(*[v.vr for v in outs])
             out_ptr = ctypes.cast(base + 8 * offset[name], dptr)
@@ -211,7 +226,7 @@ class Master:
         s, e = self.s, self.s.experiment
         h, t0, N = e.step, e.start, e.n_steps
         every = s.record_every
-        rec_cols = [self.col_of[p.name] for p in s.record]
+        rec_cols = [self._raw_col(p) for p in s.record]
         kept: list[np.ndarray] = []  # recorded rows, shape (m, len(rec_cols))
         kept_idx: list[np.ndarray] = []
         block = np.empty((BLOCK, len(self.cols) or 1))
@@ -243,8 +258,8 @@ class Master:
                                 buf = it.in_buf
                                 for j, col in it.ident:
                                     buf[j] = vals[col]
-                                for j, col, g, o in it.linear:
-                                    buf[j] = vals[col] * g + o
+                                for j, ss in it.linear:
+                                    buf[j] = sum(vals[col] * g + o for col, g, o in ss)
                             for it in insts:
                                 if it.n_in:
                                     st = it.set_real(it.c, it.in_vrs, it.n_in, it.in_buf)
@@ -264,8 +279,8 @@ class Master:
                                     buf = it.in_buf
                                     for j, col in it.ident:
                                         buf[j] = vals[col]
-                                    for j, col, g, o in it.linear:
-                                        buf[j] = vals[col] * g + o
+                                    for j, ss in it.linear:
+                                        buf[j] = sum(vals[col] * g + o for col, g, o in ss)
                                     st = it.set_real(it.c, it.in_vrs, it.n_in, buf)
                                     if st > 1:
                                         raise _Fail(it.name, "fmi2SetReal", st, k)
@@ -303,8 +318,9 @@ class Master:
         rows = np.concatenate(kept) if kept else np.zeros((0, len(rec_cols)))
         result = RunResult(
             time=t0 + idx * h,
-            data={p.name: rows[:, i].copy() for i, p in enumerate(s.record)},
-            units={p.name: p.var.unit or "1" for p in s.record},
+            data={p.name: rows[:, i] * p.scale + p.shift if p.alias else rows[:, i].copy()
+                  for i, p in enumerate(s.record)},
+            units={p.name: p.our_unit or "1" for p in s.record},
             metadata=self._metadata(wall, int(idx[-1]) if len(idx) else 0, error),
         )
         if error is not None:

@@ -47,9 +47,16 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+class PortMapSpec(_Strict):
+    name: str
+    unit: str | None = None
+    sign: Literal[1, -1] = 1
+
+
 class ComponentSpec(_Strict):
     fmu: str
     parameters: dict[str, Any] = Field(default_factory=dict)
+    ports: dict[str, Union[str, PortMapSpec]] = Field(default_factory=dict)
 
 
 class ConnectionSpec(_Strict):
@@ -105,14 +112,27 @@ class ScenarioSpec(_Strict):
 
 @dataclass(frozen=True)
 class Port:
-    """``component.variable`` with the variable's model-description record."""
+    """``component.variable`` with the variable's model-description record.
+
+    For a component with a port map (a supplier FMU in our component's place), ``alias``
+    is our quantity's name, and our value is ``scale * raw + shift`` of the FMU's
+    variable (unit conversion and sign flip), in unit ``unit``.
+    """
 
     component: str
     var: VarInfo
+    alias: str | None = None
+    scale: float = 1.0
+    shift: float = 0.0
+    unit: str | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.component}.{self.var.name}"
+        return f"{self.component}.{self.alias or self.var.name}"
+
+    @property
+    def our_unit(self) -> str | None:
+        return self.unit if self.alias else self.var.unit
 
 
 @dataclass(frozen=True)
@@ -348,6 +368,12 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             if cname not in spec.components:
                 add(f"unknown component {cname!r}", *loc, where=ref)
             return None
+        pmap = spec.components[cname].ports
+        alias = None
+        if vname in pmap:
+            pm = pmap[vname]
+            pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
+            alias, vname = vname, pm.name
         vi = comps[cname].info.variables.get(vname)
         if vi is None:
             near = _close(vname, comps[cname].info.variables)
@@ -360,7 +386,16 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
         if want == "input" and vi.causality != "input":
             add(f"wrong causality: a connection must end at an input, {ref} is {vi.causality}", *loc, where=ref)
             return None
-        return Port(cname, vi)
+        if alias is None:
+            return Port(cname, vi)
+        our_unit = pm.unit or vi.unit
+        try:
+            g, o = unit_factor(vi.unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
+        except ValueError as exc:
+            add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {vname} [{vi.unit}]: {exc}", *loc,
+                where=ref)
+            return None
+        return Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
 
     conns: list[Connection] = []
     seen_dst: dict[str, int] = {}
@@ -385,16 +420,16 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             continue
         if d.var.type == "Real":
             try:
-                ug, uo = unit_factor(s.var.unit, d.var.unit)
+                ug, uo = unit_factor(s.our_unit, d.our_unit)
             except ValueError as exc:
-                add(f"mismatched units: {s.name} [{s.var.unit}] -> {d.name} [{d.var.unit}]: {exc}", *loc, where=d.name)
+                add(f"mismatched units: {s.name} [{s.our_unit}] -> {d.name} [{d.our_unit}]: {exc}", *loc, where=d.name)
                 continue
-            gain, offset = gain * ug, gain * uo + offset
+            # raw_src -> ours_src -> (unit, user gain/offset) -> ours_dst -> raw_dst
+            a = gain * ug * s.scale
+            b = gain * (ug * s.shift + uo) + offset
+            gain, offset = a / d.scale, (b - d.shift) / d.scale
         elif (gain, offset) != (1.0, 0.0):
             add(f"gain/offset need Real variables, {d.name} is {d.var.type}", *loc, where=d.name)
-            continue
-        if d.name in seen_dst:
-            add(f"input {d.name} is connected twice (also in connection {seen_dst[d.name] + 1})", *loc, where=d.name)
             continue
         if (d.component, d.var.name) in fixed_inputs:
             add(f"input {d.name} is both connected and given a fixed value in parameters", *loc, where=d.name)
@@ -404,8 +439,9 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
 
     for cname, comp in comps.items():
         for vname, vi in comp.info.variables.items():
+            aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in spec.components[cname].ports.items()}
             if (vi.causality == "input" and f"{cname}.{vname}" not in attempted
-                    and (cname, vname) not in fixed_inputs):
+                    and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs):
                 add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
                     "components", cname, where=f"{cname}.{vname}")
 
