@@ -16,6 +16,7 @@ import argparse
 import html
 import importlib
 import io
+import os
 import sys
 import zipfile
 from pathlib import Path
@@ -150,6 +151,37 @@ def documentation_page(name: str, slave_cls) -> str:
     )
 
 
+def python_location() -> list[str]:
+    """libpython, PYTHONHOME and PYTHONPATH of this environment, for the loader's ``<model>.python``."""
+    import site
+    import sysconfig
+
+    libdir, ldlib = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY")
+    libpython = str(Path(libdir) / ldlib) if libdir and ldlib and sysconfig.get_config_var("Py_ENABLE_SHARED") else ""
+    return [libpython, sys.base_prefix, os.pathsep.join(site.getsitepackages())]
+
+
+def loader_binary() -> Path | None:
+    """Compile ``fmus/loader/fmu_loader.c`` once (into build/loader); None when no C compiler is found."""
+    import shutil
+    import subprocess
+
+    import fmpy
+
+    out = ROOT / "build" / "loader" / "fmu_loader.so"
+    src = HERE / "loader" / "fmu_loader.c"
+    if out.is_file() and out.stat().st_mtime >= src.stat().st_mtime:
+        return out
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        print("build: no C compiler: FMUs keep the plain pythonfmu binary (Python hosts only)", file=sys.stderr)
+        return None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(out), str(src), f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    "-ldl"], check=True)
+    return out
+
+
 def build_script(script: Path, name: str, dest: Path, project_files=(), documentation: bool = True) -> Path:
     """Build the slave class ``name`` of ``script`` into ``dest/name.fmu`` and complete its model description.
 
@@ -170,6 +202,12 @@ def build_script(script: Path, name: str, dest: Path, project_files=(), document
     items["modelDescription.xml"] = complete_model_description(items["modelDescription.xml"], slave_cls)
     if documentation:
         items["documentation/index.html"] = documentation_page(name, slave_cls).encode()
+    loader = loader_binary()
+    so = f"binaries/linux64/{name}.so"
+    if loader is not None and so in items:
+        items[f"binaries/linux64/{name}_pythonfmu.so"] = items[so]
+        items[so] = loader.read_bytes()
+        items[f"binaries/linux64/{name}.python"] = ("\n".join(python_location()) + "\n").encode()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for fn, data in items.items():

@@ -1,0 +1,63 @@
+/* A minimal FMI 2.0 co-simulation host in C (no Python in this process) for cosim's tests.
+ *
+ * Usage: host <unzipped fmu dir> <model identifier> <guid> <vr v> <vr F> <vr u> <F> <A> <w> <h> <steps>
+ * Drives the controller FMU with v(t) = A w cos(w t) (the Rig FMU's sine, seen at the end of
+ * each step as in Gauss-Seidel) and a constant F, and prints u after initialisation and after
+ * every step, one per line (%.17g). Exit 2 if the FMU cannot be instantiated.
+ */
+#include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String cat, fmi2String msg, ...) {
+    va_list ap;
+    va_start(ap, msg);
+    fprintf(stderr, "[%s] %s: ", cat ? cat : "", name ? name : "");
+    vfprintf(stderr, msg, ap);
+    fprintf(stderr, "\n");
+    va_end(ap);
+}
+
+#define LOAD(name) name##TYPE *name = (name##TYPE *)dlsym(lib, #name); if (!name) { fprintf(stderr, "missing %s\n", #name); return 3; }
+
+int main(int argc, char **argv) {
+    if (argc != 12) { fprintf(stderr, "usage: see host.c\n"); return 1; }
+    const char *dir = argv[1], *id = argv[2], *guid = argv[3];
+    fmi2ValueReference vr_v = atoi(argv[4]), vr_F = atoi(argv[5]), vr_u = atoi(argv[6]);
+    double F = atof(argv[7]), A = atof(argv[8]), w = atof(argv[9]), h = atof(argv[10]);
+    int steps = atoi(argv[11]);
+    char path[4096], res[4200];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    snprintf(res, sizeof res, "file://%s/resources", dir);
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 3; }
+    LOAD(fmi2Instantiate) LOAD(fmi2SetupExperiment) LOAD(fmi2EnterInitializationMode) LOAD(fmi2ExitInitializationMode)
+    LOAD(fmi2SetReal) LOAD(fmi2GetReal) LOAD(fmi2DoStep) LOAD(fmi2Terminate) LOAD(fmi2FreeInstance) LOAD(fmi2GetVersion)
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = fmi2Instantiate("controller", fmi2CoSimulation, guid, res, &cb, fmi2False, fmi2True);
+    if (!c) { fprintf(stderr, "fmi2Instantiate returned NULL\n"); return 2; }
+    if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, steps * h) > fmi2Warning) return 4;
+    double x[2] = {A * w, F};
+    fmi2ValueReference in[2] = {vr_v, vr_F};
+    if (fmi2EnterInitializationMode(c) > fmi2Warning) return 4;
+    if (fmi2SetReal(c, in, 2, x) > fmi2Warning) return 4;
+    if (fmi2ExitInitializationMode(c) > fmi2Warning) return 4;
+    double u;
+    if (fmi2GetReal(c, &vr_u, 1, &u) > fmi2Warning) return 4;
+    printf("%.17g\n", u);
+    for (int k = 0; k < steps; k++) {
+        x[0] = A * w * cos(w * ((k + 1) * h));
+        if (fmi2SetReal(c, in, 2, x) > fmi2Warning) return 5;
+        if (fmi2DoStep(c, k * h, h, fmi2True) > fmi2Warning) return 5;
+        if (fmi2GetReal(c, &vr_u, 1, &u) > fmi2Warning) return 5;
+        printf("%.17g\n", u);
+    }
+    fmi2Terminate(c);
+    fmi2FreeInstance(c);
+    printf("fmi %s\n", fmi2GetVersion());
+    return 0;
+}
