@@ -169,6 +169,17 @@ def _diagnose(args) -> int:
     return 0
 
 
+def _validate(args) -> int:
+    from .validate import validate
+
+    path = locate_fmu(args.fmu, Path.cwd())
+    problems = validate(path)
+    for p in problems:
+        print(f"{path.name}: {p}")
+    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''}")
+    return min(len(problems), 125)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -190,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--serial", action="store_true", help="run the cases in this process, no dask")
     sw.add_argument("--quiet", action="store_true")
     sw.set_defaults(fn=_sweep)
+    va = sub.add_parser("validate", help="validate an FMU (fmpy + our checks); exit code = number of problems")
+    va.add_argument("fmu")
+    va.set_defaults(fn=_validate)
     dg = sub.add_parser("diagnose", help="discrepancy workflow on measured damper data")
     dg.add_argument("data", help="native CSV or dataset card YAML")
     dg.add_argument("--out", required=True)
