@@ -11,7 +11,12 @@ depends on directly. From that one declaration this base class
 * exposes units, descriptions and dependencies to ``fmus/build.py``, which writes them
   into ``modelDescription.xml`` (pythonfmu cannot write ``unit``, PythonFMU issue #33),
 * turns a Python exception in the model into an FMI error with a logged message
-  naming the instance, the time and the exception, instead of a crash.
+  naming the instance, the time and the exception, instead of a crash. No exception
+  ever leaves a slave method: when one reaches pythonfmu's C++ layer, that layer
+  releases the instance's Python objects, and releases them again in
+  ``fmi2FreeInstance`` (a double decref that corrupted the host's heap and crashed it
+  later, in garbage collection). Failures in initialisation are logged with status
+  error (the master checks the log after every call) and outputs read as NaN.
 
 Array parameters (``size > 1``) are exposed as ``name[1]`` ... ``name[n]`` and stored
 as a Python list attribute ``name``.
@@ -135,13 +140,22 @@ class CosimSlave(Fmi2Slave):
     def get_real(self, vrs):
         if self._in_init:
             self._init_outputs()
+            if not self._ready:
+                return [math.nan] * len(vrs)
         g = self._rget
-        return [float(g[vr]()) for vr in vrs]
+        try:
+            return [float(g[vr]()) for vr in vrs]
+        except Exception as exc:
+            self._fail(f"get_real: {type(exc).__name__}: {exc}")
+            return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
         s = self._rset
-        for vr, val in zip(vrs, values):
-            s[vr](val)
+        try:
+            for vr, val in zip(vrs, values):
+                s[vr](val)
+        except Exception as exc:
+            self._fail(f"set_real: {type(exc).__name__}: {exc}")
 
     # -- FMI life cycle ------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time, tolerance):
@@ -156,10 +170,9 @@ class CosimSlave(Fmi2Slave):
             self.setup(self._start_time)
             self.outputs()
             self._ready = True
-        except Exception as exc:  # reported through the FMI logger, status error
+        except Exception as exc:  # reported through the FMI logger, status error; never re-raised
             self._ready = False
             self._fail(f"initialisation: {exc}")
-            raise
 
     def exit_initialization_mode(self):
         self._in_init = False

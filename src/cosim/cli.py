@@ -23,7 +23,12 @@ def _run(args) -> int:
     from .plots import standard_plots
     from .scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    if str(args.scenario).endswith(".ssp"):
+        from .ssp import import_ssp
+
+        scenario = import_ssp(Path(args.scenario), step=args.step, stop=args.stop)
+    else:
+        scenario = load_scenario(args.scenario)
     out = Path(args.out or Path("results") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -54,6 +59,15 @@ def _run(args) -> int:
     for p in plots:
         print(f"plot       {p}")
     return 1 if failed else 0
+
+
+def _export_ssp(args) -> int:
+    from .scenario import load_scenario
+    from .ssp import export_ssp
+
+    path = export_ssp(load_scenario(args.scenario), Path(args.output))
+    print(f"ssp        {path}")
+    return 0
 
 
 def check_expectations(scenario, result) -> list[dict]:
@@ -187,7 +201,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario")
     r.add_argument("--out", help="output folder (default results/<scenario name>)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--step", type=float, help="macro step [s] for SSP archives (default: the first FMU's)")
+    r.add_argument("--stop", type=float, help="stop time [s] for SSP archives (default: the SSD's)")
     r.set_defaults(fn=_run)
+    ex = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive")
+    ex.add_argument("scenario")
+    ex.add_argument("-o", "--output", required=True)
+    ex.set_defaults(fn=_export_ssp)
     l_ = sub.add_parser("list", help="list the shipped scenarios")
     l_.set_defaults(fn=_list)
     i = sub.add_parser("info", help="show an FMU's variables")

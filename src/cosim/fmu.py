@@ -152,9 +152,17 @@ class LogSink:
     def clear(self, instances) -> None:
         for n in instances:
             self.messages.pop(n, None)
+            self.status.pop(n, None)
+
+    def errors_since(self, instance: str, start: int) -> list[str]:
+        """Messages logged by ``instance`` with status error or fatal, from index ``start`` on."""
+        msgs = self.messages.get(instance, [])[start:]
+        sts = self.status.get(instance, [])[start:]
+        return [m for m, s in zip(msgs, sts) if s >= 3 and m]
 
     def __init__(self):
         self.messages: dict[str, list[str]] = {}
+        self.status: dict[str, list[int]] = {}
         self._cb = fmi2CallbackLoggerTYPE(self._log)
         self.callbacks = fmi2CallbackFunctions()
         self.callbacks.logger = self._cb
@@ -173,6 +181,7 @@ class LogSink:
         name = instance.decode("utf-8", "replace") if instance else "?"
         text = message.decode("utf-8", "replace") if message else ""
         self.messages.setdefault(name, []).append(text.strip())
+        self.status.setdefault(name, []).append(int(status))
 
     def last(self, instance: str) -> str | None:
         msgs = self.messages.get(instance) or []

@@ -95,11 +95,15 @@ class Master:
     def _call(self, name, what, fn, *args):
         before = len(self.sink.messages.get(name, []))
         try:
-            return fn(*args)
+            out = fn(*args)
         except Exception as exc:
             new = [m for m in self.sink.messages.get(name, [])[before:] if m]
             msg = "; ".join(new)
             raise SimulationError(f"{what} failed: {msg or exc}", name, self.s.experiment.start, 0) from None
+        errors = self.sink.errors_since(name, before)  # our slaves log errors instead of raising
+        if errors:
+            raise SimulationError(f"{what} failed: {'; '.join(errors)}", name, self.s.experiment.start, 0)
+        return out
 
     def _initialise(self):
         s, e = self.s, self.s.experiment

@@ -65,6 +65,7 @@ class ConnectionSpec(_Strict):
     dst: str = Field(alias="to")
     gain: float = 1.0
     offset: float = 0.0
+    convert_units: bool = True
 
 
 class ExperimentSpec(_Strict):
@@ -407,9 +408,9 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             if not m:
                 add(f"connection must read 'component.output -> component.input', got {c!r}", *loc)
                 continue
-            src_ref, dst_ref, gain, offset = f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0
+            src_ref, dst_ref, gain, offset, conv = f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0, True
         else:
-            src_ref, dst_ref, gain, offset = c.src, c.dst, c.gain, c.offset
+            src_ref, dst_ref, gain, offset, conv = c.src, c.dst, c.gain, c.offset, c.convert_units
         attempted.add(dst_ref.strip())
         s = port(src_ref, loc, "output")
         d = port(dst_ref, loc, "input")
@@ -420,7 +421,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             continue
         if d.var.type == "Real":
             try:
-                ug, uo = unit_factor(s.our_unit, d.our_unit)
+                ug, uo = unit_factor(s.our_unit, d.our_unit) if conv else (1.0, 0.0)
             except ValueError as exc:
                 add(f"mismatched units: {s.name} [{s.our_unit}] -> {d.name} [{d.our_unit}]: {exc}", *loc, where=d.name)
                 continue
