@@ -11,6 +11,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 from .results import RunResult  # noqa: E402
 
 
+def _save(fig, path) -> Path:
+    """Lay out, write as PNG and close ``fig``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def _label(result: RunResult, name: str) -> str:
     return f"{name} [{result.units.get(name) or '1'}]"
 
@@ -25,10 +33,7 @@ def time_responses(result: RunResult, path: Path, names: list[str] | None = None
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(result.metadata.get("scenario", ""))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def force_velocity(result: RunResult, path: Path, velocity: str, forces: list[str]) -> Path:
@@ -41,10 +46,7 @@ def force_velocity(result: RunResult, path: Path, velocity: str, forces: list[st
     ax.legend(markerscale=8)
     ax.grid(alpha=0.3)
     ax.set_title(f"{result.metadata.get('scenario', '')}: force-velocity")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def standard_plots(result: RunResult, out: Path) -> list[Path]:
@@ -71,10 +73,7 @@ def desired_vs_realised(t, F_d, F, path: Path, title: str = "", window: tuple | 
     ax.legend()
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def fv_windowed(v, F, path: Path, title: str = "", n: int = 50, reference=None) -> Path:
@@ -96,10 +95,7 @@ def fv_windowed(v, F, path: Path, title: str = "", n: int = 50, reference=None) 
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def work_diagram(loops: dict, path: Path, title: str = "") -> Path:
@@ -112,10 +108,7 @@ def work_diagram(loops: dict, path: Path, title: str = "") -> Path:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def restoring_force_surface(q, v, F, path: Path, title: str = "", bins: int = 30) -> Path:
@@ -134,10 +127,7 @@ def restoring_force_surface(q, v, F, path: Path, title: str = "", bins: int = 30
     ax.set_xlabel("stroke [mm]  (+: compression)")
     ax.set_ylabel("stroke velocity [m/s]  (+: compression)")
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def psd_comparison(signals: dict, dt: float, path: Path, unit: str, title: str = "", f_max: float = 50.0) -> Path:
@@ -155,7 +145,4 @@ def psd_comparison(signals: dict, dt: float, path: Path, unit: str, title: str =
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
