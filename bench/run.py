@@ -157,7 +157,10 @@ def diagnose_bench() -> dict:
         rep = diagnose(s.path, Path(d) / "syn", progress=lambda m: None)
         out["synthetic_20s"] = {"wall_s": time.perf_counter() - t0, "effects_added": rep["effects_added"],
                                 "baseline_nrmse": rep["baseline"]["nrmse"], "final_nrmse": rep["final"]["nrmse"]}
-        card = ROOT.parent / "shared" / "data" / "dyke-mr-damper" / "dataset.yaml"
+        import os
+
+        shared = Path(os.environ.get("COSIM_SHARED", ROOT.parent / "shared"))
+        card = shared / "data" / "dyke-mr-damper" / "dataset.yaml"
         if card.is_file():
             t0 = time.perf_counter()
             rep = diagnose(card, Path(d) / "real", progress=lambda m: None)

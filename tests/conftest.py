@@ -14,6 +14,16 @@ FMU_DIR = ROOT / "build" / "fmus"
 sys.path.insert(0, str(ROOT / "fmus"))
 
 
+def shared_dir() -> Path:
+    """The project's shared/ folder: beside the repository (CI and work trees), or $COSIM_SHARED."""
+    import os
+
+    for d in (os.environ.get("COSIM_SHARED"), ROOT.parent / "shared", "/work/shared"):
+        if d and (Path(d) / "data").is_dir():
+            return Path(d)
+    raise FileNotFoundError("shared/ not found beside the repository; set COSIM_SHARED")
+
+
 @pytest.fixture(scope="session")
 def fmu_dir() -> Path:
     names = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller"]

@@ -13,7 +13,9 @@ from cosim.diagnose import diagnose
 from cosim.synthetic import make_dataset
 from models.effects import CATALOGUE
 
-DYKE = Path(__file__).resolve().parents[2] / "shared" / "data" / "dyke-mr-damper" / "dataset.yaml"
+from conftest import shared_dir
+
+DYKE = shared_dir() / "data" / "dyke-mr-damper" / "dataset.yaml"
 
 
 def run(tmp_path, effects=(), seed=1, disturbance=None):
