@@ -136,7 +136,7 @@ def mutated(draw):
     return "\n".join(lines) + "\n"
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_mutated_scenarios_give_located_errors_only(text):
     """Whatever the mutation: a valid Scenario, or a ScenarioError whose problems all carry the file."""
