@@ -38,7 +38,6 @@ Integration: classical RK4 over each communication step (optionally split into
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 G = 9.81  # [m/s^2]

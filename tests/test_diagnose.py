@@ -3,7 +3,6 @@ and the real MR-damper data run end to end. The final nrmse comes from re-simula
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

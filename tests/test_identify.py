@@ -1,7 +1,4 @@
 """Identification tests (VDA, warming, constant velocity, voltage steps, valve fit, ZN) through our FMUs."""
-import math
-
-import numpy as np
 import pytest
 
 from cosim.identify import (STUDY_WARMING, constant_velocity_test, fit_valve, vda_test, voltage_step_test,

@@ -11,7 +11,6 @@ Tolerance (numerics): with an O(h) method the Richardson estimate of the error a
 that estimate (so the error really is the coupling error, first order) and to shrink
 when h is halved.
 """
-import math
 import sys
 from pathlib import Path
 

@@ -1,5 +1,4 @@
 """Bad input gets a clear, located error; everything is reported at once; no bare tracebacks."""
-import random
 import re
 import textwrap
 

@@ -7,7 +7,6 @@ Errors are printed as messages, never as Python tracebacks.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path

@@ -32,7 +32,6 @@ result up to the last good step.
 from __future__ import annotations
 
 import ctypes
-import math
 import time as _time
 from dataclasses import dataclass
 
@@ -110,16 +109,11 @@ class Master:
         for name in self.order:
             fmu = self.fmus[name]
             self._call(name, "fmi2SetupExperiment", fmu.setupExperiment, None, e.start, e.stop)
-            by_type: dict[str, list] = {}
-            for pv in s.components[name].params:
-                by_type.setdefault(pv.var.type, []).append(pv)
-            for t, pvs in by_type.items():
-                vrs = [p.var.vr for p in pvs]
-                vals = [p.value for p in pvs]
-                setter = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Enumeration": fmu.setInteger,
-                          "Boolean": fmu.setBoolean, "String": fmu.setString}[t]
-                for p in pvs:  # set one by one so a failure names the variable
-                    self._call(name, f"setting {name}.{p.var.name} = {p.value!r}", setter, [p.var.vr], [p.value])
+            setters = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Enumeration": fmu.setInteger,
+                       "Boolean": fmu.setBoolean, "String": fmu.setString}
+            for p in s.components[name].params:  # one by one, so a failure names the variable
+                self._call(name, f"setting {name}.{p.var.name} = {p.value!r}", setters[p.var.type],
+                           [p.var.vr], [p.value])
         for name in self.order:
             self._call(name, "fmi2EnterInitializationMode", self.fmus[name].enterInitializationMode)
         incoming: dict[str, list] = {n: [] for n in self.order}
@@ -201,7 +195,6 @@ class Master:
     # ------------------------------------------------------------------ run
     def run(self) -> RunResult:
         """Run the scenario; return the result or raise :class:`SimulationError` (partial result attached)."""
-        s, e = self.s, self.s.experiment
         wall0 = _time.perf_counter()
         self.fmus = {}
         try:

@@ -7,11 +7,8 @@ results (VDA, warming, valve fit, Ziegler-Nichols) and explains each difference.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
-
-import numpy as np
 
 from .fmu import REPO_ROOT
 
@@ -47,7 +44,7 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print) ->
     from . import plots
     from .identify import fit_valve, vda_test, voltage_step_test, warming_table, ziegler_nichols
     from .master import simulate
-    from .metrics import lag_compensated, rms
+    from .metrics import rms
     from .scenario import load_scenario
     from models.curves import F_PASSIVE, V_GRID
     from models.valve import SECOND_ORDER_PRESETS
