@@ -42,6 +42,10 @@ class ControllableDamper(CosimSlave):
         Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer"),
         Var("F_h", "parameter", "N", "hysteresis: Dahl loop force", 0.0),
         Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
+        Var("F_h_hard", "parameter", "N", "hysteresis: loop force at the hard setting f = 1, linear in f between F_h "
+            "and it (field-dependent, e.g. MR); < 0: F_h at every setting", -1.0),
+        Var("fluid_inertia", "parameter", "", "effect fluid_inertia on (1) or off (0)", 0, "Integer"),
+        Var("m_e", "parameter", "kg", "fluid_inertia: mass accelerated with the stroke (F = m_e dv/dt)", 0.0),
         Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer"),
         Var("k_fade", "parameter", "1/J", "thermal_fade: fade per dissipated energy", 0.0),
         Var("tau_th", "parameter", "s", "thermal_fade: cooling time constant", 20.0),
@@ -52,6 +56,10 @@ class ControllableDamper(CosimSlave):
         Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
+        Var("mid_curve", "parameter", "", "1: interpolate soft - F_mid (f = 0.5) - hard piecewise linearly in f "
+            "(voltage-indexed family); 0: eq. [39]", 0, "Integer"),
+        Var("F_mid", "parameter", "N", "Curve of one damper at the setting f = 0.5 (used when mid_curve = 1)",
+            tuple(0.5 * (a + b) for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
     )
 
     def setup(self, start_time):
@@ -70,12 +78,15 @@ class ControllableDamper(CosimSlave):
         else:
             vp = ValveParams.preset(self.valve)
         self.model = Model(DamperParams(tuple(self.v_table), tuple(self.F_hard), tuple(self.F_soft),
-                                        self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe))
-        on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade")
+                                        self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe,
+                                        tuple(self.F_mid) if int(self.mid_curve) else None))
+        on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade",
+                               "fluid_inertia")
                    if int(getattr(self, n)))
         if on:
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
-                                                          self.F_h, self.rho_h, self.k_fade, self.tau_th))
+                                                          self.F_h, self.rho_h, self.k_fade, self.tau_th,
+                                                          self.F_h_hard, self.m_e))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

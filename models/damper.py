@@ -17,6 +17,15 @@ real damper enters a fail-safe mode. We model it as the valve going to a fixed m
 setting ``v_sc = f_failsafe`` (default 0.6, the 2.0 V "medium" setting), so a cut
 wire leaves the vehicle with a medium damper rather than a soft one.
 
+**Voltage-indexed family (optional).** With a third curve ``F_mid`` (the setting
+f = 0.5) the interpolation is piecewise linear in ``f`` through soft, mid and hard::
+
+    F = S + 2 f (M - S)            for f <= 0.5
+    F = M + (2 f - 1) (H - M)      for f >= 0.5
+
+for dampers whose force is not linear in the valve setting (an MR damper's yield,
+a valve whose blow-off point moves with the setting). Without it, [39].
+
 **Extension point.** Further physical effects (the discrepancy workflow's catalogue)
 are added as terms of :meth:`ControllableDamper.extra_force`; in this core model it is
 zero.
@@ -76,6 +85,7 @@ class DamperParams:
     u_lo: float = U_SOFT
     u_hi: float = U_HARD
     u_failsafe: float = U_SOFT
+    F_mid: tuple | None = None  # curve at f = 0.5 (voltage-indexed family), or None for [39]
 
     def __post_init__(self):
         if not 0.0 <= self.f_failsafe <= 1.0:
@@ -97,6 +107,7 @@ class ControllableDamper:
         self.p = params or DamperParams()
         self.hard = Table(self.p.v_table, self.p.F_hard)
         self.soft = Table(self.p.v_table, self.p.F_soft)
+        self.mid = Table(self.p.v_table, self.p.F_mid) if self.p.F_mid is not None else None
         self.valve = Valve(self.p.valve)
         self.effects = None  # an models.effects.EffectChain, switched on by the discrepancy workflow
         self.F = 0.0
@@ -115,11 +126,15 @@ class ControllableDamper:
         self.F = self.force(v0, q0)
         if self.effects is not None:
             self.effects.reset(self.F, v0, q0)
-            self.F = self.effects.output(self.F, v0, q0)
+            self.F = self.effects.output(self.F, v0, q0, self.f)
 
     def force(self, v: float, q: float) -> float:
         """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
         f = self.f
+        if self.mid is not None:
+            Fm = self.mid(v)
+            F1 = self.soft(v) + 2.0 * f * (Fm - self.soft(v)) if f <= 0.5 else Fm + (2.0 * f - 1.0) * (self.hard(v) - Fm)
+            return self.p.n_parallel * F1 + self.extra_force(v, q)
         Fh = self.hard(v)
         Fs = self.soft(v)
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
@@ -134,7 +149,7 @@ class ControllableDamper:
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
         if self.effects is not None:
-            self.F = self.effects.step(self.F, v, q, h)
+            self.F = self.effects.step(self.F, v, q, h, self.f)
         return self.F
 
 

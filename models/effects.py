@@ -12,7 +12,15 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
   ``tau_c dF_hyd/dt = F_base' - F_hyd`` (first order, exact per step).
 * ``hysteresis`` - rate-independent Dahl loop: ``dz/dq = rho (1 - z sign(dq))``,
   ``F_hys = F_h z``, exact for a monotone stroke increment within a step:
-  ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``.
+  ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``. With ``F_h_hard >= 0`` the loop
+  force depends on the valve setting, ``F_hys = (F_h (1 - f) + F_h_hard f) z``: the
+  field-dependent yield of an MR damper (the Dahl form of the Bouc-Wen element of
+  Spencer's phenomenological model, with its amplitude linear in the field);
+  the discrepancy workflow calls this variant ``field_hysteresis``.
+* ``fluid_inertia`` - force to accelerate the fluid and moving parts between piston and
+  load cell, ``F_in = m_e a`` with ``a`` the backward difference of the stroke velocity
+  over the step, ``(v[k] - v[k-1]) / h`` (0 at the first sample); ``m_e`` [kg] >= 0.
+  Large in MR dampers (dense fluid through narrow annuli).
 * ``valve_dead_time`` - pure delay ``t_d`` [s] from voltage to valve input.
 * ``valve_second_order`` - overshooting valve [42] with damping ratio ``zeta``
   (``tau`` shared with the first-order valve).
@@ -41,6 +49,7 @@ CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
     "coulomb_friction": [("F_c", "N", 0.0, 3000.0, 50.0), ("v_s", "m/s", 1e-4, 0.2, 0.01)],
     "oil_compressibility": [("tau_c", "s", 1e-4, 0.05, 0.002)],
     "hysteresis": [("F_h", "N", 0.0, 3000.0, 100.0), ("rho_h", "1/m", 10.0, 2e4, 1000.0)],
+    "fluid_inertia": [("m_e", "kg", 0.0, 200.0, 1.0)],
     "valve_dead_time": [("t_d", "s", 0.0, 0.05, 0.005)],
     "valve_second_order": [("zeta", "1", 0.05, 3.0, 0.5)],
     "thermal_fade": [("k_fade", "1/J", 0.0, 1e-3, 1e-5), ("tau_th", "s", 0.5, 2000.0, 20.0)],
@@ -62,6 +71,8 @@ class EffectValues:
     rho_h: float = 1000.0
     k_fade: float = 0.0
     tau_th: float = 20.0
+    F_h_hard: float = -1.0  # < 0: the loop force does not depend on the valve setting (F_h)
+    m_e: float = 0.0
 
 
 class EffectChain:
@@ -72,7 +83,7 @@ class EffectChain:
         self.on = set(ev.on)
         self.reset(0.0, 0.0, 0.0)
 
-    def _static(self, v, q):
+    def _static(self, v, q, f=0.0):
         e, add = self.e, 0.0
         if "gas_spring" in self.on:
             gap = e.L_g - q
@@ -81,20 +92,25 @@ class EffectChain:
             add += e.F_g0 * e.L_g / gap
         if "coulomb_friction" in self.on:
             add += e.F_c * math.tanh(v / e.v_s)
+        if "fluid_inertia" in self.on:
+            add += e.m_e * self.acc
         if "hysteresis" in self.on:
-            add += e.F_h * self.z
+            Fh = e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f
+            add += Fh * self.z
         return add
 
     def reset(self, F_base: float, v: float, q: float) -> None:
         self.z = 0.0
         self.theta = 0.0
         self.q_prev = q
+        self.v_prev = v
+        self.acc = 0.0
         self.F_hyd = F_base
 
-    def output(self, F_base: float, v: float, q: float) -> float:
-        return self.F_hyd + self._static(v, q)
+    def output(self, F_base: float, v: float, q: float, f: float = 0.0) -> float:
+        return self.F_hyd + self._static(v, q, f)
 
-    def step(self, F_base: float, v: float, q: float, h: float) -> float:
+    def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0) -> float:
         e, on = self.e, self.on
         if "hysteresis" in on:
             dq = q - self.q_prev
@@ -102,6 +118,8 @@ class EffectChain:
                 s = 1.0 if dq > 0 else -1.0
                 self.z = s + (self.z - s) * math.exp(-e.rho_h * abs(dq))
         self.q_prev = q
+        self.acc = (v - self.v_prev) / h if h > 0 else 0.0
+        self.v_prev = v
         F1 = F_base * (1.0 - self.theta) if "thermal_fade" in on else F_base
         if "oil_compressibility" in on:
             a = math.exp(-h / e.tau_c)
@@ -111,26 +129,27 @@ class EffectChain:
         if "thermal_fade" in on:
             b = math.exp(-h / e.tau_th)
             self.theta = self.theta * b + e.tau_th * (1.0 - b) * e.k_fade * self.F_hyd * v
-        return self.F_hyd + self._static(v, q)
+        return self.F_hyd + self._static(v, q, f)
 
 
-def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0,
-             u_lo=0.5, u_hi=3.0, u_failsafe=0.5, f_failsafe=0.6, effects: EffectValues | None = None) -> np.ndarray:
-    """Damper force [N], shape (n,), for sampled inputs on a uniform time grid ``t`` [s], shape (n,).
+def valve_setting(t, u, *, u_lo=0.5, u_hi=3.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0, u_failsafe=None,
+                  f_failsafe=0.6) -> np.ndarray:
+    """Valve setting ``f`` [-], shape (n,), for a voltage ``u`` [V] sampled on the uniform grid ``t`` [s].
 
-    Same equations and the same sampling as our damper FMU driven through the master by
-    a rig in Gauss-Seidel order: the step from ``t[k]`` to ``t[k+1]`` sees the inputs of
-    ``t[k+1]``; ``F[0]`` is the initial output in the steady state of ``u[0]``.
+    Same sampling as the damper FMU driven by a rig in Gauss-Seidel order: the step from
+    ``t[k]`` to ``t[k+1]`` sees the input of ``t[k+1]``; ``f[0]`` is the steady state of
+    ``u[0]``. Exact zero-order-hold discretisation of :class:`models.valve.Valve`.
     """
     from scipy.signal import lfilter, ss2tf
 
     from .valve import Valve, ValveParams
 
-    t, q, v, u = (np.asarray(a, float) for a in (t, q, v, u))
+    t, u = np.asarray(t, float), np.asarray(u, float)
     n = len(t)
     h = float(t[1] - t[0])
     vsc = np.clip((u - u_lo) / (u_hi - u_lo), 0.0, 1.0)
-    vsc = np.where(u < u_failsafe, f_failsafe, vsc)
+    if u_failsafe is not None:
+        vsc = np.where(u < u_failsafe, f_failsafe, vsc)
     vp = ValveParams("first_order" if order == 1 else "second_order", tau, zeta, t_d)
     valve = Valve(vp)
     valve.reset(vsc[0])
@@ -144,23 +163,99 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
     if order == 1:
         P, Ga, Gb = valve._Phi[0][0], valve._Ga[0], valve._Gb[0]
         g = Ga * (ua - f0) + Gb * (ub - f0)
-        f = f0 + np.concatenate([[0.0], lfilter([1.0], [1.0, -P], g)])
-    else:
-        Phi, Ga, Gb = np.array(valve._Phi), np.array(valve._Ga), np.array(valve._Gb)
-        C = np.array([1.0, 0.0])
-        y = np.zeros(n - 1)
-        for G, inp in ((Ga, ua), (Gb, ub)):
-            b, a = ss2tf(Phi, G[:, None], (C @ Phi)[None, :], [[C @ G]])
-            y += lfilter(b[0], a, inp - f0)
-        f = f0 + np.concatenate([[0.0], y])
-    Fh = np.interp(v, v_table, F_hard, left=np.nan, right=np.nan)
-    Fs = np.interp(v, v_table, F_soft, left=np.nan, right=np.nan)
-    vt, Ht, St = np.asarray(v_table), np.asarray(F_hard), np.asarray(F_soft)
-    for arr, tab in ((Fh, Ht), (Fs, St)):  # linear extrapolation of the end segments, as models.curves.Table
+        return f0 + np.concatenate([[0.0], lfilter([1.0], [1.0, -P], g)])
+    Phi, Ga, Gb = np.array(valve._Phi), np.array(valve._Ga), np.array(valve._Gb)
+    C = np.array([1.0, 0.0])
+    y = np.zeros(n - 1)
+    for G, inp in ((Ga, ua), (Gb, ub)):
+        b, a = ss2tf(Phi, G[:, None], (C @ Phi)[None, :], [[C @ G]])
+        y += lfilter(b[0], a, inp - f0)
+    return f0 + np.concatenate([[0.0], y])
+
+
+def backward_acceleration(v: np.ndarray, h: float) -> np.ndarray:
+    """``(v[k] - v[k-1]) / h`` [m/s^2], 0 at the first sample (the FMU's ``fluid_inertia``), shape (n,)."""
+    v = np.asarray(v, float)
+    return np.concatenate([[0.0], np.diff(v) / h])
+
+
+def lag_first_order(X: np.ndarray, h: float, tau: float) -> np.ndarray:
+    """First-order lag of each column of ``X`` (shape (n,) or (n, m)) as the FMU's
+    ``oil_compressibility``: ``y[0] = x[0]``, ``y[k] = a y[k-1] + (1 - a) x[k]``, ``a = exp(-h/tau)``."""
+    from scipy.signal import lfilter
+
+    X = np.asarray(X, float)
+    a = math.exp(-h / tau)
+    if X.ndim == 1:
+        return np.concatenate([[X[0]], lfilter([1.0 - a], [1.0, -a], X[1:], zi=[a * X[0]])[0]])
+    zi = (a * X[0])[None, :]
+    return np.vstack([X[:1], lfilter([1.0 - a], [1.0, -a], X[1:], axis=0, zi=zi)[0]])
+
+
+def dahl_state(q: np.ndarray, rho: float) -> np.ndarray:
+    """Dahl state ``z`` [-], shape (n,), of the FMU's ``hysteresis``: ``z[0] = 0``,
+    ``z <- s + (z - s) exp(-rho |dq|)`` with ``s = sign(dq)`` (unchanged where ``dq = 0``)."""
+    q = np.asarray(q, float)
+    n = len(q)
+    dq = np.diff(q)
+    decay = np.exp(-rho * np.abs(dq)).tolist()
+    s = np.sign(dq).tolist()
+    z = [0.0] * n
+    zk = 0.0
+    for k in range(n - 1):
+        sk = s[k]
+        if sk != 0.0:
+            zk = sk + (zk - sk) * decay[k]
+        z[k + 1] = zk
+    return np.array(z)
+
+
+def thermal_theta(F_hyd: np.ndarray, v: np.ndarray, h: float, k_fade: float, tau_th: float) -> np.ndarray:
+    """Fade fraction ``theta`` [-] applied at each sample, shape (n,), of the FMU's ``thermal_fade``:
+    ``theta_used[k] = theta[k-1]``, ``theta[k] = theta[k-1] b + tau_th (1 - b) k_fade F_hyd[k] v[k]``,
+    ``b = exp(-h/tau_th)``, ``theta[0] = 0``."""
+    from scipy.signal import lfilter
+
+    b = math.exp(-h / tau_th)
+    c = tau_th * (1.0 - b) * k_fade
+    P = np.asarray(F_hyd, float) * np.asarray(v, float)
+    P[0] = 0.0
+    th = lfilter([c], [1.0, -b], P)
+    return np.concatenate([[0.0], th[:-1]])
+
+
+def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0,
+             u_lo=0.5, u_hi=3.0, u_failsafe=0.5, f_failsafe=0.6, effects: EffectValues | None = None,
+             F_mid=None) -> np.ndarray:
+    """Damper force [N], shape (n,), for sampled inputs on a uniform time grid ``t`` [s], shape (n,).
+
+    Same equations and the same sampling as our damper FMU driven through the master by
+    a rig in Gauss-Seidel order: the step from ``t[k]`` to ``t[k+1]`` sees the inputs of
+    ``t[k+1]``; ``F[0]`` is the initial output in the steady state of ``u[0]``.
+    """
+    from scipy.signal import lfilter
+
+    t, q, v, u = (np.asarray(a, float) for a in (t, q, v, u))
+    n = len(t)
+    h = float(t[1] - t[0])
+    f = valve_setting(t, u, u_lo=u_lo, u_hi=u_hi, tau=tau, zeta=zeta, order=order, t_d=t_d, u_failsafe=u_failsafe,
+                      f_failsafe=f_failsafe)
+    vt = np.asarray(v_table, float)
+
+    def interp(tab):  # linear extrapolation of the end segments, as models.curves.Table
+        tab = np.asarray(tab, float)
+        arr = np.interp(v, vt, tab)
         lo, hi = v < vt[0], v > vt[-1]
         arr[lo] = tab[0] + (tab[1] - tab[0]) / (vt[1] - vt[0]) * (v[lo] - vt[0])
         arr[hi] = tab[-1] + (tab[-1] - tab[-2]) / (vt[-1] - vt[-2]) * (v[hi] - vt[-1])
-    F_base = n_parallel * (f * Fh + (1.0 - f) * Fs)
+        return arr
+
+    Fh, Fs = interp(F_hard), interp(F_soft)
+    if F_mid is None:
+        F_base = n_parallel * (f * Fh + (1.0 - f) * Fs)
+    else:
+        Fm = interp(F_mid)
+        F_base = n_parallel * np.where(f <= 0.5, Fs + 2 * f * (Fm - Fs), Fm + (2 * f - 1) * (Fh - Fm))
     if effects is None or not (set(effects.on) - set(VALVE_EFFECTS)):
         return F_base
     e, on = effects, set(effects.on)
@@ -172,17 +267,11 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         add += e.F_g0 * e.L_g / gap
     if "coulomb_friction" in on:
         add += e.F_c * np.tanh(v / e.v_s)
+    if "fluid_inertia" in on:
+        add += e.m_e * backward_acceleration(v, h)
     if "hysteresis" in on:
-        z = np.zeros(n)
-        dq = np.diff(q)
-        decay = np.exp(-e.rho_h * np.abs(dq))
-        s = np.sign(dq)
-        zk = 0.0
-        for k in range(n - 1):  # z[k+1] = s + (z - s) exp(-rho |dq|): sequential, O(n)
-            if dq[k] != 0.0:
-                zk = s[k] + (zk - s[k]) * decay[k]
-            z[k + 1] = zk
-        add += e.F_h * z
+        z = dahl_state(q, e.rho_h)
+        add += (e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f) * z
     if "thermal_fade" in on:
         F_hyd = np.empty(n)
         F_hyd[0] = F_base[0]

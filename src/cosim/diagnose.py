@@ -1,31 +1,38 @@
 """Discrepancy workflow: ``cosim diagnose DATA --out DIR``.
 
-1. **Calibrate** the baseline, our controllable damper (one damper, ``n_parallel = 1``),
-   to the measurements: soft and hard curves ``F(v) = c v + f tanh(v / v0)`` (written
-   into the FMU's tables on its velocity grid), the voltage scaling (``u_lo``, ``u_hi``
-   from the 5th/95th percentiles of the measured voltage; the fail-safe switched off)
-   and the valve time constant ``tau``, by least squares on the first 70 % of the record.
-   Disagreement: ``nrmse = rms(F_sim - F_meas) / std(F_meas)``.
-2. **Localise** the residual in time (1 s windows), velocity bands, acceleration sign
-   (loops) and frequency (Welch PSD), with plots.
-3. **Name the missing effect**: every effect of :data:`models.effects.CATALOGUE` not yet
-   accepted is switched on and everything refitted (warm start, candidates fitted in
-   parallel processes; each fit is deterministic so parallelism does not change the
-   answer). Candidates are ranked by the **held-out** nrmse on the last 30 % of the
-   record, which penalises parameters that only fit noise; BIC on the fit part is
-   reported too. The best is accepted only if it lowers the held-out nrmse by at least
-   ``min_gain`` (default 10 %) relative; repeat until none does.
-4. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the accepted
-   effects switched on and the fitted values as start values (``resources/start_values.json``
-   and the model description's ``start`` attributes), plus ``damper_calibrated.yaml``
-   with the same parameters for scenarios.
-5. **Show the gap shrink**: the written FMU is re-simulated through the master (a
-   ``Rig`` FMU replaying the measured stroke, velocity and voltage, Gauss-Seidel) and
-   ``final.nrmse`` is computed from that run, not from the fitting code.
+Measured rig data (stroke ``q`` and velocity ``v`` positive in compression, voltage
+``u``, force ``F`` positive when resisting compression) are put beside our damper
+model, the disagreement is located, the missing physical effect is named from
+evidence, added to the model, and the gap is shown to shrink in a re-simulation of the
+calibrated FMU.
 
-``unexplained`` is true when the final nrmse is still more than twice the noise floor
-(estimated from the second difference of the measured force) and above 0.05: a clear
-residual remains that no catalogued effect reduced.
+1. **Baseline first** (:mod:`cosim.baseline`): monotone soft/hard force-velocity tables
+   with free compression and rebound branches, a convex bleed zone and a common value at
+   rest, interpolated by a fitted first-order valve on the scaled voltage - any real
+   damper's static characteristic, on a grid refined where the fitted curves bend. A
+   record at constant voltage gets one table and no valve.
+2. **Disagreement**: ``nrmse = rms(F_model - F_meas) / std(F_meas)`` over the fit part
+   (first ``fit_fraction`` = 70 % of the record) and the held-out part (last 30 %), which
+   the fit never sees.
+3. **Evidence** (:mod:`cosim.signatures`): each catalogue effect has a signature test on
+   the current residual (friction: a jump across v = 0; gas spring: correlation with
+   stroke; hysteresis: loop opening; oil compressibility: a velocity-driven lag, checked
+   against a resonance by band; valve dead time / second order: residual after voltage
+   steps; thermal fade: drift across time). Only effects with evidence are fitted.
+4. **Fit and select**: each candidate is added and everything refitted; the one with the
+   lowest held-out nrmse is accepted if (a) it lowers the held-out nrmse by at least
+   ``min_gain`` (5 %) relative, (b) it removes at least 25 % of the held-out excess over
+   the noise floor (``nrmse^2 - floor^2``) or lowers the held-out nrmse by twice
+   ``min_gain``, and (c) its parameters are physical and not
+   at a search bound; otherwise the report says which rule rejected it. Repeat on the new
+   residual.
+5. **Noise floor** (:func:`cosim.signatures.noise_floor`): the measurement noise from the
+   best model's residual (robust spread of its first difference), as nrmse. A model
+   within 1.15x of it needs no effect; a final nrmse above 1.5x of it is **unexplained**.
+6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
+   tables and the accepted effects as start values; ``final.nrmse`` comes from
+   re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
+   them), not from the fitting code.
 """
 from __future__ import annotations
 
@@ -34,206 +41,251 @@ import math
 import time
 import uuid
 import zipfile
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .data import RigData, load_rig_data
+from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record
+from .data import DataError, RigData, load_rig_data
 from .fmu import REPO_ROOT
+from .signatures import noise_floor, signatures
 
-BASE_PARAMS = [  # name, unit, lower, upper, log-scaled
-    ("c_soft", "N.s/m", 0.0, 5e4, False),
-    ("f_soft", "N", 0.0, 5e3, False),
-    ("c_hard", "N.s/m", 0.0, 5e4, False),
-    ("f_hard", "N", 0.0, 5e3, False),
-    ("v0", "m/s", 1e-3, 0.3, True),
-    ("tau", "s", 2e-4, 0.2, True),
-]
-
-
-def _effect_params():
-    from models.effects import CATALOGUE
-
-    out = {}
-    for eff, ps in CATALOGUE.items():
-        out[eff] = [(n, u, lo, hi, lo > 0 and hi / lo > 50) for n, u, lo, hi, _ in ps]
-    return out
-
-
-@dataclass
-class Fit:
-    effects: tuple
-    values: dict
-    nrmse_fit: float
-    nrmse_held: float
-    bic: float
-    n_params: int
+VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
+NO_EFFECT_FACTOR = 1.15
+UNEXPLAINED_FACTOR = 1.5
+EXCESS_SHARE = 0.25
 
 
 def curve(c: float, f: float, v0: float, grid) -> np.ndarray:
-    """``c v + f tanh(v / v0)`` on the FMU's velocity grid [N]."""
+    """``c v + f tanh(v / v0)`` on ``grid`` [N] (used by :mod:`cosim.synthetic`)."""
     g = np.asarray(grid)
     return c * g + f * np.tanh(g / v0)
 
 
-class Problem:
-    """The fitting problem: data split, parameter vector layout, model evaluation."""
+@dataclass
+class Prepared:
+    """Data ready for fitting: the record, the voltage range and whether a valve acts."""
 
-    def __init__(self, data: RigData, fit_fraction: float = 0.7):
-        from models.curves import V_GRID
-
-        self.d = data
-        self.grid = V_GRID
-        self.n_fit = int(len(data.t) * fit_fraction)
-        self.u_lo = float(np.percentile(data.u, 5))
-        self.u_hi = float(np.percentile(data.u, 95))
-        if not self.u_hi > self.u_lo + 1e-6:
-            self.u_hi = self.u_lo + 1.0
-        self.std = float(np.std(data.F))
-
-    def layout(self, effects):
-        specs = list(BASE_PARAMS)
-        ep = _effect_params()
-        q_max = float(np.max(self.d.q))
-        for e in effects:
-            for n, u, lo, hi, lg in ep[e]:
-                if n == "L_g":  # the gas column must stay open over the whole measured stroke
-                    lo = max(lo, 1.05 * q_max + 1e-3)
-                specs.append((n, u, lo, hi, lg))
-        return specs
-
-    def simulate(self, values: dict, effects, n: int | None = None) -> np.ndarray:
-        from models.effects import EffectValues, simulate
-
-        d = self.d
-        sl = slice(0, n or len(d.t))
-        ev = EffectValues(tuple(effects), **{k: v for k, v in values.items() if k in EffectValues.__dataclass_fields__})
-        order = 2 if "valve_second_order" in effects else 1
-        return simulate(d.t[sl], d.q[sl], d.v[sl], d.u[sl],
-                        F_hard=curve(values["c_hard"], values["f_hard"], values["v0"], self.grid),
-                        F_soft=curve(values["c_soft"], values["f_soft"], values["v0"], self.grid),
-                        v_table=self.grid, n_parallel=1.0, tau=values["tau"], zeta=values.get("zeta", 1.0),
-                        order=order, t_d=values.get("t_d", 0.0), u_lo=self.u_lo, u_hi=self.u_hi,
-                        u_failsafe=self.u_lo - 1e6, effects=ev)
-
-    def nrmse(self, F, sl=slice(None)) -> float:
-        return float(np.sqrt(np.mean((F[sl] - self.d.F[sl]) ** 2)) / self.std)
+    data: RigData
+    rec: Record
+    u_lo: float
+    u_hi: float
+    has_valve: bool
 
 
-def _fit(problem: Problem, effects: tuple, start: dict) -> Fit:
-    from scipy.optimize import least_squares
+def check_data(d: RigData, n_params: int = 80) -> None:
+    """Reject data the workflow cannot judge, with a :class:`DataError` naming the problem.
 
-    specs = problem.layout(effects)
-    names = [s[0] for s in specs]
-    lo = np.array([math.log(s[2]) if s[4] else s[2] for s in specs])
-    hi = np.array([math.log(s[3]) if s[4] else s[3] for s in specs])
-
-    def to_x(vals):
-        return np.array([math.log(vals[n]) if s[4] else vals[n] for n, s in zip(names, specs)])
-
-    def to_vals(x):
-        return {n: (math.exp(xi) if s[4] else float(xi)) for n, s, xi in zip(names, specs, x)}
-
-    n = problem.n_fit
-    Fm = problem.d.F[:n]
-
-    def resid(x):
-        try:
-            F = problem.simulate(to_vals(x), effects, n)
-        except ValueError:
-            return np.full(n, 1e3)
-        r = (F - Fm) / problem.std
-        return np.where(np.isfinite(r), r, 1e3)
-
-    x0 = np.clip(to_x(start), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-    sol = least_squares(resid, x0, bounds=(lo, hi), x_scale="jac", max_nfev=60 * (len(names) + 1), diff_step=1e-4)
-    vals = to_vals(sol.x)
-    try:
-        F = problem.simulate(vals, effects)
-    except ValueError:  # parameters valid on the fit part only: this candidate cannot explain the record
-        return Fit(tuple(effects), vals, math.inf, math.inf, math.inf, len(names))
-    nf = problem.nrmse(F, slice(0, n))
-    nh = problem.nrmse(F, slice(n, None))
-    rss = float(np.sum((F[:n] - Fm) ** 2))
-    bic = n * math.log(rss / n) + len(names) * math.log(n)
-    return Fit(tuple(effects), vals, nf, nh, bic, len(names))
+    Too few rows (fewer than 10 per model parameter), a constant force or velocity, and a
+    time column whose scale contradicts the velocity (``v`` against ``dq/dt``: a factor near
+    1000 means milliseconds declared as seconds)."""
+    src = d.source or "data"
+    n = len(d.t)
+    if n < 10 * n_params:
+        raise DataError(f"{src}: {n} row{'s' if n != 1 else ''}, the workflow needs at least {10 * n_params} "
+                        f"(10 per model parameter, {n_params} parameters)")
+    for name, x, unit in (("force", d.F, "N"), ("velocity", d.v, "m/s"), ("displacement", d.q, "m")):
+        if not np.ptp(x) > 0:
+            raise DataError(f"{src}: column {name} is constant ({x[0]:g} {unit}): nothing to fit")
+    dqdt = np.gradient(d.q, d.t)
+    ratio = float(np.dot(d.v, dqdt) / max(np.dot(dqdt, dqdt), 1e-300))
+    if not 0.2 < ratio < 5.0:
+        hint = (" - the time column looks like milliseconds declared as seconds" if 300 < ratio < 3000 else
+                " - the time column looks like seconds declared as milliseconds" if 3e-4 < ratio < 3e-3 else "")
+        raise DataError(f"{src}: velocity is {ratio:.4g} x the derivative of the displacement over the time "
+                        f"column (expected 1){hint}; check the time, displacement and velocity units")
+    if d.fs < 50.0:
+        raise DataError(f"{src}: sampling rate {d.fs:.3g} Hz is below 50 Hz; a damper record needs more "
+                        f"(is the time column in the declared unit?)")
 
 
-def _fit_job(args):
-    problem, effects, start = args
-    return _fit(problem, effects, start)
+def prepare(path, fs: float | None = None, duration: float | None = None) -> Prepared:
+    """Load, check and (above 1.5 kHz, or to ``fs``) resample the record."""
+    raw = load_rig_data(path)
+    if len(raw.t) < 2:
+        raise DataError(f"{raw.source}: {len(raw.t)} row: the workflow needs a time series")
+    check_data(raw)
+    target = fs if fs is not None else (1000.0 if raw.fs > 1500.0 else None)
+    data = raw if target is None or abs(raw.fs - target) < 1e-6 * target else raw.resample(target)
+    if duration is not None:
+        data = data.window(data.t[0], data.t[0] + duration)
+    check_data(data)
+    u_lo, u_hi = float(np.percentile(data.u, 1)), float(np.percentile(data.u, 99))
+    has_valve = u_hi - u_lo > 0.05
+    if not has_valve:
+        u_hi = u_lo + 1.0
+    rec = Record(data.t - data.t[0], data.q, data.v, data.u, data.F)
+    return Prepared(data, rec, u_lo, u_hi, has_valve)
 
 
-def initial_guess(problem: Problem) -> dict:
-    """Linear least squares per voltage level: ``F ~ c v + f tanh(v / 0.02 m/s)``."""
-    d = problem.d
-    mid = 0.5 * (problem.u_lo + problem.u_hi)
-    out = {"v0": 0.02, "tau": 0.01}
-    for name, sel in (("soft", d.u <= mid), ("hard", d.u > mid)):
-        if sel.sum() < 10:
-            out[f"c_{name}"], out[f"f_{name}"] = 1000.0, 100.0
-            continue
-        A = np.column_stack([d.v[sel], np.tanh(d.v[sel] / 0.02)])
-        coef, *_ = np.linalg.lstsq(A, d.F[sel], rcond=None)
-        out[f"c_{name}"], out[f"f_{name}"] = float(max(coef[0], 1.0)), float(max(coef[1], 1.0))
+MID_GAIN = 0.05
+
+
+def fit_baseline(prep: Prepared):
+    """The baseline: soft/hard tables [39] on refined knots; the voltage-indexed family (a third, f = 0.5
+    table) replaces it when it lowers the held-out nrmse by at least ``MID_GAIN`` (5 %) relative.
+    Returns ``(model, fit, family report)``."""
+    rec = prep.rec
+    model = Model(rec, prep.u_lo, prep.u_hi, has_valve=prep.has_valve)
+    base = model.fit(())
+    model.refine_knots(base)
+    base = model.fit((), base.nonlinear)
+    fam = {"linear_in_f_nrmse_held": base.nrmse_held, "chosen": "soft/hard tables, linear in f [39]"}
+    if prep.has_valve:
+        m3 = Model(rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
+        m3.set_knots(model.knots, model.v_conv)
+        b3 = m3.fit((), base.nonlinear)
+        fam["three_level_nrmse_held"] = b3.nrmse_held
+        if b3.nrmse_held < (1.0 - MID_GAIN) * base.nrmse_held:
+            fam["chosen"] = "voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f"
+            return m3, b3, fam
+    return model, base, fam
+
+
+def evidence(model: Model, fit: FitResult, has_valve: bool):
+    """Signature tests on the residual of ``fit`` (:func:`cosim.signatures.signatures`)."""
+    rec = model.rec
+    soft, hard = fit.tables(model.M)
+    dF_valve = (model.W @ (hard - soft)) * fit.f
+    r = rec.F - fit.F
+    band = max(0.25 * model.v_conv, float(np.quantile(np.abs(rec.v), 0.03)))
+    return signatures(r, t=rec.t, q=rec.q, v=rec.v, u=rec.u, f=fit.f, F_model=fit.F, dF_valve=dF_valve,
+                      F_meas=rec.F, v_band=band, effects_on=fit.effects, has_valve=has_valve)
+
+
+def _physical(fit: FitResult, effect: str, std: float) -> str | None:
+    """Why the fitted parameters of ``effect`` are unphysical or at a bound, or None."""
+    nl_names, lin_names = EFFECT_PARAMS[effect]
+    bad = [n for n in nl_names if n in fit.at_bound]
+    if bad:
+        return ", ".join(f"{n} = {fit.nonlinear[n]:.4g} {NONLINEAR[n][0]} at its search bound" for n in bad)
+    contrib = [fit.linear.get(n, 0.0) * fit.column_rms.get(n, 0.0) for n in lin_names]
+    if lin_names and max(contrib) <= 1e-3 * std:
+        return ", ".join(f"{n} = {fit.linear.get(n, 0.0):.3g} {LINEAR_UNITS[n]} at its bound 0 (the physical sign)"
+                         for n in lin_names)
+    return None
+
+
+def _params_report(fit: FitResult, effect: str) -> dict:
+    nl_names, lin_names = EFFECT_PARAMS[effect]
+    out = {}
+    for n in nl_names:
+        unit, lo, hi, *_ = NONLINEAR[n]
+        out[n] = {"value": fit.nonlinear[n], "unit": unit, "at_bound": n in fit.at_bound}
+    for n in lin_names:
+        out[n] = {"value": fit.linear.get(n, 0.0), "unit": LINEAR_UNITS[n], "at_bound": fit.linear.get(n, 0.0) <= 0}
     return out
 
 
-def noise_nrmse(data: RigData) -> float:
-    """Noise floor: second difference of white noise has variance 6 sigma^2."""
-    d2 = np.diff(data.F, 2)
-    return float(np.sqrt(np.var(d2) / 6.0) / np.std(data.F))
+def _fit_candidate(args):
+    model, current, c = args
+    free = tuple(EFFECT_PARAMS[c][0]) + (("tau",) if c in ("valve_dead_time", "valve_second_order") else ())
+    return model.fit(current.effects + (c,), dict(current.nonlinear), free=free)
 
 
-def localise(problem: Problem, F_sim: np.ndarray) -> dict:
-    """Where the residual ``F_sim - F_meas`` concentrates: time, velocity bands, acceleration sign, frequency."""
-    from .metrics import psd
-
-    d = problem.d
-    r = F_sim - d.F
-    fs = d.fs
-    n_win = max(1, int(len(r) / fs))
-    edges = np.linspace(0, len(r), n_win + 1).astype(int)
-    win = [{"t0": float(d.t[a]), "t1": float(d.t[b - 1]), "rms": float(np.sqrt(np.mean(r[a:b] ** 2)))}
-           for a, b in zip(edges[:-1], edges[1:]) if b > a]
-    qs = np.quantile(d.v, np.linspace(0, 1, 11))
-    bands = []
-    acc = np.gradient(d.v, d.t)
-    for a, b in zip(qs[:-1], qs[1:]):
-        sel = (d.v >= a) & (d.v <= b)
-        up, dn = sel & (acc > 0), sel & (acc <= 0)
-        bands.append({"v_lo": float(a), "v_hi": float(b), "rms": float(np.sqrt(np.mean(r[sel] ** 2))),
-                      "mean_accelerating": float(np.mean(r[up])) if up.any() else None,
-                      "mean_decelerating": float(np.mean(r[dn])) if dn.any() else None})
-    spec = psd(r, 1.0 / fs, segment=2.0)
-    top = np.argsort(spec.psd)[::-1][:5]
-    return {"time_windows_worst": sorted(win, key=lambda w: -w["rms"])[:5], "velocity_bands": bands,
-            "loop_asymmetry": float(np.mean([abs((b["mean_accelerating"] or 0) - (b["mean_decelerating"] or 0))
-                                             for b in bands]) / problem.std),
-            "psd_peaks_hz": [float(spec.f[i]) for i in top], "mean_residual": float(np.mean(r))}
+def fit_candidates(model: Model, current: FitResult, cands: list, workers: int = 1) -> dict:
+    """Fit each candidate added to ``current``: only the new effect's nonlinear parameters (and the valve
+    time constant for a valve effect) are free, all linear ones refitted."""
+    return {c: _fit_candidate((model, current, c)) for c in cands}
 
 
-def fmu_parameters(problem: Problem, fit: Fit) -> dict:
-    """Parameter values of our damper FMU for a fit (names as in the FMU)."""
-    from models.effects import VALVE_EFFECTS
+def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: float, max_effects: int,
+                   progress=print):
+    """Greedy evidence-then-fit selection (module docstring, steps 3-5). Returns
+    ``(final fit, steps, rounds, floor_nrmse)``."""
+    current = base
+    steps, rounds = [], []
+    floor = noise_floor(model.rec.F - base.F) / model.std
+    while len(current.effects) < max_effects:
+        sigs = evidence(model, current, has_valve)
+        floor = min(floor, noise_floor(model.rec.F - current.F) / model.std)
+        rnd = {"step": len(steps) + 1, "nrmse_held": current.nrmse_held, "noise_floor_nrmse": floor,
+               "signatures": [s.as_dict() for s in sigs], "tried": []}
+        rounds.append(rnd)
+        if current.nrmse_held <= NO_EFFECT_FACTOR * floor:
+            rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} is within {NO_EFFECT_FACTOR}x the noise floor "
+                           f"{floor:.4f}: nothing left to explain")
+            break
+        cands = []
+        for s in sigs:
+            if s.evidence and s.effect not in current.effects:
+                cands.append(s.effect)
+                if s.effect == "hysteresis" and has_valve:
+                    cands.append("field_hysteresis")
+        cands = [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY)
+                 and not ({c, *current.effects} >= {"hysteresis", "field_hysteresis"})]
+        if not cands:
+            rnd["stop"] = "no signature test shows evidence of a further catalogue effect"
+            break
+        fits = fit_candidates(model, current, cands)
+        ranked = sorted(fits.items(), key=lambda kv: kv[1].nrmse_held)
+        chosen = None
+        for e, ft in ranked:
+            gain = 1.0 - ft.nrmse_held / current.nrmse_held
+            ex0 = current.nrmse_held ** 2 - floor ** 2
+            ex1 = ft.nrmse_held ** 2 - floor ** 2
+            why = _physical(ft, e, model.std)
+            if why is None and gain < min_gain:
+                why = f"held-out nrmse improves by {100 * gain:.1f} % (< {100 * min_gain:.0f} % required)"
+            if why is None and ex0 > 0 and (ex0 - ex1) < EXCESS_SHARE * ex0 and gain < 2 * min_gain:
+                why = (f"removes {100 * (ex0 - ex1) / ex0:.0f} % of the held-out excess over the noise floor "
+                       f"(< {100 * EXCESS_SHARE:.0f} % required)")
+            rnd["tried"].append({"effect": e, "nrmse_fit": ft.nrmse_fit, "nrmse_held": ft.nrmse_held,
+                                 "gain": gain, "parameters": _params_report(ft, e),
+                                 "accepted": why is None and chosen is None, "rejected_because": why})
+            if why is None and chosen is None:
+                chosen = (e, ft)
+        if chosen is None:
+            rnd["stop"] = "every candidate with evidence was rejected (see 'rejected_because')"
+            break
+        e, ft = chosen
+        joint = model.fit(ft.effects, ft.nonlinear)  # everything free once the effect is accepted
+        if joint.nrmse_fit <= ft.nrmse_fit and _physical(joint, e, model.std) is None:
+            ft = joint
+        progress(f"step {len(steps) + 1}: {e} held-out {current.nrmse_held:.4f} -> {ft.nrmse_held:.4f}")
+        steps.append({"name": e, "parameters": _params_report(ft, e), "nrmse_fit_before": current.nrmse_fit,
+                      "nrmse_fit_after": ft.nrmse_fit, "nrmse_held_before": current.nrmse_held,
+                      "nrmse_held_after": ft.nrmse_held,
+                      "evidence": next((s.as_dict() for s in sigs if s.effect == e.replace("field_", "")), None)})
+        current = ft
+    floor = min(floor, noise_floor(model.rec.F - current.F) / model.std)
+    return current, steps, rounds, floor
 
-    v = fit.values
+
+def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
+    """Start values of our ControllableDamper FMU that reproduce ``fit`` (names as in the FMU).
+
+    The FMU adds ``F_g0 L_g / (L_g - q)`` for the gas spring, ``F_g0`` at ``q = 0``; the fit's
+    gas column is zero at ``q = 0`` (``c0`` carries the rest force), so the tables are
+    shifted by ``-F_g0``."""
+    soft, hard = fit.tables(model.M)
+    if not prep.has_valve:
+        hard = soft
+    nl, lin = fit.nonlinear, fit.linear
+    shift = lin.get("F_g0", 0.0) if "gas_spring" in fit.effects else 0.0
     out = {
-        "n_parallel": 1.0, "u_lo": problem.u_lo, "u_hi": problem.u_hi, "u_failsafe": problem.u_lo - 1e6,
+        "n_parallel": 1.0, "u_lo": prep.u_lo, "u_hi": prep.u_hi, "u_failsafe": prep.u_lo - 1e6,
         "valve": "custom", "valve_order": 2 if "valve_second_order" in fit.effects else 1,
-        "tau": v["tau"], "zeta": v.get("zeta", 0.6267), "t_d": v.get("t_d", 0.0),
-        "F_hard": [float(x) for x in curve(v["c_hard"], v["f_hard"], v["v0"], problem.grid)],
-        "F_soft": [float(x) for x in curve(v["c_soft"], v["f_soft"], v["v0"], problem.grid)],
+        "tau": nl["tau"], "zeta": nl.get("zeta", 0.6267), "t_d": nl.get("t_d", 0.0),
+        "v_table": [float(x) for x in model.knots],
+        "F_hard": [float(x - shift) for x in hard], "F_soft": [float(x - shift) for x in soft],
+        "mid_curve": 1 if fit.mid else 0,
     }
-    for e in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade"):
-        out[e] = 1 if e in fit.effects else 0
-    for k in ("F_g0", "L_g", "F_c", "v_s", "tau_c", "F_h", "rho_h", "k_fade", "tau_th"):
-        if k in v:
-            out[k] = v[k]
-    assert not (set(fit.effects) - set(VALVE_EFFECTS) - {"gas_spring", "coulomb_friction", "oil_compressibility",
-                                                          "hysteresis", "thermal_fade"})
+    if fit.mid:
+        out["F_mid"] = [float(x - shift) for x in fit.mid_table(model.M)]
+    for e in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade", "fluid_inertia"):
+        out[e] = 1 if e in fit.effects or (e == "hysteresis" and "field_hysteresis" in fit.effects) else 0
+    if "field_hysteresis" in fit.effects:
+        out["F_h_hard"] = lin["F_h_hard"]
+    for k in ("L_g", "v_s", "tau_c", "rho_h", "k_fade", "tau_th"):
+        if k in nl:
+            out[k] = nl[k]
+    for k in ("F_g0", "F_c", "F_h", "m_e"):
+        if k in lin:
+            out[k] = lin[k]
+    if "field_hysteresis" not in fit.effects and "hysteresis" in fit.effects:
+        out["F_h_hard"] = lin["F_h"]
     return out
 
 
@@ -274,16 +326,16 @@ def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None) 
     return path
 
 
-def resimulate(fmu: Path, data: RigData, out: Path) -> np.ndarray:
-    """Replay the measured inputs into the written FMU through the master; return the simulated force."""
+def resimulate(fmu: Path, rec: Record, out: Path) -> np.ndarray:
+    """Replay the measured inputs into the written FMU through the master; return the simulated force [N]."""
     from .master import simulate
     from .scenario import parse_scenario_text
 
     csv = out / "replay.csv"
-    np.savetxt(csv, np.column_stack([data.t - data.t[0], data.q, data.v, data.u]), delimiter=",",
+    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, rec.u]), delimiter=",",
                header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
-    h = float(data.t[1] - data.t[0])
-    n = len(data.t) - 1
+    h = rec.h
+    n = len(rec.t) - 1
     text = f"""
 components:
   rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
@@ -293,131 +345,186 @@ experiment: {{start: 0.0, stop: {n * h!r}, step: {h!r}, algorithm: gauss-seidel,
 record: {{variables: [damper.F]}}
 """
     r = simulate(parse_scenario_text(text, name="replay.yaml"))
-    return r["damper.F"]
+    return np.asarray(r["damper.F"])
 
 
-def diagnose(data_path: str | Path, out: str | Path, fs: float = 1000.0, min_gain: float = 0.10,
-             max_effects: int = 3, workers: int = 2, duration: float | None = None, progress=print) -> dict:
-    """Run the whole workflow (module docstring); write ``report.json``, ``report.md``, plots and the FMU."""
+def localise(rec: Record, F_model: np.ndarray, std: float, n_fit: int) -> dict:
+    """Where ``F_model - F_meas`` concentrates: velocity bands (accelerating vs decelerating), 1 s windows, PSD peaks."""
+    from .metrics import psd
+
+    r = F_model - rec.F
+    fs = 1.0 / rec.h
+    acc = np.gradient(rec.v, rec.h)
+    qs = np.unique(np.quantile(rec.v, np.linspace(0, 1, 11)))
+    bands = []
+    for a, b in zip(qs[:-1], qs[1:]):
+        sel = (rec.v >= a) & (rec.v <= b)
+        up, dn = sel & (acc > 0), sel & (acc <= 0)
+        bands.append({"v_lo": float(a), "v_hi": float(b), "rms": float(np.sqrt(np.mean(r[sel] ** 2))),
+                      "mean": float(np.mean(r[sel])),
+                      "mean_accelerating": float(np.mean(r[up])) if up.any() else None,
+                      "mean_decelerating": float(np.mean(r[dn])) if dn.any() else None})
+    n_win = max(1, int(len(r) / fs))
+    edges = np.linspace(0, len(r), n_win + 1).astype(int)
+    win = [{"t0": float(rec.t[a]), "t1": float(rec.t[b - 1]), "rms": float(np.sqrt(np.mean(r[a:b] ** 2)))}
+           for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    spec = psd(r, rec.h, segment=min(2.0, 0.25 * rec.t[-1]))
+    top = np.argsort(spec.psd[1:])[::-1][:5] + 1
+    return {"velocity_bands": bands, "max_band_bias_over_std": float(max(abs(b["mean"]) for b in bands) / std),
+            "time_windows_worst": sorted(win, key=lambda w: -w["rms"])[:5],
+            "psd_peaks_hz": [float(spec.f[i]) for i in top], "mean_residual": float(np.mean(r))}
+
+
+def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, min_gain: float = 0.05,
+             max_effects: int = 3, workers: int = 1, duration: float | None = None, progress=print,
+             resimulate_fmu: bool = True) -> dict:
+    """Run the whole workflow (module docstring); write ``report.json``, ``report.md``, plots and the FMU.
+
+    Returns the report as a dict (the content of ``report.json``). ``workers`` is kept for
+    the command line and ignored (the candidates are few and fitted in turn)."""
     from . import plots_diagnose
 
     t_start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    raw = load_rig_data(data_path)
-    data = raw if abs(raw.fs - fs) < 1e-6 * fs else raw.resample(fs)
-    if duration is not None:
-        data = data.window(data.t[0], data.t[0] + duration)
-    prob = Problem(data)
-    progress(f"data: {len(data.t)} samples at {data.fs:.1f} Hz from {raw.source}")
-    base = _fit(prob, (), initial_guess(prob))
-    F_base = prob.simulate(base.values, ())
-    baseline_nrmse = prob.nrmse(F_base)
-    progress(f"baseline nrmse {baseline_nrmse:.4f}")
-    loc0 = localise(prob, F_base)
-    from models.effects import CATALOGUE
-
-    current, steps, candidates = base, [], []
-    executor = ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
-    try:
-        while len(current.effects) < max_effects:
-            todo = [e for e in CATALOGUE if e not in current.effects]
-            if not todo:
-                break
-            jobs = []
-            for e in todo:
-                start = dict(current.values)
-                for n, _, lo, hi, init in CATALOGUE[e]:
-                    start.setdefault(n, init)
-                if e == "gas_spring":
-                    start["L_g"] = max(start.get("L_g", 0.3), 1.1 * float(np.max(data.q)) + 2e-3)
-                    start["F_g0"] = float(np.clip(-np.mean(prob.simulate(current.values, current.effects)[:prob.n_fit]
-                                                          - data.F[:prob.n_fit]), -2900, 2900)) or 1.0
-                jobs.append((prob, current.effects + (e,), start))
-            fits = list(executor.map(_fit_job, jobs)) if executor else [_fit_job(j) for j in jobs]
-            ranked = sorted(zip(todo, fits), key=lambda ef: ef[1].nrmse_held)
-            candidates.append({"step": len(steps) + 1, "baseline_held": current.nrmse_held,
-                               "tried": [{"effect": e, "nrmse_held": f.nrmse_held, "nrmse_fit": f.nrmse_fit,
-                                          "bic": f.bic, "delta_bic": f.bic - current.bic} for e, f in ranked]})
-            best_e, best = ranked[0]
-            gain = 1.0 - best.nrmse_held / current.nrmse_held
-            progress(f"step {len(steps) + 1}: best {best_e} held-out {current.nrmse_held:.4f} -> {best.nrmse_held:.4f} "
-                     f"({100 * gain:.1f} %)")
-            if gain < min_gain:
-                break
-            specs = _effect_params()[best_e]
-            steps.append({"name": best_e,
-                          "parameters": {n: {"value": best.values[n], "unit": u} for n, u, *_ in specs},
-                          "nrmse_before": prob.nrmse(prob.simulate(current.values, current.effects)),
-                          "nrmse_after": prob.nrmse(prob.simulate(best.values, best.effects)),
-                          "nrmse_held_before": current.nrmse_held, "nrmse_held_after": best.nrmse_held,
-                          "criterion": "held-out nrmse", "criterion_change": best.nrmse_held - current.nrmse_held,
-                          "delta_bic": best.bic - current.bic})
-            current = best
-    finally:
-        if executor:
-            executor.shutdown()
-    params = fmu_parameters(prob, current)
+    prep = prepare(data_path, fs, duration)
+    rec = prep.rec
+    progress(f"data: {len(rec.t)} samples at {1 / rec.h:.1f} Hz from {prep.data.source}")
+    model, base, family = fit_baseline(prep)
+    progress(f"baseline nrmse {model.nrmse(base.F):.4f} (held-out {base.nrmse_held:.4f}, {family['chosen']})")
+    final_fit, steps, rounds, floor = select_effects(model, base, prep.has_valve, min_gain, max_effects, progress)
+    params = fmu_parameters(prep, model, final_fit)
     fmu = write_calibrated_fmu(params, out)
     (out / "damper_calibrated.yaml").write_text(
         "# Parameters of our ControllableDamper FMU fitted by cosim diagnose (use under a component's parameters)\n"
         + json.dumps(params, indent=1) + "\n")
-    progress("re-simulating damper_calibrated.fmu through the master")
-    F_final = resimulate(fmu, data, out)
-    final_nrmse = prob.nrmse(F_final)
-    floor = noise_nrmse(data)
-    unexplained = bool(final_nrmse > max(2.0 * floor, 0.05))
-    loc1 = localise(prob, F_final)
-    figs = plots_diagnose.all_plots(prob, F_base, F_final, out)
+    if resimulate_fmu:
+        progress("re-simulating damper_calibrated.fmu through the master")
+        F_final = resimulate(fmu, rec, out)
+        source = "re-simulation of damper_calibrated.fmu"
+    else:
+        F_final, source = final_fit.F, "fitting model (re-simulation switched off)"
+    final_nrmse = model.nrmse(F_final)
+    unexplained = bool(final_nrmse > UNEXPLAINED_FACTOR * floor)
+    loc0 = localise(rec, base.F, model.std, model.n_fit)
+    loc1 = localise(rec, F_final, model.std, model.n_fit)
     report = {
-        "data": {"source": raw.source, "samples": len(data.t), "fs_hz": data.fs, "resampled": data is not raw,
-                 "u_lo": prob.u_lo, "u_hi": prob.u_hi},
-        "baseline": {"nrmse": baseline_nrmse, "nrmse_held": base.nrmse_held, "parameters": base.values,
+        "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
+                 "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
+                 "attribution": attribution(prep.data)},
+        "definitions": {
+            "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
+            "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
+                     f"(t < {rec.t[model.n_fit]:.3f} s), held-out = the rest",
+            "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
+            "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
+        "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
+                     "tau_s": base.nonlinear["tau"], "c0_N": base.linear["c0"], "family": family,
+                     "v_table": [float(x) for x in model.knots], "v_convex_zone_m_s": model.v_conv,
                      "localisation": loc0},
         "effects_added": [s["name"] for s in steps],
         "steps": steps,
-        "candidates": candidates,
-        "final": {"nrmse": final_nrmse, "fmu": str(fmu), "from": "re-simulation of damper_calibrated.fmu",
-                  "localisation": loc1},
+        "rounds": rounds,
+        "final": {"nrmse": final_nrmse, "nrmse_fit_model": model.nrmse(final_fit.F), "fmu": str(fmu),
+                  "from": source, "localisation": loc1},
         "noise_floor_nrmse": floor,
         "unexplained": unexplained,
         "min_gain": min_gain,
         "wall_time_s": time.perf_counter() - t_start,
-        "figures": [str(p.name) for p in figs],
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
+    figs = plots_diagnose.all_plots(rec, model, base.F, F_final, out)
+    report["figures"] = [p.name for p in figs]
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
     (out / "report.md").write_text(markdown(report))
     return report
 
 
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
+def attribution(d: RigData) -> str | None:
+    """The dataset card's attribution (source, DOI), if the card or its README carries one."""
+    card = d.meta.get("card")
+    if not card:
+        return None
+    import yaml
+
+    try:
+        c = yaml.safe_load(Path(card).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    for key in ("attribution", "citation", "source"):
+        if c.get(key):
+            return str(c[key]).strip()
+    readme = Path(card).parent / "README.md"
+    if readme.is_file():
+        text = readme.read_text()
+        i = text.find("Source:")
+        if i >= 0:
+            return " ".join(text[i:].split("\n\n")[0].split())
+    return None
+
+
 def markdown(rep: dict) -> str:
+    """The engineer's report (Markdown): definitions, baseline, evidence, decisions, parameters, figures."""
     b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]
-    eff = rep["effects_added"]
-    lb = rep["baseline"]["localisation"]
-    lines = ["# Discrepancy report", "", f"Data: `{rep['data']['source']}`, {rep['data']['samples']} samples at "
-             f"{rep['data']['fs_hz']:.0f} Hz.", ""]
-    worst = max(lb["velocity_bands"], key=lambda x: x["rms"])
-    para = (f"The calibrated baseline (our controllable damper: soft/hard curves, voltage scaling, first-order valve) "
-            f"misses the measured force by nrmse {b:.3f}. The residual is largest for velocities "
-            f"{worst['v_lo']:.3f} to {worst['v_hi']:.3f} m/s, has a mean of {lb['mean_residual']:.0f} N, a loop "
-            f"asymmetry (accelerating vs decelerating) of {lb['loop_asymmetry']:.3f} of the force's std, and peaks in "
-            f"its spectrum at {', '.join(f'{x:.1f}' for x in lb['psd_peaks_hz'][:3])} Hz. ")
-    if eff:
-        para += (f"Switching on {', '.join(eff)} (in that order) explains it best: re-simulating the written "
-                 f"`damper_calibrated.fmu` gives nrmse {f:.3f}, {100 * (1 - f / b):.0f} % below the baseline.")
+    fl = rep["noise_floor_nrmse"]
+    L = ["# Discrepancy report", "",
+         f"Data: `{rep['data']['source']}`, {rep['data']['samples']} samples at {rep['data']['fs_hz']:.0f} Hz"
+         + ("" if rep["data"]["valve"] else " (constant voltage: one curve, no valve)") + "."]
+    if rep["data"].get("attribution"):
+        L += ["", f"Attribution: {rep['data']['attribution']}"]
+    d = rep["definitions"]
+    L += ["", "## Definitions", "", f"- nrmse = {d['nrmse']}.", f"- Split: {d['split']}.",
+          f"- Noise floor: {d['noise_floor']}; here **{fl:.4f}**.", f"- Unexplained: {d['unexplained']}.", "",
+          "## Baseline", "",
+          f"{rep['baseline']['family']['chosen']}; monotone tables (free compression and rebound branches, convex bleed zone "
+          f"|v| <= {rep['baseline']['v_convex_zone_m_s']:.3f} m/s, common rest force c0 = "
+          f"{rep['baseline']['c0_N']:.1f} N) with a first-order valve, tau = {1e3 * rep['baseline']['tau_s']:.2f} ms. "
+          f"nrmse {b:.4f} (fit {rep['baseline']['nrmse_fit']:.4f}, held-out {rep['baseline']['nrmse_held']:.4f}); "
+          f"largest velocity-band mean residual {rep['baseline']['localisation']['max_band_bias_over_std']:.4f} "
+          f"of std(F)."]
+    for rnd in rep["rounds"]:
+        L += ["", f"## Round {rnd['step']} (held-out nrmse {rnd['nrmse_held']:.4f}, noise floor "
+              f"{rnd['noise_floor_nrmse']:.4f})", "", "| effect | signature test | value | t | evidence |",
+              "|---|---|---|---|---|"]
+        for s in rnd["signatures"]:
+            L.append(f"| {s['effect']} | {s['test']} | {s['value']:.4g} {s['unit']} | {s['t']:.1f} | "
+                     f"{'yes' if s['evidence'] else 'no'} |")
+        notes = sorted({s["note"] for s in rnd["signatures"] if s["note"]})
+        L += [f"- {n}" for n in notes]
+        if rnd["tried"]:
+            L += ["", "| candidate | held-out nrmse | gain | parameters | decision |", "|---|---|---|---|---|"]
+            for t in rnd["tried"]:
+                ps = ", ".join(f"{k} = {v['value']:.4g} {v['unit']}" + (" **(at bound)**" if v["at_bound"] else "")
+                               for k, v in t["parameters"].items())
+                dec = "accepted" if t["accepted"] else f"rejected: {t['rejected_because'] or 'a better one was accepted'}"
+                L.append(f"| {t['effect']} | {t['nrmse_held']:.4f} | {100 * t['gain']:.1f} % | {ps} | {dec} |")
+        if rnd.get("stop"):
+            L += ["", f"Stop: {rnd['stop']}."]
+    L += ["", "## Result", ""]
+    if rep["effects_added"]:
+        L.append(f"Added: **{', '.join(rep['effects_added'])}**. Re-simulating the written `damper_calibrated.fmu` "
+                 f"through the master gives nrmse **{f:.4f}** (baseline {b:.4f}, {100 * (1 - f / b):.0f} % lower).")
     else:
-        para += f"No catalogued effect lowered the held-out error by the required {100 * rep['min_gain']:.0f} %."
-    if rep["unexplained"]:
-        para += (f" A clear residual remains (final nrmse {f:.3f} against a noise floor of "
-                 f"{rep['noise_floor_nrmse']:.3f}) that no catalogued effect reduces.")
-    lines += [para, "", "| step | effect | nrmse before | nrmse after | held-out before | held-out after |",
-              "|---|---|---|---|---|---|"]
-    for i, s in enumerate(rep["steps"], 1):
-        lines.append(f"| {i} | {s['name']} | {s['nrmse_before']:.4f} | {s['nrmse_after']:.4f} | "
-                     f"{s['nrmse_held_before']:.4f} | {s['nrmse_held_after']:.4f} |")
-    lines += ["", f"Final nrmse from the written FMU: {f:.4f} (baseline {b:.4f}).", ""]
-    for c in rep["candidates"]:
-        lines += [f"Candidates at step {c['step']} (held-out nrmse before: {c['baseline_held']:.4f}): "
-                  + ", ".join(f"{t['effect']} {t['nrmse_held']:.4f}" for t in c["tried"]), ""]
-    lines += [f"![{p}]({p})" for p in rep["figures"]]
-    return "\n".join(lines) + "\n"
+        L.append(f"No catalogue effect added. Re-simulated `damper_calibrated.fmu` (baseline only): nrmse {f:.4f}.")
+    L.append("")
+    L.append(f"**Unexplained residual**: final nrmse {f:.4f} is above {UNEXPLAINED_FACTOR} x the noise floor "
+             f"{fl:.4f}; peaks of its spectrum at "
+             + ", ".join(f"{x:.1f}" for x in rep["final"]["localisation"]["psd_peaks_hz"][:3]) + " Hz."
+             if rep["unexplained"] else
+             f"The final nrmse {f:.4f} is within {UNEXPLAINED_FACTOR} x the noise floor {fl:.4f}: nothing unexplained.")
+    if rep["steps"]:
+        L += ["", "| effect | parameter | value | unit | at bound |", "|---|---|---|---|---|"]
+        for s in rep["steps"]:
+            for k, v in s["parameters"].items():
+                L.append(f"| {s['name']} | {k} | {v['value']:.5g} | {v['unit']} | {'yes' if v['at_bound'] else 'no'} |")
+    L += [""] + [f"![{p}]({p})" for p in rep.get("figures", [])]
+    return "\n".join(L) + "\n"

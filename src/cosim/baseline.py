@@ -1,0 +1,474 @@
+"""Model of a measured damper for the discrepancy workflow: a flexible static baseline plus catalogue effects.
+
+The force is written as a **linear combination of columns** whose shape depends on a
+few nonlinear parameters (variable projection)::
+
+    F(t) = A(theta) @ p,        p >= 0 where the physics says so
+
+* **Static baseline** (always on). Two force-velocity tables on a data-adapted grid of
+  :data:`N_KNOTS` velocities (the damper FMU's ``v_table``), soft ``S(v)`` and hard
+  ``H(v)``, interpolated by the valve setting ``f(t)`` exactly as the damper FMU does,
+  ``F = f H(v) + (1 - f) S(v)`` [39]. Compression (``v > 0``) and rebound (``v < 0``)
+  branches are free of each other. Constraints, all physical:
+
+  - both tables are **monotone non-decreasing** in ``v`` (a passive element dissipates);
+  - both pass through **one common value at v = 0**, ``c0`` [N]: the hydraulic force of
+    any valve setting vanishes at rest, so ``c0`` is what is left at rest (static gas
+    force at the mean stroke, load-cell offset);
+  - in the **bleed zone** ``|v| <= v_conv`` each branch is **convex in |v|** (slope
+    non-decreasing away from 0): an orifice law (quadratic) or laminar bleed (linear)
+    is, a Coulomb-like jump at ``v = 0`` is not. Beyond ``v_conv`` (blow-off,
+    restriction) only monotonicity is imposed. ``v_conv`` defaults to
+    ``min(0.04 m/s, 0.3 * p95(|v|))``.
+
+  ``f(t)`` is the valve's response to the scaled voltage ``(u - u_lo)/(u_hi - u_lo)``
+  (clipped to [0, 1]), first order with time constant ``tau`` (fitted), same sampling
+  as the FMU driven by a rig (:func:`models.effects.valve_setting`).
+
+* **Effects** of :data:`models.effects.CATALOGUE` add columns (with a sign-constrained
+  amplitude) or change the columns (lags, delays, fade); see :func:`columns`.
+
+The linear parameters are fitted by bounded linear least squares
+(:func:`scipy.optimize.lsq_linear`, BVLS) for each value of the nonlinear ones, which
+are fitted by :func:`scipy.optimize.least_squares` on that projected residual.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+N_KNOTS = 31  # the damper FMU's table size (models.curves.N_TABLE)
+N_SIDE = (N_KNOTS - 1) // 2
+#: weight of the slope-smoothness penalty, in samples: decides table segments the fit part does not visit
+#: and is negligible (a few samples against hundreds) where it does
+SMOOTH_WEIGHT = 3.0
+
+#: nonlinear parameter -> (unit, lower, upper, log-scaled, start, bound is a physical limit)
+NONLINEAR = {
+    "tau": ("s", 2e-4, 0.1, True, 0.008, False),
+    "L_g": ("m", None, 5.0, True, 0.1, True),  # lower bound set from the stroke; upper: a linear spring
+    "v_s": ("m/s", 5e-4, 0.05, True, 0.005, True),  # lower: ideal Coulomb
+    "rho_h": ("1/m", 50.0, 2e4, True, 1000.0, False),
+    "tau_c": ("s", 1e-4, 0.05, True, 0.003, False),
+    "t_d": ("s", 0.0, 0.05, False, 0.005, False),
+    "zeta": ("1", 0.08, 2.0, True, 0.5, False),
+    "k_fade": ("1/J", 1e-9, 1e-2, True, 1e-5, False),
+    "tau_th": ("s", 0.5, 500.0, True, 10.0, False),
+}
+#: effect -> (nonlinear parameters, linear amplitudes (>= 0))
+EFFECT_PARAMS = {
+    "gas_spring": (("L_g",), ("F_g0",)),
+    "coulomb_friction": (("v_s",), ("F_c",)),
+    "hysteresis": (("rho_h",), ("F_h",)),
+    "field_hysteresis": (("rho_h",), ("F_h", "F_h_hard")),
+    "oil_compressibility": (("tau_c",), ()),
+    "fluid_inertia": ((), ("m_e",)),
+    "valve_dead_time": (("t_d",), ()),
+    "valve_second_order": (("zeta",), ()),
+    "thermal_fade": (("k_fade", "tau_th"), ()),
+}
+LINEAR_UNITS = {"F_g0": "N", "F_c": "N", "F_h": "N", "F_h_hard": "N", "c0": "N", "m_e": "kg"}
+
+
+@dataclass
+class Record:
+    """Rig record in SI on a uniform grid, each shape (n,): ``t`` [s], ``q`` [m], ``v`` [m/s], ``u`` [V], ``F`` [N]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    F: np.ndarray
+
+    @property
+    def h(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+
+def make_knots(v: np.ndarray, v_conv: float | None = None, density=None) -> tuple[np.ndarray, float]:
+    """31 velocities [m/s], ascending, one at 0, ``N_SIDE`` per branch up to the largest measured speed.
+
+    Without ``density``: half the knots of a branch spread uniformly over the bleed zone
+    ``|v| <= 3 v_conv`` (where an orifice law curves most), the rest log-spaced to the
+    top. With ``density`` (a callable of ``|v|`` and the branch sign, > 0), knots
+    equidistribute its integral: used to refine the grid where the fitted curves bend
+    (:meth:`Model.refine_knots`). Returns ``(knots, v_conv)``.
+    """
+    v = np.asarray(v, float)
+    p95 = float(np.percentile(np.abs(v), 95))
+    if v_conv is None:
+        v_conv = min(0.04, 0.3 * p95)
+    knots = [0.0]
+    for sign in (1.0, -1.0):
+        s = np.abs(v[np.sign(v) == sign])
+        top = float(s.max()) * 1.0001 if len(s) > 10 else float(np.abs(v).max()) * 1.0001
+        top = max(top, 1e-4)
+        if density is None:
+            z = min(3.0 * v_conv, 0.5 * top)
+            n1 = N_SIDE // 2
+            pts = list(np.linspace(0, z, n1 + 1)[1:]) + list(np.geomspace(z, top, N_SIDE - n1 + 1)[1:])
+        else:
+            grid = np.linspace(0.0, top, 2001)
+            dens = np.maximum(np.asarray(density(grid, sign), float), 1e-12)
+            cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(grid))])
+            pts = list(np.interp(np.linspace(0, cum[-1], N_SIDE + 1)[1:], cum, grid))
+            pts[-1] = top
+        pts = np.array(pts)
+        for i in range(1, N_SIDE):  # strictly increasing
+            pts[i] = max(pts[i], pts[i - 1] * 1.0001 + 1e-7)
+        knots += list(sign * pts)
+    return np.array(sorted(knots)), float(v_conv)
+
+
+def hat_matrix(v: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """Piecewise-linear interpolation weights, shape (n, K); linear extrapolation past the ends
+    (as :class:`models.curves.Table`)."""
+    K = len(knots)
+    i = np.clip(np.searchsorted(knots, v, side="right") - 1, 0, K - 2)
+    w = (v - knots[i]) / (knots[i + 1] - knots[i])
+    W = np.zeros((len(v), K))
+    rows = np.arange(len(v))
+    W[rows, i] = 1.0 - w
+    W[rows, i + 1] = w
+    return W
+
+
+def table_map(knots: np.ndarray, v_conv: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """Matrix ``M`` (K, 1 + 2*N_SIDE): table values ``T = M @ [c0, a_-..., a_+...]`` with every ``a >= 0``.
+
+    Per branch, away from 0: slopes ``s_j`` (increment over the knot spacing) are
+    ``s_1 + sum of non-negative increments`` inside the convex zone, free non-negative
+    beyond; ``T = c0 +/- cumsum(s * spacing)``. Returns ``(M, n_convex_per_side, D)``
+    with ``D`` (2*(N_SIDE-1), 1 + 2*N_SIDE) the differences of consecutive slopes times
+    the mean knot spacing [N], the smoothness penalty that decides segments without data.
+    """
+    K = len(knots)
+    i0 = int(np.flatnonzero(knots == 0.0)[0])
+    M = np.zeros((K, 1 + 2 * N_SIDE))
+    M[:, 0] = 1.0
+    D = np.zeros((2 * (N_SIDE - 1), 1 + 2 * N_SIDE))
+    n_conv = 0
+    for b, (side, idx) in enumerate(((-1, list(range(i0 - 1, -1, -1))), (1, list(range(i0 + 1, K))))):
+        dist = np.abs(knots[idx])
+        spacing = np.diff(np.concatenate([[0.0], dist]))
+        n_c = max(1, int(np.sum(dist <= v_conv + 1e-12)))
+        n_conv = max(n_conv, n_c)
+        L = np.eye(N_SIDE)  # s = L a
+        for j in range(n_c):
+            L[j, :j + 1] = 1.0
+        S = np.tril(np.ones((N_SIDE, N_SIDE))) @ (spacing[:, None] * L)  # distance from c0 per knot
+        col0 = 1 if side < 0 else 1 + N_SIDE
+        for r, k in enumerate(idx):
+            M[k, col0:col0 + N_SIDE] = side * S[r]
+        D[b * (N_SIDE - 1):(b + 1) * (N_SIDE - 1), col0:col0 + N_SIDE] = np.mean(spacing) * np.diff(L, axis=0)
+    return M, n_conv, D
+
+
+@dataclass
+class Layout:
+    """Names of the linear parameters of one model and their order in ``p``."""
+
+    names: list = field(default_factory=list)
+
+
+def dahl(q: np.ndarray, rho: float) -> np.ndarray:
+    """Dahl state ``z`` [-], shape (n,): ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``, z[0] = 0
+    (the same update as :class:`models.effects.EffectChain`)."""
+    from models.effects import dahl_state
+
+    return dahl_state(q, rho)
+
+
+def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
+            has_valve: bool = True, mid: bool = False, WM=None):
+    """Design matrix ``A`` (n, m) and linear parameter names for ``effects`` at nonlinear values ``nl``.
+
+    Column order: the tables (``c0``, soft slopes, hard slopes), then the effect
+    amplitudes in the order of ``effects``. Same equations and sampling as the damper FMU
+    with :class:`models.effects.EffectChain` (``F_hyd`` lagged and faded, then the static
+    effect forces added)::
+
+        F_hyd <- lag(F_base (1 - theta), tau_c);  F = F_hyd + F_gas + F_fric + F_hys
+    """
+    from models.effects import lag_first_order, thermal_theta, valve_setting
+
+    u_lo, u_hi = lo_hi
+    if has_valve:
+        f = valve_setting(rec.t, rec.u, u_lo=u_lo, u_hi=u_hi, tau=nl["tau"],
+                          zeta=nl.get("zeta", 1.0), order=2 if "valve_second_order" in effects else 1,
+                          t_d=nl.get("t_d", 0.0))
+    else:
+        f = np.zeros(len(rec.t))
+    if WM is None:  # (n, 1 + 2 N_SIDE): c0 and the slopes
+        WM = (hat_matrix(rec.v, knots) if W is None else W) @ M
+    ns = N_SIDE
+    # tables: soft uses c0 and the soft slopes, hard c0 and the hard slopes; c0 is shared
+    names = ["c0"] + [f"soft_{i}" for i in range(2 * ns)]
+    if has_valve and mid:  # voltage-indexed family: soft - mid - hard, piecewise linear in f
+        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
+        wm = 1.0 - ws - wh
+        A = np.hstack([WM[:, :1], WM[:, 1:] * ws[:, None], WM[:, 1:] * wh[:, None], WM[:, 1:] * wm[:, None]])
+        names += [f"hard_{i}" for i in range(2 * ns)] + [f"mid_{i}" for i in range(2 * ns)]
+    elif has_valve:
+        A = np.hstack([WM[:, :1], WM[:, 1:] * (1.0 - f)[:, None], WM[:, 1:] * f[:, None]])
+        names += [f"hard_{i}" for i in range(2 * ns)]
+    else:  # one curve: S = H
+        A = WM.copy()
+    if "thermal_fade" in effects:
+        # theta is driven by the dissipated power of the previous estimate (fixed point, 2 passes in fit)
+        Fh = F_prev if F_prev is not None else None
+        if Fh is not None:
+            theta = thermal_theta(Fh, rec.v, rec.h, nl["k_fade"], nl["tau_th"])
+            A = A * (1.0 - theta)[:, None]
+    if "oil_compressibility" in effects:
+        A = lag_first_order(A, rec.h, nl["tau_c"])
+    extra = []
+    for e in effects:
+        if e == "gas_spring":
+            Lg = nl["L_g"]
+            extra.append(("F_g0", Lg / (Lg - rec.q) - 1.0))  # zero at q = 0: c0 carries F_g0 itself
+        elif e == "coulomb_friction":
+            extra.append(("F_c", np.tanh(rec.v / nl["v_s"])))
+        elif e == "hysteresis":
+            extra.append(("F_h", dahl(rec.q, nl["rho_h"])))
+        elif e == "fluid_inertia":
+            from models.effects import backward_acceleration
+
+            extra.append(("m_e", backward_acceleration(rec.v, rec.h)))
+        elif e == "field_hysteresis":
+            z = dahl(rec.q, nl["rho_h"])
+            extra += [("F_h", z * (1.0 - f)), ("F_h_hard", z * f)]
+    if extra:
+        A = np.hstack([A, np.column_stack([c for _, c in extra])])
+        names += [n for n, _ in extra]
+    return A, names, f
+
+
+@dataclass
+class FitResult:
+    """One fitted model. ``linear`` and ``nonlinear`` map parameter names to values (SI);
+    ``F`` is the modelled force over the whole record [N], shape (n,)."""
+
+    effects: tuple
+    nonlinear: dict
+    linear: dict
+    F: np.ndarray
+    f: np.ndarray
+    p: np.ndarray
+    nrmse_fit: float
+    nrmse_held: float
+    at_bound: list
+    n_params: int
+    has_valve: bool = True
+    mid: bool = False
+    column_rms: dict = field(default_factory=dict)  # rms over the fit part of each effect column (per unit amplitude)
+
+    def tables(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Soft and hard tables [N] on the knots, each shape (K,)."""
+        ns = N_SIDE
+        c0 = self.p[0]
+        soft = M @ np.concatenate([[c0], self.p[1:1 + 2 * ns]])
+        if not self.has_valve:
+            return soft, soft
+        hard = M @ np.concatenate([[c0], self.p[1 + 2 * ns:1 + 4 * ns]])
+        return soft, hard
+
+    def mid_table(self, M: np.ndarray) -> np.ndarray | None:
+        """The f = 0.5 table [N] of the voltage-indexed family, or None."""
+        if not self.mid:
+            return None
+        ns = N_SIDE
+        return M @ np.concatenate([[self.p[0]], self.p[1 + 4 * ns:1 + 6 * ns]])
+
+
+class Model:
+    """Fitting problem over a record: knots, split into fit (first ``fit_fraction``) and held-out parts."""
+
+    def __init__(self, rec: Record, u_lo: float, u_hi: float, fit_fraction: float = 0.7,
+                 v_conv: float | None = None, has_valve: bool = True, mid: bool = False):
+        self.rec = rec
+        self.has_valve = has_valve
+        self.mid = mid and has_valve
+        self.lo_hi = (u_lo, u_hi)
+        self.set_knots(*make_knots(rec.v, v_conv))
+        self.n_fit = int(len(rec.t) * fit_fraction)
+        self.std = float(np.std(rec.F))
+        self.q_span = float(np.max(rec.q))
+
+    def set_knots(self, knots, v_conv):
+        """Use ``knots`` [m/s] (31, ascending, one at 0) and the convex bleed zone ``|v| <= v_conv``."""
+        self.knots, self.v_conv = knots, v_conv
+        self.M, self.n_conv, D = table_map(knots, v_conv)
+        self.W = hat_matrix(self.rec.v, knots)
+        self.WM = self.W @ self.M
+        # penalty on both tables' slope changes, in the layout of the linear parameters (c0, soft, hard)
+        ns = 2 * N_SIDE
+        Z = np.zeros_like(D[:, 1:])
+        rows = [np.hstack([D[:, :1] * 0, D[:, 1:], Z])]
+        if self.has_valve:
+            rows = [np.hstack([D[:, :1] * 0, D[:, 1:], Z]), np.hstack([D[:, :1] * 0, Z, D[:, 1:]])]
+            if self.mid:
+                rows = [np.hstack([r_, Z]) for r_ in rows] + [np.hstack([D[:, :1] * 0, Z, Z, D[:, 1:]])]
+        else:
+            rows = [np.hstack([D[:, :1] * 0, D[:, 1:]])]
+        self.penalty = np.sqrt(SMOOTH_WEIGHT) * np.vstack(rows)
+        del ns
+
+    def refine_knots(self, fit: "FitResult") -> None:
+        """Move the knots to where the fitted tables bend: density ``(|F''|^2 p(v))^(1/5)`` per branch
+        (the L2-optimal spacing of a piecewise-linear fit), ``F''`` from the fitted soft+hard tables."""
+        soft, hard = fit.tables(self.M)
+        k = self.knots
+        curv = np.zeros(len(k))
+        for T in (soft, hard):
+            d1 = np.diff(T) / np.diff(k)
+            d2 = np.abs(np.diff(d1)) / (0.5 * (k[2:] - k[:-2]))
+            curv[1:-1] += d2
+        va = np.abs(self.rec.v)
+
+        def density(s, sign):
+            sel = (k * sign) >= 0
+            kk, cc = np.abs(k[sel]), curv[sel]
+            order = np.argsort(kk)
+            c = np.interp(s, kk[order], cc[order])
+            branch = va[np.sign(self.rec.v) == sign]
+            hist, edges = np.histogram(branch, bins=40, range=(0, s[-1] + 1e-12), density=True)
+            p = np.interp(s, 0.5 * (edges[1:] + edges[:-1]), hist) + 1e-3 / (s[-1] + 1e-12)
+            return (c ** 2 * p) ** 0.2 + 0.05 * np.mean((c ** 2 * p) ** 0.2)
+
+        self.set_knots(*make_knots(self.rec.v, self.v_conv, density))
+
+    def nl_bounds(self, name: str) -> tuple[float, float, bool]:
+        unit, lo, hi, lg, start, phys = NONLINEAR[name]
+        if name == "L_g":
+            lo = max(1.05 * self.q_span + 1e-3, 1e-3)
+        return lo, hi, lg
+
+    def solve_linear(self, effects: tuple, nl: dict):
+        """Best linear parameters for ``nl``: returns ``(p, F, f, names)`` (F over the whole record).
+
+        The bounded least squares runs on the Cholesky-reduced system ``R p = R^-T A^T F`` (``A^T A = R^T R``) of the fit
+        rows (same minimiser, m x m instead of n x m)."""
+        rec = self.rec
+        F_prev = None
+        if "thermal_fade" in effects:
+            A0, names, f = columns(rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
+                                   nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
+            F_prev = A0 @ self._lsq(A0, names)
+        A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
+                              has_valve=self.has_valve, mid=self.mid)
+        p = self._lsq(A, names)
+        return p, A @ p, f, names
+
+    def _lsq(self, A, names):
+        from scipy.optimize import lsq_linear
+
+        n = self.n_fit
+        scale = np.sqrt(np.mean(A[:n] ** 2, axis=0))
+        scale = np.maximum(scale, 1e-3 * np.median(scale[scale > 0]) if np.any(scale > 0) else 1.0)
+        As = A[:n] / scale
+        P = np.zeros((len(self.penalty), A.shape[1]))
+        P[:, :self.penalty.shape[1]] = self.penalty
+        Ps = P / scale
+        G = As.T @ As + Ps.T @ Ps
+        G[np.diag_indices_from(G)] += 1e-10 * np.trace(G) / len(G)
+        R = np.linalg.cholesky(G).T  # G = R^T R
+        rhs = np.linalg.solve(R.T, As.T @ self.rec.F[:n])
+        lo, hi = self._bounds(names)
+        sol = lsq_linear(R, rhs, bounds=(lo * scale, hi), method="bvls", tol=1e-12)
+        return sol.x / scale
+
+    @staticmethod
+    def _bounds(names):
+        lo = np.array([-np.inf if nm == "c0" else 0.0 for nm in names])
+        return lo, np.full(len(names), np.inf)
+
+    def fit(self, effects: tuple = (), start: dict | None = None, max_nfev: int = 30,
+            free: tuple | None = None) -> FitResult:
+        """Fit the nonlinear parameters of ``effects`` (and ``tau``) by least squares on the projected residual.
+
+        ``free`` limits the fitted nonlinear parameters (the others keep their ``start``
+        values); a single free parameter new to ``start`` is first located on a 5-point
+        grid over its range."""
+        from scipy.optimize import least_squares
+
+        start = dict(start or {})
+        names = (["tau"] if self.has_valve else []) + [p for e in effects for p in EFFECT_PARAMS[e][0]]
+        names = list(dict.fromkeys(names))
+        fixed = {} if self.has_valve else {"tau": NONLINEAR["tau"][4]}
+        if free is not None:
+            fixed.update({nm: start[nm] for nm in names if nm not in free and nm in start})
+            names = [nm for nm in names if nm not in fixed]
+        if not names:  # a constant-voltage baseline: linear only
+            p, F, f, lnames = self.solve_linear(effects, fixed)
+            lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+            n = self.n_fit
+            return FitResult(tuple(effects), fixed, lin, F, f, p, self.nrmse(F, slice(0, n)),
+                             self.nrmse(F, slice(n, None)), [], len(p), self.has_valve, self.mid)
+        lo, hi, lg = zip(*(self.nl_bounds(nm) for nm in names))
+        lo, hi = np.array(lo, float), np.array(hi, float)
+        lg = np.array(lg)
+        xl = np.where(lg, np.log(np.maximum(lo, 1e-300)), lo)
+        xh = np.where(lg, np.log(hi), hi)
+
+        def to_nl(x):
+            return {**fixed, **{nm: (math.exp(xi) if g else float(xi)) for nm, xi, g in zip(names, x, lg)}}
+
+        def x_of(vals):
+            return np.array([math.log(vals[nm]) if g else vals[nm] for nm, g in zip(names, lg)])
+
+        vals0 = {nm: start.get(nm, NONLINEAR[nm][4]) for nm in names}
+        x0 = np.clip(x_of(vals0), xl + 1e-6 * (xh - xl), xh - 1e-6 * (xh - xl))
+        n = self.n_fit
+        Fm = self.rec.F[:n]
+        new = [i for i, nm in enumerate(names) if nm not in start]
+        if len(new) == 1:
+            i = new[0]
+            best = None
+            for xi in np.linspace(xl[i], xh[i], 7)[1:-1]:
+                x = x0.copy()
+                x[i] = xi
+                try:
+                    _, F, _, _ = self.solve_linear(effects, to_nl(x))
+                    cost = float(np.sum((F[:n] - Fm) ** 2))
+                except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                    continue
+                if np.isfinite(cost) and (best is None or cost < best[0]):
+                    best = (cost, xi)
+            if best is not None:
+                x0[i] = best[1]
+
+        def resid(x):
+            try:
+                _, F, _, _ = self.solve_linear(effects, to_nl(x))
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                return np.full(n, 1e3)
+            r = (F[:n] - Fm) / self.std
+            return np.where(np.isfinite(r), r, 1e3)
+
+        sol = least_squares(resid, x0, bounds=(xl, xh), x_scale=1.0, diff_step=1e-3, max_nfev=max_nfev,
+                            xtol=1e-5, ftol=1e-7)
+        nl = to_nl(sol.x)
+        p, F, f, lnames = self.solve_linear(effects, nl)
+        at_bound = []
+        for nm, xi, a, b in zip(names, sol.x, xl, xh):
+            tol = 1e-3 * (b - a)
+            if (xi - a < tol and not (NONLINEAR[nm][5] and nm in ("v_s",))) or (b - xi < tol and nm != "L_g"):
+                at_bound.append(nm)
+        lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+        return FitResult(tuple(effects), nl, lin, F, f, p, self.nrmse(F, slice(0, n)), self.nrmse(F, slice(n, None)),
+                         at_bound, len(names) + len(p), self.has_valve, self.mid, self.column_rms(effects, nl))
+
+    def column_rms(self, effects: tuple, nl: dict) -> dict:
+        """RMS over the fit part of each effect amplitude's column [N per unit amplitude]."""
+        A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
+                              nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
+        n = self.n_fit
+        return {nm: float(np.sqrt(np.mean(A[:n, i] ** 2))) for i, nm in enumerate(names)
+                if not nm.startswith(("soft_", "hard_", "mid_")) and nm != "c0"}
+
+    def nrmse(self, F, sl=slice(None)) -> float:
+        """``rms(F_model - F_meas) / std(F_meas)`` over ``sl`` (std of the whole record)."""
+        return float(np.sqrt(np.mean((F[sl] - self.rec.F[sl]) ** 2)) / self.std)

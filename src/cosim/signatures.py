@@ -1,0 +1,242 @@
+"""Evidence for each catalogue effect in the residual of a fitted damper model.
+
+The residual is ``r = F_meas - F_model`` [N] (the force the model misses). Each test
+reduces ``r`` to one statistic whose sign and size a missing effect predicts, with a
+standard error that respects the residual's autocorrelation: the record is cut into
+``B`` contiguous blocks (default 20), the quantity is estimated in each block, and
+
+    t = mean(block estimates) / (std(block estimates) / sqrt(B))
+
+(Student t with B - 1 degrees of freedom under "no such effect"). An effect is a
+candidate when ``t`` has the predicted sign and ``|t| >= T_EVIDENCE`` (5: a false alarm
+below 1e-4 per test for B = 20).
+
+Signatures (``a`` the stroke acceleration, ``f`` the modelled valve setting, ``S``, ``H``
+the soft/hard tables; every regression is a joint one, so each effect is credited only
+with what the others cannot explain):
+
+* ``coulomb_friction`` - a **jump across v = 0**: ``mean(r | 0 < v < d) - mean(r | -d < v < 0)``
+  over a narrow band ``d``, positive for friction (force resisting motion);
+* ``gas_spring`` - **correlation with stroke**: the coefficient of ``q - mean(q)`` [N/m],
+  positive (a compressed gas pushes back harder);
+* ``hysteresis`` - **loop opening**: the coefficient of the part of a Dahl state
+  ``z(q)`` that is not a function of velocity (accelerating and decelerating samples at
+  the same velocity differ) [N], positive;
+* ``oil_compressibility`` - **a lag of the velocity-driven force**: the coefficient of
+  ``-dF/dt`` without its valve-driven part [s], positive; with it the apparent lag of
+  the measured behind the modelled force by frequency band (grows with frequency for a
+  compressible column, peaks for a resonance);
+* ``fluid_inertia`` - **force in phase with acceleration**: the coefficient of ``dv/dt``
+  [kg], positive (the force leads the velocity-driven model, unlike a compliance);
+* ``valve_dead_time`` / ``valve_second_order`` - **residual concentrated after voltage
+  steps**: the excess residual power in the 30 ms after each step over that elsewhere
+  (block t), with the coefficients of the valve-driven force's first and second
+  derivatives as notes;
+* ``thermal_fade`` - **slow drift across time**: the trend of the per-block relative
+  gain ``<r, F> / <F, F>``, negative for a fading damper [1/s].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+T_EVIDENCE = 5.0
+N_BLOCKS = 20
+
+
+@dataclass
+class Signature:
+    """One signature test: ``value`` in ``unit``, its block t statistic, and whether it is evidence."""
+
+    effect: str
+    test: str
+    value: float
+    unit: str
+    t: float
+    evidence: bool
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"effect": self.effect, "test": self.test, "value": self.value, "unit": self.unit,
+                "t": self.t, "evidence": self.evidence, "note": self.note}
+
+
+def _blocks(n: int, B: int = N_BLOCKS) -> list[slice]:
+    edges = np.linspace(0, n, B + 1).astype(int)
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _t(est: np.ndarray) -> tuple[float, float]:
+    est = np.asarray(est, float)
+    est = est[np.isfinite(est)]
+    if len(est) < 4:
+        return float("nan"), 0.0
+    m = float(np.mean(est))
+    s = float(np.std(est, ddof=1)) / np.sqrt(len(est))
+    return m, (m / s if s > 0 else (np.inf if m > 0 else -np.inf if m < 0 else 0.0))
+
+
+def block_regression(r: np.ndarray, X: np.ndarray, B: int = N_BLOCKS) -> tuple[np.ndarray, np.ndarray]:
+    """Joint least-squares coefficients of ``r`` on the columns of ``X`` (n, m) per block;
+    returns ``(mean coefficient, t)``, each shape (m,)."""
+    coefs = []
+    for sl in _blocks(len(r), B):
+        Xb = X[sl]
+        Xb = np.column_stack([Xb, np.ones(len(Xb))])
+        c, *_ = np.linalg.lstsq(Xb, r[sl], rcond=None)
+        coefs.append(c[:-1])
+    coefs = np.array(coefs)
+    out = [_t(coefs[:, j]) for j in range(X.shape[1])]
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+def _residual_of_velocity(x: np.ndarray, v: np.ndarray, bins: int = 40) -> np.ndarray:
+    """``x`` minus its mean in velocity bins (quantiles): the part no static curve can carry."""
+    edges = np.unique(np.quantile(v, np.linspace(0, 1, bins + 1)))
+    idx = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, len(edges) - 2)
+    sums = np.bincount(idx, x, minlength=len(edges) - 1)
+    cnt = np.maximum(np.bincount(idx, minlength=len(edges) - 1), 1)
+    return x - (sums / cnt)[idx]
+
+
+def step_times(u: np.ndarray, t: np.ndarray, min_jump: float) -> np.ndarray:
+    """Sample indices where the voltage jumps by more than ``min_jump`` [V] between samples."""
+    return np.flatnonzero(np.abs(np.diff(u)) > min_jump) + 1
+
+
+def apparent_lag(F_model: np.ndarray, F_meas: np.ndarray, fs: float, bands=((1, 5), (5, 12), (12, 30), (30, 60))):
+    """Lag [s] of ``F_meas`` behind ``F_model`` per frequency band from the cross spectrum, and the gain
+    ``|H|`` per band; bands with too little coherence (< 0.5) are ``nan``."""
+    from scipy.signal import coherence, csd, welch
+
+    nper = int(min(len(F_model) // 8, 2 * fs))
+    f, Pxy = csd(F_model, F_meas, fs=fs, nperseg=nper)
+    _, Pxx = welch(F_model, fs=fs, nperseg=nper)
+    _, C = coherence(F_model, F_meas, fs=fs, nperseg=nper)
+    H = Pxy / np.maximum(Pxx, 1e-300)
+    out = []
+    for lo, hi in bands:
+        sel = (f >= lo) & (f < hi) & (f < 0.45 * fs)
+        if not sel.any() or np.mean(C[sel]) < 0.5:
+            out.append({"band_hz": [lo, hi], "lag_s": float("nan"), "gain": float("nan")})
+            continue
+        w = Pxx[sel]
+        ph = np.angle(np.sum(w * H[sel]))
+        fc = float(np.sum(w * f[sel]) / np.sum(w))
+        out.append({"band_hz": [lo, hi], "lag_s": float(-ph / (2 * np.pi * fc)),
+                    "gain": float(np.abs(np.sum(w * H[sel]) / np.sum(w)))})
+    return out
+
+
+def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, f: np.ndarray,
+               F_model: np.ndarray, dF_valve: np.ndarray, F_meas: np.ndarray, v_band: float,
+               effects_on: tuple = (), has_valve: bool = True) -> list[Signature]:
+    """All signature tests on the residual ``r`` (module docstring); one :class:`Signature` per test.
+
+    ``dF_valve`` [N] is the valve-driven part of the model force, ``(H(v) - S(v)) f``
+    (its time derivative is the force change the valve causes)."""
+    h = float(t[1] - t[0])
+    fs = 1.0 / h
+    n = len(r)
+    out: list[Signature] = []
+    a = np.gradient(v, h)
+    dF = np.gradient(F_model, h)
+    dFv = np.gradient(dF_valve, h)
+    # joint regression: stroke, loop opening, velocity-driven lag, valve-driven first and second derivative
+    qc = q - np.mean(q)
+    rho0 = 3.0 / max(float(np.std(q)), 1e-6)
+    from models.effects import dahl_state
+
+    zl = _residual_of_velocity(dahl_state(q, rho0), v)
+    acc = np.concatenate([[0.0], np.diff(v) / h])
+    cols = [qc, zl, -(dF - dFv), acc]
+    names = ["gas_spring", "hysteresis", "oil_compressibility", "fluid_inertia"]
+    if has_valve:
+        cols += [-dFv, np.gradient(dFv, h) * h]
+        names += ["valve_lag", "valve_overshoot"]
+    X = np.column_stack(cols)
+    coef, tt = block_regression(r, X)
+    c = dict(zip(names, coef))
+    ts = dict(zip(names, tt))
+    out.append(Signature("gas_spring", "correlation with stroke (coefficient of q - mean q)", c["gas_spring"], "N/m",
+                         ts["gas_spring"], ts["gas_spring"] >= T_EVIDENCE))
+    out.append(Signature("hysteresis", "loop opening (coefficient of the velocity-free part of a Dahl state)",
+                         c["hysteresis"], "N", ts["hysteresis"], ts["hysteresis"] >= T_EVIDENCE))
+    out.append(Signature("fluid_inertia", "force in phase with acceleration (coefficient of dv/dt)",
+                         c["fluid_inertia"], "kg", ts["fluid_inertia"], ts["fluid_inertia"] >= T_EVIDENCE))
+    lags = apparent_lag(F_model, F_meas, fs)
+    lag_vals = [b["lag_s"] for b in lags if np.isfinite(b["lag_s"])]
+    gains = [b["gain"] for b in lags if np.isfinite(b["gain"])]
+    resonant = len(gains) >= 2 and max(gains) > 1.0 + 4 * _gain_se(n, fs) and np.argmax(gains) > 0
+    note = "lag by band: " + ", ".join(f"{b['band_hz'][0]}-{b['band_hz'][1]} Hz {1e3 * b['lag_s']:.2f} ms gain "
+                                       f"{b['gain']:.3f}" for b in lags if np.isfinite(b["lag_s"]))
+    if resonant:
+        note += "; the gain rises above 1 at higher frequency: a resonance, not a compressible column"
+    out.append(Signature("oil_compressibility", "lag of the velocity-driven force (coefficient of -dF/dt)",
+                         c["oil_compressibility"], "s", ts["oil_compressibility"],
+                         ts["oil_compressibility"] >= T_EVIDENCE and not resonant, note))
+    # friction: jump across v = 0
+    band = v_band
+    est = []
+    for sl in _blocks(n):
+        vb, rb = v[sl], r[sl]
+        up, dn = (vb > 0) & (vb < band), (vb < 0) & (vb > -band)
+        est.append(np.mean(rb[up]) - np.mean(rb[dn]) if up.sum() > 3 and dn.sum() > 3 else np.nan)
+    m, tj = _t(np.array(est))
+    out.append(Signature("coulomb_friction", f"jump across v = 0 (mean residual in 0..{band:.3g} m/s minus "
+                         f"-{band:.3g}..0 m/s)", m, "N", tj, bool(tj >= T_EVIDENCE)))
+    # valve: residual concentrated after voltage steps
+    if has_valve:
+        jump = max(0.2 * (np.percentile(u, 95) - np.percentile(u, 5)), 1e-6)
+        steps = step_times(u, t, jump)
+        after = np.zeros(n, bool)
+        w = max(1, int(round(0.03 * fs)))
+        for k in steps:
+            after[k:k + w] = True
+        ratio = float(np.mean(r[after] ** 2) / np.mean(r[~after] ** 2)) if after.any() and (~after).any() else np.nan
+        est = []  # per block: mean square residual after steps minus elsewhere, over the elsewhere level
+        for sl in _blocks(n):
+            ab, rb = after[sl], r[sl]
+            if ab.sum() > 3 and (~ab).sum() > 3:
+                base_ms = np.mean(rb[~ab] ** 2)
+                est.append((np.mean(rb[ab] ** 2) - base_ms) / max(base_ms, 1e-300))
+        m_c, t_c = _t(np.array(est)) if len(est) >= 4 else (float("nan"), 0.0)
+        ev = bool(len(steps) >= 4 and ratio > 1.5 and t_c >= T_EVIDENCE)
+        note = (f"{len(steps)} voltage steps; residual power in the 30 ms after steps / elsewhere = {ratio:.2f} "
+                f"(block t = {t_c:.1f}); t(valve lag) = {ts['valve_lag']:.1f}, "
+                f"t(valve overshoot) = {ts['valve_overshoot']:.1f}")
+        out.append(Signature("valve_dead_time", "residual concentrated after voltage steps (excess residual power "
+                             "in the 30 ms after a step, relative)", m_c, "1", t_c, ev, note))
+        out.append(Signature("valve_second_order", "residual concentrated after voltage steps (excess residual power "
+                             "in the 30 ms after a step, relative)", m_c, "1", t_c, ev, note))
+    # thermal fade: trend of the relative gain per block
+    gains_b, mids = [], []
+    for sl in _blocks(n):
+        Fm = F_model[sl]
+        gains_b.append(float(np.dot(r[sl], Fm) / max(np.dot(Fm, Fm), 1e-300)))
+        mids.append(float(np.mean(t[sl])))
+    gains_b, mids = np.array(gains_b), np.array(mids)
+    A = np.column_stack([mids - mids.mean(), np.ones(len(mids))])
+    cf, res, *_ = np.linalg.lstsq(A, gains_b, rcond=None)
+    dof = max(len(mids) - 2, 1)
+    s2 = float(np.sum((gains_b - A @ cf) ** 2) / dof)
+    se = np.sqrt(s2 / np.sum((mids - mids.mean()) ** 2)) if s2 > 0 else 0.0
+    tf = float(cf[0] / se) if se > 0 else 0.0
+    out.append(Signature("thermal_fade", "slow drift (trend of the per-block relative gain <r,F>/<F,F>)",
+                         float(cf[0]), "1/s", tf, bool(-tf >= T_EVIDENCE)))
+    return out
+
+
+def _gain_se(n: int, fs: float) -> float:
+    """Rough standard error of a band-averaged transfer gain (Welch, 2 s segments)."""
+    segs = max(n / (2 * fs) * 2 - 1, 1)
+    return 1.0 / np.sqrt(segs)
+
+
+def noise_floor(r: np.ndarray) -> float:
+    """Measurement-noise standard deviation [N] from a residual: robust (MAD) spread of its first
+    difference over sqrt(2). The residual of a good model is noise plus slow structure; the
+    difference removes the structure, the MAD ignores the few samples at steps."""
+    d = np.diff(np.asarray(r, float))
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
