@@ -11,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import CosimError, SimulationError
+from .errors import CosimError, Interrupted, MetricError, OutputError, SimulationError
 from .fmu import REPO_ROOT, locate_fmu, read_fmu
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
@@ -28,22 +28,23 @@ def _run(args) -> int:
         scenario = import_ssp(Path(args.scenario), step=args.step, stop=args.stop)
     else:
         scenario = load_scenario(args.scenario)
-    out = Path(args.out or Path("results") / scenario.name)
-    out.mkdir(parents=True, exist_ok=True)
+    from .results import prepare_out_dir
+
+    out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
     try:
         result = simulate(scenario, progress=not args.quiet)
-    except SimulationError as exc:
-        if exc.result is not None:
-            exc.result.write_csv(out / "results.csv")
-            exc.result.write_summary(out / "summary.json")
-            print(f"partial results (up to t={exc.result.time[-1] if len(exc.result.time) else scenario.experiment.start:.6g} s) "
-                  f"written to {out}", file=sys.stderr)
+    except (SimulationError, MetricError, Interrupted) as exc:
+        if getattr(exc, "result", None) is not None:
+            _keep(exc.result, out, "results" if isinstance(exc, MetricError) else "partial results")
         raise
     csv_path = result.write_csv(out / "results.csv")
     checks = check_expectations(scenario, result)
     result.metadata["expectations"] = checks
     json_path = result.write_summary(out / "summary.json")
-    plots = standard_plots(result, out)
+    try:
+        plots = standard_plots(result, out)
+    except OSError as exc:
+        raise OutputError(f"plots in {out}: {exc.strerror or exc} (results.csv and summary.json are written)") from None
     md = result.metadata
     print(f"scenario   {scenario.name}: {md['n_steps']} steps of {md['step']} s, {md['algorithm']}, "
           f"order {' -> '.join(md['order'])}")
@@ -57,7 +58,22 @@ def _run(args) -> int:
     print(f"summary    {json_path}")
     for p in plots:
         print(f"plot       {p}")
+    from . import interrupt
+
+    interrupt.check()  # a signal that came as the run completed: everything is written, still say so
     return 1 if failed else 0
+
+
+def _keep(result, out: Path, what: str) -> None:
+    """Write the (partial) result of a run that stopped; a write error is reported, not raised."""
+    try:
+        result.write_csv(out / "results.csv")
+        result.write_summary(out / "summary.json")
+    except OutputError as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        return
+    t = f" (up to t={result.time[-1]:.6g} s)" if len(result.time) else ""
+    print(f"{what}{t} written to {out}", file=sys.stderr)
 
 
 def _export_ssp(args) -> int:
@@ -143,8 +159,10 @@ def _identify(args) -> int:
 def _sweep(args) -> int:
     from .sweep import get_client, load_sweep, run_sweep
 
+    from .results import prepare_out_dir
+
     sw = load_sweep(args.sweep)
-    out = Path(args.out or Path("results") / "sweeps" / sw.name)
+    out = prepare_out_dir(Path(args.out or Path("results") / "sweeps" / sw.name))
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:
         res = run_sweep(sw, out, client=client, serial=args.serial, progress=not args.quiet)
@@ -250,10 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from . import interrupt
+
     args = build_parser().parse_args(argv)
+    interrupt.install()  # SIGINT/SIGTERM: stop at a step boundary, keep partial results, exit 130/143
     try:
         code = args.fn(args)
     except CosimError as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        code = exc.exit_code
+    except Interrupted as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         code = exc.exit_code
     except KeyboardInterrupt:

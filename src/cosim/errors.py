@@ -9,6 +9,14 @@
   failed, an exception in a slave, a non-finite value. Carries the component,
   variable, time and step, and the partial :class:`~cosim.results.RunResult`.
 * :class:`FMUError` (``ValueError``) - an FMU that cannot be read or used.
+* :class:`MetricError` (``ValueError``) - a metric that cannot be evaluated after a
+  run; the results are written first, then it is reported (exit 3).
+* :class:`OutputError` (``OSError``) - results that cannot be written (disk full, a
+  read-only folder, ``--out`` naming a file); names the path.
+* :class:`Interrupted` (``KeyboardInterrupt``) - SIGINT or SIGTERM stopped a run or a
+  sweep; carries the partial result. Not a :class:`CosimError` on purpose: like
+  ``KeyboardInterrupt`` it passes through ``except Exception`` so that nothing
+  records an interrupt as a failure. Exit code 128 + signal number (130, 143).
 """
 from __future__ import annotations
 
@@ -78,6 +86,55 @@ class SimulationError(CosimError, RuntimeError):
 
 
 class MetricError(CosimError, ValueError):
-    """A metric that cannot be evaluated on the recorded result (names the metric)."""
+    """A metric that cannot be evaluated on the recorded result (names the metric).
 
-    exit_code = 2
+    Raised after the run: ``result`` holds the complete result, which the CLI writes
+    before reporting the error (exit 3, like any run that failed).
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
+
+
+class OutputError(CosimError, OSError):
+    """Results that cannot be written: names the path and the system's reason.
+
+    ``exit_code`` is 3 when writing failed after a run (a full disk), 2 when the output
+    folder was unusable before anything ran (``--out`` naming a file, a read-only folder).
+    """
+
+    exit_code = 3
+
+    def __init__(self, message: str, exit_code: int = 3):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT (Ctrl-C) or SIGTERM stopped a run or a sweep.
+
+    Attributes: ``signum``, ``time`` [s] and ``step`` reached (None outside a run), and
+    ``result``: the partial result up to the last complete step. ``exit_code`` is
+    ``128 + signum``: 130 for SIGINT, 143 for SIGTERM.
+    """
+
+    def __init__(self, signum: int, time: float | None = None, step: int | None = None, result=None):
+        import signal
+
+        self.signum, self.time, self.step, self.result = signum, time, step, result
+        try:
+            self.signame = signal.Signals(signum).name
+        except ValueError:
+            self.signame = f"signal {signum}"
+        self.exit_code = 128 + signum
+        at = f" at t={time:.6g} s (step {step})" if time is not None else ""
+        super().__init__(f"interrupted by {self.signame}{at}")
+
+    def __str__(self) -> str:
+        return str(self.args[0])

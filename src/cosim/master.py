@@ -37,7 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import FMUError, SimulationError
+from . import interrupt
+from .errors import FMUError, Interrupted, SimulationError
 from .fmu import LogSink, instantiate
 from .results import RunResult
 from .scenario import Scenario
@@ -198,10 +199,11 @@ class Master:
         wall0 = _time.perf_counter()
         self.fmus = {}
         try:
-            self._instantiate()
-            self._initialise()
-            self._bind()
-            return self._loop(wall0)
+            with interrupt.deferred():  # SIGINT/SIGTERM stop at a step boundary, never inside an FMU
+                self._instantiate()
+                self._initialise()
+                self._bind()
+                return self._loop(wall0)
         finally:
             for fmu in self.fmus.values():
                 # fmi2FreeInstance only: the shared library stays loaded for the process.
@@ -245,6 +247,9 @@ class Master:
             kept.append(vals_np[rec_cols][None, :].copy())
             kept_idx.append(np.array([0]))
             while k < N and error is None:
+                if interrupt.pending():  # checked between blocks; a complete run is kept whole
+                    error = Interrupted(interrupt.take(), t0 + k * h, k)
+                    break
                 nb = min(BLOCK, N - k)
                 done = 0
                 try:
@@ -366,7 +371,8 @@ class Master:
             "algorithm": e.algorithm, "order": list(e.order), "start": e.start, "stop": e.stop, "step": e.step,
             "n_steps": e.n_steps, "steps_done": last_step, "record_interval": e.step * s.record_every,
             "components": comps, "wall_time_s": wall, "cosim_version": __version__, "fmpy_version": fmpy.__version__,
-            "status": "ok" if error is None else "failed", "error": str(error) if error else None,
+            "status": "ok" if error is None else "interrupted" if isinstance(error, Interrupted) else "failed",
+            "error": str(error) if error else None,
         }
 
 
@@ -377,9 +383,15 @@ def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
     from .errors import MetricError
 
     result = Master(scenario, progress=progress).run()
+    failed = []
     for name, m in scenario.metrics.items():
         try:
             result.metrics[name] = evaluate(m, result)
-        except ValueError as exc:
-            raise MetricError(f"metric {name} ({m.kind} of {m.signal}): {exc}") from None
+        except (ValueError, ArithmeticError, IndexError) as exc:
+            where = m.where or scenario.name
+            failed.append(f"{where}: metrics.{name} ({m.kind} of {m.signal}) cannot be evaluated on the result: {exc}")
+    if failed:  # the run itself is complete: the result goes with the error, to be written
+        result.metadata["status"] = "metric failed"
+        result.metadata["error"] = "; ".join(failed)
+        raise MetricError("\n".join(failed), result)
     return result

@@ -2,10 +2,58 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .errors import OutputError
+
+
+def atomic_write(path: Path, write, mode: str = "w", **open_kw) -> Path:
+    """Write ``path`` all or nothing: ``write(fh)`` fills a temporary file beside it,
+    which is flushed to disk and renamed over ``path`` only when complete.
+
+    A full disk or any other write error leaves ``path`` as it was (absent, or the
+    previous complete version) and raises :class:`~cosim.errors.OutputError` naming it.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, mode, **open_kw) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:  # incl. an interrupt: never leave the temporary file behind
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise
+    return path
+
+
+def prepare_out_dir(path: Path, option: str = "--out") -> Path:
+    """Create the output folder ``path`` and prove it writable, before anything runs.
+
+    Raises :class:`~cosim.errors.OutputError` with exit code 2 (invalid input) if
+    ``path`` names a file or cannot be created or written (read-only, no permission).
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{option} {out}: exists and is not a folder", exit_code=2)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".cosim-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"{option} {out}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
+    return out
 
 
 @dataclass
@@ -52,8 +100,8 @@ class RunResult:
         cols = np.column_stack([self.time] + [self.data[n] for n in names]) if len(self.time) else \
             np.zeros((0, 1 + len(names)))
         # 17 significant digits: every double survives the round trip
-        np.savetxt(path, cols, delimiter=",", header=header, comments="", fmt="%.17g")
-        return path
+        return atomic_write(path, lambda fh: np.savetxt(fh, cols, delimiter=",", header=header, comments="",
+                                                        fmt="%.17g"))
 
     def summary(self) -> dict:
         """JSON-able summary: metadata, metrics, and per-variable min/max/RMS."""
@@ -65,6 +113,5 @@ class RunResult:
         return {"metadata": self.metadata, "metrics": self.metrics, "signals": stats}
 
     def write_summary(self, path: Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.summary(), indent=2, default=str))
-        return path
+        text = json.dumps(self.summary(), indent=2, default=str)
+        return atomic_write(Path(path), lambda fh: fh.write(text))

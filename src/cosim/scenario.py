@@ -179,6 +179,7 @@ class Metric:
     signal: str
     reference: str | None
     options: dict
+    where: str | None = None  # file:line of its definition, for errors found after the run
 
 
 @dataclass(frozen=True)
@@ -529,7 +530,8 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
         if ok:
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (e.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}
-            metrics[mname] = Metric(mname, m.kind, m.signal, m.reference, opts)
+            metrics[mname] = Metric(mname, m.kind, m.signal, m.reference, opts,
+                                    f"{fname}:{lines.line('metrics', mname)}")
     expect: dict[str, Bound] = {}
     for mname, b in spec.expect.items():
         if mname not in spec.metrics:

@@ -33,7 +33,9 @@ import hashlib
 import itertools
 import json
 import os
+import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,7 +44,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .errors import CosimError, Problem, ScenarioError
+from . import interrupt
+from .errors import CosimError, Interrupted, Problem, ScenarioError
+from .results import atomic_write
 
 
 class LHSSpec(BaseModel):
@@ -138,7 +142,7 @@ def load_sweep(path: str | Path) -> Sweep:
 
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     """Run one case (in a worker); never raises: failures come back as ``status: failed``."""
-    from .errors import SimulationError
+    from .errors import MetricError, SimulationError
     from .master import simulate
     from .scenario import load_scenario
 
@@ -154,16 +158,55 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
         res.write_summary(out / "summary.json")
         row["metrics"] = dict(res.metrics)
         row["sim_wall_s"] = res.metadata["wall_time_s"]
-    except SimulationError as exc:
+    except (SimulationError, MetricError) as exc:
         row.update(status="failed", error=str(exc))
         if exc.result is not None:
-            exc.result.write_csv(out / "results.csv")
+            try:
+                exc.result.write_csv(out / "results.csv")
+                exc.result.write_summary(out / "summary.json")
+            except CosimError as wexc:
+                row["error"] += f"; {wexc}"
+    except Interrupted as exc:
+        # not a result: keep the partial results, mark the case to be run again, stop the sweep
+        if exc.result is not None:
+            try:
+                exc.result.write_csv(out / "results.csv")
+            except CosimError:
+                pass
+        raise
     except CosimError as exc:
         row.update(status="failed", error=str(exc))
     except Exception as exc:  # a case must not stop the sweep; record what happened
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - t0
-    (out / "case.json").write_text(json.dumps({"params": params, **row}, indent=2, default=str))
+    text = json.dumps({"params": params, **row}, indent=2, default=str)
+    try:
+        atomic_write(out / "case.json", lambda fh: fh.write(text))  # complete or absent: a resume can trust it
+    except CosimError as exc:
+        row.update(status="failed", error=(row["error"] + "; " if row["error"] else "") + str(exc))
+    return row
+
+
+def read_case(path: Path, params: dict) -> dict | None:
+    """The row stored in a case folder's ``case.json``, or None when the case must run (again).
+
+    None when the file is missing, unreadable, malformed (not JSON, truncated, wrong
+    fields), written for other parameters, or records an interrupted case.
+    """
+    try:
+        row = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        print(f"cosim sweep: {path}: unreadable ({exc}); running the case again", file=sys.stderr)
+        return None
+    ok = (isinstance(row, dict) and row.get("status") in ("ok", "failed") and isinstance(row.get("error", ""), str)
+          and isinstance(row.get("metrics"), dict)
+          and all(isinstance(v, (int, float)) for v in row["metrics"].values())
+          and json.dumps(row.get("params"), sort_keys=True, default=str) == json.dumps(params, sort_keys=True, default=str))
+    if not ok:
+        print(f"cosim sweep: {path}: malformed or for other parameters; running the case again", file=sys.stderr)
+        return None
     return row
 
 
@@ -186,9 +229,28 @@ def get_client(scheduler: str | None = None, n_workers: int | None = None):
     address = scheduler or os.environ.get("COSIM_DASK_SCHEDULER")
     if address:
         return Client(address, timeout="20s")
-    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    # Worker processes inherit an ignored SIGINT: Ctrl-C reaches the whole process group, and
+    # this process alone handles it (stops, writes the table, shuts the cluster down).
+    with _sigint_ignored():
+        cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster)
+
+
+@contextmanager
+def _sigint_ignored():
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        interrupt.check()  # a Ctrl-C while the cluster started
 
 
 def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progress: bool = True) -> SweepResult:
@@ -200,9 +262,9 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     todo = []
     for i, params in enumerate(sweep.cases):
         cid = case_id(params)
-        done = out / "cases" / cid / "case.json"
-        if done.is_file():
-            rows[i] = json.loads(done.read_text())
+        row = read_case(out / "cases" / cid / "case.json", params)
+        if row is not None:
+            rows[i] = row
         else:
             todo.append((i, params, cid))
     bar = None
@@ -210,12 +272,40 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="case", desc=sweep.name, leave=False)
+    try:
+        _run_cases(sweep, out, todo, rows, client, serial, bar)
+    except Interrupted:
+        # keep every finished case; the others are marked and run by a resume (no case.json)
+        for i, params in enumerate(sweep.cases):
+            if rows[i] is None:
+                rows[i] = {"params": params, "status": "interrupted", "error": "", "metrics": {}, "wall_s": ""}
+        if bar is not None:
+            bar.close()
+        write_table(sweep, rows, out)
+        n = sum(r["status"] != "interrupted" for r in rows)
+        print(f"cosim sweep: interrupted with {n} of {len(rows)} cases done; {out / 'table.csv'} written; "
+              "the same command resumes (interrupted cases run again)", file=sys.stderr)
+        raise
+    if bar is not None:
+        bar.close()
+    table = write_table(sweep, rows, out)
+    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0)
+    try:
+        res.plots = sweep_plots(sweep, rows, out)
+    except Exception as exc:  # plots are a convenience; the table is the result
+        print(f"cosim sweep: plots skipped: {exc}")
+    return res
+
+
+def _run_cases(sweep: Sweep, out: Path, todo: list, rows: list, client, serial: bool, bar) -> None:
+    """Run the cases in ``todo`` (serially or on dask), filling ``rows`` as they finish."""
     if serial:
         for i, params, cid in todo:
             r = run_case(str(sweep.base), sweep.experiment, params, str(out / "cases" / cid))
             rows[i] = {"params": params, **r}
             if bar is not None:
                 bar.update()
+            interrupt.check()  # a signal during a case that still completed: stop after it
     elif todo:
         from dask.distributed import as_completed
 
@@ -234,28 +324,23 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
                 rows[i] = {"params": params, **r}
                 if bar is not None:
                     bar.update()
+        except Interrupted:
+            client.cancel(list(futs))
+            raise
         finally:
             if own:
                 cluster = getattr(client, "cluster", None)
                 client.close()
                 if cluster is not None:
                     cluster.close()
-    if bar is not None:
-        bar.close()
-    table = write_table(sweep, rows, out)
-    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0)
-    try:
-        res.plots = sweep_plots(sweep, rows, out)
-    except Exception as exc:  # plots are a convenience; the table is the result
-        print(f"cosim sweep: plots skipped: {exc}")
-    return res
 
 
 def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
     names = sweep.param_names
     metric_names = sweep.metrics or sorted({m for r in rows for m in r.get("metrics", {})})
     path = out / "table.csv"
-    with path.open("w", newline="") as fh:
+
+    def table(fh):
         w = csv.writer(fh)
         w.writerow(["case", "id"] + names + ["status", "error"] + metric_names + ["results"])
         for i, (params, r) in enumerate(zip(sweep.cases, rows)):
@@ -263,11 +348,16 @@ def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
             w.writerow([i, cid] + [params.get(n, "") for n in names] + [r["status"], r.get("error", "")]
                        + [repr(r["metrics"][m]) if m in r.get("metrics", {}) else "" for m in metric_names]
                        + [str(Path("cases") / cid)])
-    with (out / "timings.csv").open("w", newline="") as fh:
+
+    def timings(fh):
         w = csv.writer(fh)
         w.writerow(["case", "wall_s"])
         for i, r in enumerate(rows):
             w.writerow([i, r.get("wall_s", "")])
+
+    # all or nothing: a failure here leaves the previous complete table in place
+    atomic_write(path, table, newline="")
+    atomic_write(out / "timings.csv", timings, newline="")
     return path
 
 
