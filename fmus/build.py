@@ -88,6 +88,7 @@ def complete_model_description(xml_bytes: bytes, slave_cls, default_experiment=(
             real.set("unit", spec.unit)
             if spec.unit not in used:
                 used.append(spec.unit)
+        add_range(sv, spec)
     # UnitDefinitions must precede TypeDefinitions/LogCategories/DefaultExperiment/ModelVariables
     old = root.find("UnitDefinitions")
     if old is not None:
@@ -127,6 +128,31 @@ def complete_model_description(xml_bytes: bytes, slave_cls, default_experiment=(
         if el.tail is not None and not el.tail.strip():
             el.tail = None
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+def add_range(sv, spec) -> None:
+    """The variable's physical range: FMI ``min``/``max`` on ``<Real>``/``<Integer>``, and what FMI
+    cannot say (an exclusive minimum, the allowed values of a String) as a cosim annotation::
+
+        <Annotations><Tool name="cosim"><Check minExclusive="true" choices="a b c"/></Tool></Annotations>
+    """
+    el = sv.find("Real")
+    if el is None:
+        el = sv.find("Integer")
+    if el is not None:
+        fmt = repr if el.tag == "Real" else (lambda x: str(int(x)))
+        if spec.min is not None:
+            el.set("min", fmt(spec.min))
+        if spec.max is not None:
+            el.set("max", fmt(spec.max))
+    check = {}
+    if spec.min_exclusive and spec.min is not None:
+        check["minExclusive"] = "true"
+    if spec.choices:
+        check["choices"] = " ".join(spec.choices)
+    if check:
+        ann = ET.SubElement(sv, "Annotations")
+        ET.SubElement(ET.SubElement(ann, "Tool", name="cosim"), "Check", **check)
 
 
 def documentation_page(name: str, slave_cls) -> str:

@@ -49,6 +49,13 @@ class Var:
     type: str = "Real"
     size: int = 1
     depends: tuple = ()
+    #: physical range (FMI ``min``/``max``, inclusive; ``min_exclusive``: the value must exceed ``min``)
+    #: and the allowed values of a String; written into the model description by ``fmus/build.py``
+    #: and checked by the scenario validation before t=0
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+    choices: tuple = ()
 
 
 class CosimSlave(Fmi2Slave):

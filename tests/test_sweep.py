@@ -57,7 +57,7 @@ def test_local_cluster_sweep_complete_with_failure(sweep_file, client, tmp_path,
     assert res.ran == 4 and res.skipped == 0
     status = [r["status"] for r in res.rows]
     assert status == ["ok", "ok", "failed", "ok"]
-    assert "valve preset: must be first_order, minimal, nominal or maximal, got 'bogus'" in res.rows[2]["error"]
+    assert "damper.valve: valve = 'bogus' is not one of first_order, minimal, nominal, maximal, custom" in res.rows[2]["error"]
     assert len({r["pid"] for r in res.rows if "pid" in r}) >= 1
     for i in (0, 1, 3):
         assert (tmp_path / "cases" / case_id(sw.cases[i]) / "results.csv").is_file()

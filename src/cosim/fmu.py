@@ -69,6 +69,12 @@ class VarInfo:
     unit: str | None
     start: object
     description: str | None
+    #: declared range (FMI min/max, inclusive, in the variable's unit) and what FMI cannot say,
+    #: from a ``<Tool name="cosim"><Check minExclusive="true" choices="a b"/>`` annotation
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+    choices: tuple = ()
 
 
 @dataclass
@@ -101,10 +107,15 @@ def _read(path: str, mtime: float) -> FMUInfo:
     if md.coSimulation is None:
         raise FMUError(f"FMU {path}: has no CoSimulation interface")
     info = FMUInfo(Path(path), md)
+    checks = _cosim_checks(path)
     for v in md.modelVariables:
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
+        lo, hi = (_num(getattr(v, "min", None)), _num(getattr(v, "max", None))) if v.type in ("Real", "Integer") \
+            else (None, None)
+        chk = checks.get(v.name, {})
         info.variables[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality, v.variability, unit,
-                                         v.start, v.description)
+                                         v.start, v.description, lo, hi, chk.get("minExclusive") == "true",
+                                         tuple(chk.get("choices", "").split()))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     for unk in md.outputs:
         deps = unk.dependencies
@@ -113,6 +124,31 @@ def _read(path: str, mtime: float) -> FMUInfo:
         if vi.causality == "output" and name not in info.depends:
             info.depends[name] = tuple(inputs)
     return info
+
+
+def _num(x) -> float | None:
+    try:
+        return None if x is None else float(x)
+    except (TypeError, ValueError):
+        return None
+
+
+def _cosim_checks(path: str) -> dict[str, dict]:
+    """``{variable: attributes}`` of the ``<Annotations><Tool name="cosim"><Check .../>`` elements."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except Exception:  # unreadable: fmpy has reported it already, or it has no checks
+        return {}
+    out = {}
+    for sv in root.iter("ScalarVariable"):
+        chk = sv.find("Annotations/Tool[@name='cosim']/Check")
+        if chk is not None:
+            out[sv.get("name")] = dict(chk.attrib)
+    return out
 
 
 def read_fmu(path: Path) -> FMUInfo:

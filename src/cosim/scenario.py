@@ -238,20 +238,101 @@ class _Lines:
         return self.map.get(())
 
 
+#: most YAML nodes a document may expand to, aliases counted at every use (an alias
+#: bomb - "billion laughs" - expands a few lines into 10^9 nodes)
+MAX_YAML_NODES = 200_000
+
+
+def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tuple[Any, _Lines]:
+    """Parse YAML ``text`` safely: ``(data, lines)`` or :class:`ScenarioError`.
+
+    Rejects, each located by file:line: text that is not UTF-8 (a binary file), YAML
+    syntax errors, recursive aliases (``&a [*a]``), documents that expand to more than
+    :data:`MAX_YAML_NODES` nodes, and duplicate mapping keys (YAML keeps the last one
+    silently; every duplicate is reported at once).
+    """
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError([Problem(f"not a text {what} file: invalid UTF-8 at byte {exc.start}", fname,
+                                         text.count(b"\n", 0, exc.start) + 1)]) from None
+    try:
+        loader = yaml.SafeLoader(text)
+        try:
+            node = loader.get_single_node()
+        finally:
+            loader.dispose()
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark else None
+        if isinstance(exc, yaml.reader.ReaderError):  # e.g. control characters of a binary file
+            line = text.count("\n", 0, exc.position) + 1
+            msg = f"not a text {what} file: character #x{exc.character:04x} at line {line} ({exc.reason})" \
+                if isinstance(exc.character, int) else f"malformed YAML: {exc.reason}"
+        else:
+            msg = f"malformed YAML: {getattr(exc, 'problem', None) or exc}"
+        raise ScenarioError([Problem(msg, fname, line)]) from None
+    except RecursionError:
+        raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
+    problems: list[Problem] = []
+    count = [0]
+    seen: set[int] = set()
+
+    def walk(n, stack):
+        count[0] += 1
+        if count[0] > MAX_YAML_NODES:
+            raise ScenarioError([Problem(f"YAML expands to more than {MAX_YAML_NODES} nodes through aliases "
+                                         "(an alias bomb?)", fname, n.start_mark.line + 1)])
+        if id(n) in stack:
+            raise ScenarioError([Problem("recursive YAML alias: a node contains itself", fname,
+                                         n.start_mark.line + 1)])
+        first = id(n) not in seen
+        seen.add(id(n))
+        if isinstance(n, yaml.MappingNode):
+            if first:
+                keys: dict = {}
+                for k, _ in n.value:
+                    if isinstance(k, yaml.ScalarNode) and k.value != "<<":
+                        if k.value in keys:
+                            problems.append(Problem(f"duplicate key {k.value!r} (first at line {keys[k.value]}); "
+                                                    "YAML would keep only the last", fname, k.start_mark.line + 1))
+                        else:
+                            keys[k.value] = k.start_mark.line + 1
+            children = [c for kv in n.value for c in kv]
+        elif isinstance(n, yaml.SequenceNode):
+            children = n.value
+        else:
+            return
+        stack.add(id(n))
+        for c in children:
+            walk(c, stack)
+        stack.discard(id(n))
+
+    if node is not None:
+        try:
+            walk(node, set())
+        except RecursionError:
+            raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
+    if problems:
+        raise ScenarioError(sorted(problems, key=lambda p: p.line or 0))
+    lines = _Lines(node)
+    try:
+        data = yaml.SafeLoader("").construct_document(node) if node is not None else None
+    except yaml.YAMLError as exc:  # e.g. a bad merge key, an unknown tag
+        mark = getattr(exc, "problem_mark", None)
+        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
+                                     mark.line + 1 if mark else None)]) from None
+    return data, lines
+
+
 def _read_yaml(path: Path) -> tuple[Any, _Lines]:
     fname = str(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([Problem(f"cannot read scenario: {exc.strerror}", fname)]) from None
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        msg = f"malformed YAML: {getattr(exc, 'problem', None) or exc}"
-        raise ScenarioError([Problem(msg, fname, mark.line + 1 if mark else None)]) from None
-    return data, _Lines(node)
+    return read_yaml_text(text, fname)
 
 
 # --------------------------------------------------------------------------- loading
@@ -284,15 +365,9 @@ def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
 
 def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None = None) -> Scenario:
     """Like :func:`load_scenario` for YAML text (tests, generated scenarios)."""
-    try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", name,
-                                     mark.line + 1 if mark else None)]) from None
+    data, lines = read_yaml_text(text, name)
     fake = Path(base_dir or Path.cwd()) / name
-    return build_scenario(data, _Lines(node), fake, None, display=name)
+    return build_scenario(data, lines, fake, None, display=name)
 
 
 def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None = None,
@@ -401,6 +476,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
 
     conns: list[Connection] = []
     seen_dst: dict[str, int] = {}
+    seen_pair: dict[tuple[str, str], int | None] = {}  # (src, dst) -> line of its first connection
     attempted: set[str] = set()  # inputs named by any connection, valid or not (no cascade errors)
     for i, c in enumerate(spec.connections):
         loc = ("connections", i)
@@ -436,6 +512,12 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
         if (d.component, d.var.name) in fixed_inputs:
             add(f"input {d.name} is both connected and given a fixed value in parameters", *loc, where=d.name)
             continue
+        if (s.name, d.name) in seen_pair:  # connections into one input sum: a repeated one doubles the signal
+            add(f"duplicate connection {s.name} -> {d.name} (first at line {seen_pair[(s.name, d.name)]}); "
+                "connections into one input are summed, so this would double it (use gain: to scale)", *loc,
+                where=d.name)
+            continue
+        seen_pair[(s.name, d.name)] = lines.line(*loc)
         seen_dst[d.name] = i
         conns.append(Connection(s, d, gain, offset))
 
@@ -450,7 +532,12 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     # experiment
     e = spec.experiment
     n_steps = 0
-    if not (math.isfinite(e.step) and e.step > 0):
+    bad_time = [f for f in ("start", "stop") if not math.isfinite(getattr(e, f))]
+    for f in bad_time:
+        add(f"{f} must be a finite time [s], got {getattr(e, f)}", "experiment", f, where=f"experiment.{f}")
+    if bad_time:
+        pass  # reported above: no step count without finite bounds
+    elif not (math.isfinite(e.step) and e.step > 0):
         add(f"step must be > 0 s, got {e.step}", "experiment", "step", where="experiment.step")
     elif not e.stop > e.start:
         add(f"stop must be > start, got start={e.start}, stop={e.stop}", "experiment", "stop", where="experiment.stop")
@@ -486,7 +573,10 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             continue
         if p.name not in [r.name for r in rec]:
             rec.append(p)
-    if spec.record.interval is not None and n_steps:
+    if spec.record.interval is not None and not (math.isfinite(spec.record.interval) and spec.record.interval > 0):
+        add(f"record interval must be a finite time > 0 s, got {spec.record.interval}", "record", "interval",
+            where="record.interval")
+    elif spec.record.interval is not None and n_steps:
         r = spec.record.interval / e.step
         record_every = int(round(r))
         if record_every < 1 or not math.isclose(r, record_every, rel_tol=1e-9):
@@ -505,6 +595,13 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             add(f"unknown metric kind {m.kind!r}; known: {', '.join(sorted(KINDS))}", *loc, "kind", where=f"metrics.{mname}")
             continue
         ok = True
+        for opt in ("max_lag", "lag_step", "t_from", "t_to"):
+            v = getattr(m, opt)
+            if v is not None and not (math.isfinite(v) and (v >= 0 if opt == "max_lag" else
+                                                           v > 0 if opt == "lag_step" else True)):
+                need = "finite and >= 0" if opt == "max_lag" else "finite and > 0" if opt == "lag_step" else "finite"
+                add(f"{opt} must be {need} [s], got {v}", *loc, opt, where=f"metrics.{mname}.{opt}")
+                ok = False
         for role, ref in (("signal", m.signal), ("reference", m.reference)):
             if ref is None:
                 if role == "reference" and KINDS[m.kind].needs_reference:
@@ -587,6 +684,32 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
         raise ValueError(f"{pname} is an {vi.causality}, only parameters and inputs can be given values")
     if vi.variability == "constant":
         raise ValueError(f"{pname} is a constant")
+    return [_in_range(info, pv) for pv in _typed_values(vi, pname, value)]
+
+
+def _in_range(info: FMUInfo, pv: ParamValue) -> ParamValue:
+    """``pv`` if it lies in the variable's declared range and choices, else ValueError saying which."""
+    vi, v = pv.var, pv.value
+    unit = f" {vi.unit}" if vi.unit and vi.unit != "1" else ""
+    if vi.type == "Real" and isinstance(v, float) and math.isnan(v):
+        raise ValueError(f"{vi.name} is NaN")
+    if vi.type in ("Real", "Integer") and not isinstance(v, bool):
+        if vi.min is not None and (v < vi.min or (vi.min_exclusive and v == vi.min)):
+            rel = ">" if vi.min_exclusive else ">="
+            raise ValueError(f"{vi.name} = {v:g}{unit} is out of range: must be {rel} {vi.min:g}{unit} "
+                             f"(declared by FMU {info.path.name})")
+        if vi.max is not None and v > vi.max:
+            raise ValueError(f"{vi.name} = {v:g}{unit} is out of range: must be <= {vi.max:g}{unit} "
+                             f"(declared by FMU {info.path.name})")
+    if vi.type == "String" and vi.choices and v not in vi.choices:
+        near = _close(v, vi.choices)
+        raise ValueError(f"{vi.name} = {v!r} is not one of {', '.join(vi.choices)}" +
+                         (f" (did you mean {near!r}?)" if near else ""))
+    return pv
+
+
+def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
+    """The value converted to the variable's type and unit (raises ValueError)."""
     t = vi.type
     if t == "Real":
         if isinstance(value, bool):

@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from . import interrupt
@@ -110,14 +109,13 @@ def load_sweep(path: str | Path) -> Sweep:
     """Parse a sweep file (errors as :class:`ScenarioError` naming the file and field)."""
     path = Path(path)
     fname = str(path)
+    from .scenario import read_yaml_text
+
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([Problem(f"cannot read sweep: {exc.strerror}", fname)]) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
-                                     mark.line + 1 if mark else None)]) from None
+    data, _ = read_yaml_text(text, fname, "sweep")  # binary files, alias bombs, duplicate keys: located errors
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
