@@ -20,6 +20,9 @@ import yaml
 
 from .errors import CosimError
 
+#: fewest data rows a record may have: a filter, a fit and a held-out part need more than a few
+MIN_ROWS = 10
+
 QUANTITIES = {"time": "s", "displacement": "m", "velocity": "m/s", "voltage": "V", "force": "N"}
 OPTIONAL = {"temperature": "K"}
 
@@ -80,13 +83,21 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
             header = fh.readline()
     except OSError as exc:
         raise DataError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a text CSV file (invalid UTF-8 at byte {exc.start} of the header)") from None
     names = [h.strip().strip('"').strip() for h in header.strip().split(",")]
+    import warnings
+
     try:
-        arr = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, invalid_raise=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "empty input file": reported below as 0 rows
+            arr = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, invalid_raise=True)
     except ValueError as exc:
         raise DataError(f"{path}: malformed CSV: {exc}") from None
     if arr.ndim == 1:
-        arr = arr[None, :]
+        arr = arr[None, :] if arr.size else np.zeros((0, len(names)))
+    if len(arr) < MIN_ROWS:
+        raise DataError(f"{path}: {len(arr)} data row{'s' if len(arr) != 1 else ''}; at least {MIN_ROWS} are needed")
     return names, arr
 
 

@@ -90,7 +90,12 @@ def _value(el):
                       ("String", str), ("Enumeration", str)):
         t = el.find(f"ssv:{tag}", NS)
         if t is not None:
-            return conv(t.get("value"))
+            if t.get("value") is None:
+                raise ValueError(f"<ssv:{tag}> without a value attribute")
+            try:
+                return conv(t.get("value"))
+            except ValueError:
+                raise ValueError(f"{t.get('value')!r} is not a valid {tag}") from None
     raise ValueError("parameter without a value element")
 
 
@@ -107,7 +112,10 @@ def import_ssp(path: Path, step: float | None = None, stop: float | None = None)
     except (OSError, zipfile.BadZipFile) as exc:
         raise ScenarioError([Problem(f"not an SSP archive: {exc}", fname)]) from None
     tmp = Path(tempfile.mkdtemp(prefix="cosim_ssp_"))
-    z.extractall(tmp)
+    try:
+        z.extractall(tmp)
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:  # a damaged member
+        raise ScenarioError([Problem(f"damaged SSP archive: {exc}", fname)]) from None
     ssd = tmp / "SystemStructure.ssd"
     if not ssd.is_file():
         raise ScenarioError([Problem("SystemStructure.ssd missing from the archive", fname)])
@@ -116,37 +124,76 @@ def import_ssp(path: Path, step: float | None = None, stop: float | None = None)
     except ET.ParseError as exc:
         raise ScenarioError([Problem(f"SystemStructure.ssd: malformed XML: {exc}", fname)]) from None
     system = root.find("ssd:System", NS)
+    if system is None:
+        raise ScenarioError([Problem("SystemStructure.ssd has no <ssd:System> element", fname)])
+    problems: list[Problem] = []  # every problem of the archive, reported at once
+
+    def bad(msg, where=None):
+        problems.append(Problem(msg, fname, None, where))
+
+    def number(text, what, where, default=None):
+        if text is None:
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            bad(f"{what} is not a number: {text!r}", where)
+            return default
+
     comps = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
         name, src = c.get("name"), c.get("source")
+        if not src or not (tmp / src).is_file():
+            bad(f"component FMU {src!r} is missing from the archive", name)
         params = {}
         for pb in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             if pb.get("source"):
-                ps = ET.parse(tmp / pb.get("source")).getroot()
+                try:
+                    ps = ET.parse(tmp / pb.get("source")).getroot()
+                except OSError:
+                    bad(f"parameter set {pb.get('source')!r} is missing from the archive", name)
+                    continue
+                except ET.ParseError as exc:
+                    bad(f"parameter set {pb.get('source')!r}: malformed XML: {exc}", name)
+                    continue
             else:
                 ps = pb.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+                if ps is None:
+                    bad("parameter binding with neither a source nor inline ParameterValues", name)
+                    continue
             prefix = pb.get("prefix", "")
             for p in ps.findall("ssv:Parameters/ssv:Parameter", NS):
                 pname = p.get("name")
                 if prefix and pname.startswith(prefix):
                     pname = pname[len(prefix):]
-                params[pname] = _value(p)
-        comps[name] = {"fmu": str(tmp / src), "parameters": params}
+                try:
+                    params[pname] = _value(p)
+                except (TypeError, ValueError) as exc:
+                    bad(f"bad value: {exc}", f"{name}.{pname}")
+        comps[name] = {"fmu": str(tmp / src) if src else "", "parameters": params}
     conns = []
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         item = {"from": f"{c.get('startElement')}.{c.get('startConnector')}",
                 "to": f"{c.get('endElement')}.{c.get('endConnector')}"}
         lt = c.find("ssc:LinearTransformation", NS)
         if lt is not None:
-            item["gain"] = float(lt.get("factor", 1.0))
-            item["offset"] = float(lt.get("offset", 0.0))
+            item["gain"] = number(lt.get("factor"), "LinearTransformation factor", item["to"], 1.0)
+            item["offset"] = number(lt.get("offset"), "LinearTransformation offset", item["to"], 0.0)
             item["convert_units"] = False  # the transformation is the whole conversion
         conns.append(item)
     de = root.find("ssd:DefaultExperiment", NS)
-    start = float(de.get("startTime", 0.0)) if de is not None else 0.0
-    stop_ = stop if stop is not None else (float(de.get("stopTime")) if de is not None and de.get("stopTime") else None)
+    start = number(de.get("startTime"), "DefaultExperiment startTime", "experiment.start", 0.0) if de is not None \
+        else 0.0
+    stop_ = stop if stop is not None else (number(de.get("stopTime"), "DefaultExperiment stopTime", "experiment.stop")
+                                           if de is not None else None)
+    if problems:
+        raise ScenarioError(problems)
     if step is None and comps:
-        first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
+        try:
+            first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
+        except Exception as exc:  # fmpy raises plain exceptions for unreadable FMUs
+            raise ScenarioError([Problem(f"cannot read the first FMU for its step size: {exc}", fname,
+                                         None, next(iter(comps)))]) from None
         if first.defaultExperiment is not None and first.defaultExperiment.stepSize:
             step = float(first.defaultExperiment.stepSize)
     if step is None or stop_ is None:

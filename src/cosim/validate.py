@@ -17,6 +17,10 @@ def validate(path: str | Path) -> list[str]:
     from fmpy.validation import validate_fmu
 
     path = Path(path)
+    if not zipfile.is_zipfile(path):
+        from .errors import FMUError
+
+        raise FMUError(f"{path}: not an FMU: not a zip archive")
     problems = [f"fmpy: {p}" for p in validate_fmu(str(path))]
     try:
         md = read_model_description(str(path), validate=False)
