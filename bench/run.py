@@ -218,7 +218,12 @@ def main(argv=None) -> int:
         "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
     }
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2))
+    try:  # other benchmarks (bench/reliability.py) keep their keys in the same file
+        merged = json.loads(Path(a.out).read_text())
+    except (OSError, ValueError):
+        merged = {}
+    merged.update(res)
+    Path(a.out).write_text(json.dumps(merged, indent=2))
     print(json.dumps(res, indent=2))
     sys.stdout.flush()
     import os

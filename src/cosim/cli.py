@@ -1,7 +1,9 @@
 """The ``cosim`` command line. Each subcommand is registered by a small function here.
 
 Exit codes: 0 success; 1 an expectation failed or a check found problems; 2 invalid
-input (scenario, FMU, data); 3 a run failed (partial results are still written).
+input (scenario, FMU, data, output folder); 3 a run failed, a metric failed after it or
+the results could not be written (partial results are still written where possible);
+130 / 143 interrupted by SIGINT / SIGTERM (partial results written).
 Errors are printed as messages, never as Python tracebacks.
 """
 from __future__ import annotations

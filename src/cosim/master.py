@@ -198,21 +198,21 @@ class Master:
         """Run the scenario; return the result or raise :class:`SimulationError` (partial result attached)."""
         wall0 = _time.perf_counter()
         self.fmus = {}
-        try:
-            with interrupt.deferred():  # SIGINT/SIGTERM stop at a step boundary, never inside an FMU
+        with interrupt.deferred():  # SIGINT/SIGTERM stop at a step boundary, never inside an FMU
+            try:
                 self._instantiate()
                 self._initialise()
                 self._bind()
                 return self._loop(wall0)
-        finally:
-            for fmu in self.fmus.values():
-                # fmi2FreeInstance only: the shared library stays loaded for the process.
-                # Unloading a pythonfmu binary (dlclose) while the interpreter lives on
-                # was seen to corrupt the heap at exit.
-                try:
-                    fmu.fmi2FreeInstance(fmu.component)
-                except Exception:  # an FMU that failed may refuse; nothing more to save
-                    pass
+            finally:
+                for fmu in self.fmus.values():
+                    # fmi2FreeInstance only: the shared library stays loaded for the process.
+                    # Unloading a pythonfmu binary (dlclose) while the interpreter lives on
+                    # was seen to corrupt the heap at exit.
+                    try:
+                        fmu.fmi2FreeInstance(fmu.component)
+                    except Exception:  # an FMU that failed may refuse; nothing more to save
+                        pass
 
     def _read_all(self, k):
         for it in self.insts:

@@ -228,7 +228,8 @@ def get_client(scheduler: str | None = None, n_workers: int | None = None):
     if address:
         return Client(address, timeout="20s")
     # Worker processes inherit an ignored SIGINT: Ctrl-C reaches the whole process group, and
-    # this process alone handles it (stops, writes the table, shuts the cluster down).
+    # this process alone handles it (stops, writes the table, shuts the cluster down). A Ctrl-C
+    # while the cluster starts (a few seconds) is ignored too.
     with _sigint_ignored():
         cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=40)
@@ -248,7 +249,6 @@ def _sigint_ignored():
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-        interrupt.check()  # a Ctrl-C while the cluster started
 
 
 def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progress: bool = True) -> SweepResult:
@@ -323,7 +323,10 @@ def _run_cases(sweep: Sweep, out: Path, todo: list, rows: list, client, serial: 
                 if bar is not None:
                     bar.update()
         except Interrupted:
-            client.cancel(list(futs))
+            try:
+                client.cancel(list(futs))
+            except Exception:  # a cluster going down with us: nothing more to cancel
+                pass
             raise
         finally:
             if own:

@@ -1,0 +1,304 @@
+"""Reliability benchmark: bad inputs and faults fed to the real ``cosim`` command line.
+
+Usage: ``python bench/reliability.py [--out bench/results.json]`` (merges the key
+``reliability`` into the file; other keys are kept).
+
+Each case runs ``cosim`` as a subprocess (signals are sent as a terminal and ``kill``
+send them: Ctrl-C as SIGINT to the whole process group, SIGTERM to the main process)
+and records:
+
+* ``exit``: the exit code, against ``expected`` (README: 2 invalid input, 3 a run
+  failed, 130/143 interrupted by SIGINT/SIGTERM);
+* ``traceback``: whether a Python traceback appeared on stderr (goal: never);
+* ``lost``: whether a result that had been computed was lost or corrupted (goal:
+  never): partial results missing or inconsistent after an interrupt, results missing
+  after a failing metric, a truncated ``results.csv`` left behind by a full disk, a
+  finished sweep row missing after a resume, a file that existed before changed;
+* ``message``: the last line of stderr, which must locate the problem.
+
+The counts ``cases``, ``tracebacks`` and ``lost`` summarise the run. Heap-corruption
+messages from pythonfmu's teardown (``corrupted``/``free():``, issue 11, FMU part) are
+counted separately as ``heap_messages``: they are not tracebacks and lose nothing here.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COSIM = [sys.executable, "-m", "cosim.cli"]
+BASE = (ROOT / "scenarios" / "hump_first_order.yaml").read_text()
+
+
+def run(args, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(COSIM + [str(a) for a in args], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          **kw)
+
+
+def signalled(args, sig: int, group: bool, ready) -> tuple[int, str]:
+    """Start ``cosim args``, send ``sig`` once ``ready(stderr_so_far)`` holds; return (exit code, stderr)."""
+    p = subprocess.Popen(COSIM + [str(a) for a in args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    chunks: list[str] = []
+    reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: p.stderr.read(1), "")), daemon=True)
+    reader.start()
+    t0 = time.monotonic()
+    while not ready("".join(chunks)) and p.poll() is None and time.monotonic() - t0 < 300:
+        time.sleep(0.05)
+    os.killpg(p.pid, sig) if group else os.kill(p.pid, sig)
+    p.wait(timeout=300)
+    reader.join(timeout=10)
+    return p.returncode, "".join(chunks)
+
+
+def csv_rows(path: Path) -> int:
+    with path.open() as fh:
+        return sum(1 for _ in fh) - 1
+
+
+def table(path: Path) -> list[dict]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def partial_ok(out: Path) -> bool:
+    """results.csv and summary.json of an interrupted run agree: rows = steps done + 1, finite, status."""
+    try:
+        md = json.loads((out / "summary.json").read_text())["metadata"]
+        return md["status"] == "interrupted" and csv_rows(out / "results.csv") == md["steps_done"] + 1
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+class Bench:
+    def __init__(self, tmp: Path):
+        self.tmp = tmp
+        self.rows: list[dict] = []
+        self.n = 0
+
+    def dir(self) -> Path:
+        self.n += 1
+        d = self.tmp / f"c{self.n:02d}"
+        d.mkdir()
+        return d
+
+    def add(self, group: str, name: str, expected: int, code: int, err: str, lost: bool) -> None:
+        lines = [ln for ln in err.strip().splitlines() if ln.strip() and "corrupted" not in ln and "free()" not in ln]
+        self.rows.append({"group": group, "case": name, "expected": expected, "exit": code,
+                          "traceback": "Traceback" in err, "lost": bool(lost),
+                          "heap_messages": err.count("corrupted"), "message": lines[-1][:300] if lines else ""})
+        print(f"{'ok ' if code == expected and 'Traceback' not in err and not lost else 'BAD'} {code:4d} "
+              f"(want {expected:3d}) {group:8s} {name}: {lines[-1][:120] if lines else ''}", flush=True)
+
+    # ------------------------------------------------------------------ faults
+    def signals(self):
+        for sig, group in ((signal.SIGINT, True), (signal.SIGTERM, False)):
+            out = self.dir() / "out"
+            code, err = signalled(["run", "scenarios/stochastic_first_order.yaml", "--out", out], sig, group,
+                                  lambda e: "step" in e)  # the progress bar: the loop is running
+            self.add("signal", f"run, {signal.Signals(sig).name}", 128 + sig, code, err, not partial_ok(out))
+        sweep = self.tmp / "sig.yaml"
+        sweep.write_text(f"name: sig\nbase: {ROOT / 'scenarios' / 'hump_first_order.yaml'}\nexperiment: {{stop: 4}}\n"
+                         "grid:\n  controller.scale: [0.8, 0.9, 1.0, 1.1, 1.2, 1.3]\nmetrics: [rms_comp]\n")
+        for mode in ("serial", "dask"):
+            for sig, group in ((signal.SIGINT, True), (signal.SIGTERM, False)):
+                out = self.dir() / "out"
+                extra = ["--serial"] if mode == "serial" else ["--workers", "2"]
+                code, err = signalled(["sweep", sweep, "--out", out, "--quiet"] + extra, sig, group,
+                                      lambda e, out=out: any(out.glob("cases/*/case.json")))
+                lost = True
+                try:
+                    before = {r["id"]: r["rms_comp"] for r in table(out / "table.csv") if r["status"] == "ok"}
+                    failed = any(r["status"] == "failed" for r in table(out / "table.csv"))
+                    r2 = run(["sweep", sweep, "--out", out, "--serial", "--quiet"])  # the resume
+                    after = {r["id"]: (r["status"], r["rms_comp"]) for r in table(out / "table.csv")}
+                    lost = failed or r2.returncode != 0 or any(s != "ok" for s, _ in after.values()) or \
+                        any(after[k][1] != v for k, v in before.items())
+                    err += r2.stderr
+                except (OSError, KeyError):
+                    pass
+                self.add("signal", f"sweep {mode}, {signal.Signals(sig).name}, then resume", 128 + sig, code, err,
+                         lost)
+
+    def metric(self):
+        d = self.dir()
+        scen = d / "metric.yaml"
+        scen.write_text(BASE.replace("stop: 8,", "stop: 0.5,").replace(
+            "metrics:\n", "metrics:\n  ecov_flat: {kind: ecov, signal: damper.F, reference: vehicle.q, t_to: 0.0}\n", 1))
+        r = run(["run", scen, "--out", d / "out", "--quiet"])
+        lost = not ((d / "out" / "results.csv").is_file() and csv_rows(d / "out" / "results.csv") == 501)
+        self.add("fault", "metric fails after the run (ECOV of a zero reference)", 3, r.returncode, r.stderr, lost)
+
+    def disk(self):
+        def limit():
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000))
+
+        d = self.dir()
+        r = run(["run", "scenarios/stochastic_first_order.yaml", "--out", d, "--quiet"], preexec_fn=limit)
+        self.add("fault", "file size limit (EFBIG) while writing results.csv", 3, r.returncode, r.stderr,
+                 (d / "results.csv").exists() or any(p.name.endswith(".tmp") for p in d.iterdir()))
+        d = self.dir()
+        if os.geteuid() == 0 and not subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(d)],
+                                                    capture_output=True).returncode:
+            try:
+                r = run(["run", "scenarios/hump_passive.yaml", "--out", d, "--quiet"])
+                lost = (d / "results.csv").exists() or any(p.name.endswith(".tmp") for p in d.iterdir())
+            finally:
+                subprocess.run(["umount", str(d)], check=False)
+            self.add("fault", "disk full (256 kB tmpfs, ENOSPC)", 3, r.returncode, r.stderr, lost)
+
+    def case_json(self):
+        small = self.tmp / "small.yaml"
+        small.write_text(f"name: small\nbase: {ROOT / 'scenarios' / 'hump_first_order.yaml'}\n"
+                         "experiment: {stop: 0.2}\ncases: [{controller.scale: 0.8}, {controller.scale: 1.2}]\n")
+        for name, garbage in (("truncated JSON", b'{"params": {"contr'), ("empty", b""), ("binary", b"\x00\xff\xfe"),
+                              ("valid JSON, wrong fields", b'{"status": "ok"}')):
+            out = self.dir() / "out"
+            run(["sweep", small, "--out", out, "--serial", "--quiet"])
+            good = (out / "table.csv").read_text()
+            victim = sorted((out / "cases").glob("*/case.json"))[0]
+            victim.write_bytes(garbage)
+            r = run(["sweep", small, "--out", out, "--serial", "--quiet"])
+            self.add("fault", f"malformed case.json ({name}), resume", 0, r.returncode, r.stderr,
+                     (out / "table.csv").read_text() != good)
+
+    # ------------------------------------------------------------------ bad input (exit 2, nothing started)
+    def bad_run(self, name: str, text: str | bytes | None = None, args=None, group="input"):
+        d = self.dir()
+        if args is None:
+            p = d / "s.yaml"
+            p.write_bytes(text if isinstance(text, bytes) else text.encode())
+            args = ["run", p, "--out", d / "out", "--quiet"]
+        r = run([a if not callable(a) else a(d) for a in args])
+        self.add(group, name, 2, r.returncode, r.stderr, (d / "out" / "results.csv").exists())
+
+    def bad_inputs(self):
+        keep = self.tmp / "afile"
+        keep.write_text("keep me")
+        r = run(["run", "scenarios/hump_passive.yaml", "--out", keep, "--quiet"])
+        self.add("input", "--out names a file", 2, r.returncode, r.stderr, keep.read_text() != "keep me")
+        ro = self.dir()
+        if os.geteuid() != 0:
+            ro.chmod(0o555)
+            mounted = True
+        else:
+            mounted = not subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k,ro", "tmpfs", str(ro)],
+                                         capture_output=True).returncode
+        if mounted:
+            r = run(["run", "scenarios/hump_passive.yaml", "--out", ro / "x", "--quiet"])
+            if os.geteuid() == 0:
+                subprocess.run(["umount", str(ro)], check=False)
+            self.add("input", "--out in a read-only folder", 2, r.returncode, r.stderr, False)
+        self.bad_run("binary garbage as YAML", os.urandom(2048))
+        self.bad_run("control characters in YAML", b"name: x\ncomponents: \x00\x01\x02\n")
+        self.bad_run("recursive YAML anchor", "components: &c {a: *c}\nexperiment: {stop: 1, step: 0.1}\n")
+        bomb = ['a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]'] + [
+            f"{chr(97 + i)}: &{chr(97 + i)} [" + ", ".join([f"*{chr(96 + i)}"] * 9) + "]" for i in range(1, 9)]
+        self.bad_run("billion laughs (alias bomb)", "\n".join(bomb) + "\n")
+        for name, old, new in (("stop: .inf", "stop: 8,", "stop: .inf,"), ("stop: .nan", "stop: 8,", "stop: .nan,"),
+                               ("record.interval: .nan", "interval: 0.001", "interval: .nan"),
+                               ("record.interval: .inf", "interval: 0.001", "interval: .inf"),
+                               ("max_lag: .nan", "max_lag: 0.02,", "max_lag: .nan,"),
+                               ("max_lag: .inf", "max_lag: 0.02,", "max_lag: .inf,"),
+                               ("negative mass", "parameters: {speed: 20 km/h}", "parameters: {speed: 20 km/h, m_s: -1}"),
+                               ("n_sub: 0", "parameters: {speed: 20 km/h}", "parameters: {speed: 20 km/h, n_sub: 0}"),
+                               ("bad profile name", "profile: hump", "profile: humpp"),
+                               ("NaN parameter", "valve: first_order}", "valve: first_order, tau: .nan}"),
+                               ("duplicate YAML key", "experiment: {", "experiment: {stop: 3, "),
+                               ("duplicated connection", "  - vehicle.v -> damper.v\n",
+                                "  - vehicle.v -> damper.v\n  - vehicle.v -> damper.v\n")):
+            text = BASE.replace(old, new, 1)
+            assert text != BASE, name
+            self.bad_run(name, text)
+        sweep = self.tmp / "dup.yaml"
+        sweep.write_text(f"base: {ROOT / 'scenarios' / 'hump_passive.yaml'}\ngrid: {{damper.scale: [1]}}\n"
+                         "grid: {damper.scale: [2]}\n")
+        self.bad_run("duplicate key in a sweep file", args=["sweep", sweep, "--out", lambda d: d / "out", "--serial"])
+        self.ssp()
+        nz = self.tmp / "x.fmu"
+        nz.write_text("not a zip")
+        self.bad_run("cosim validate on a non-zip", args=["validate", nz], group="tool")
+        one = self.tmp / "one.csv"
+        one.write_text("time,displacement,velocity,voltage,force\n0,0,0,1.5,0\n")
+        self.bad_run("cosim diagnose on a single-row CSV", args=["diagnose", one, "--out", lambda d: d / "out"],
+                     group="tool")
+
+    def ssp(self):
+        ssp = self.tmp / "hump.ssp"
+        r = run(["export-ssp", "scenarios/hump_passive.yaml", "-o", ssp])
+        assert r.returncode == 0, r.stderr
+        names = zipfile.ZipFile(ssp).namelist()
+        fmu = next(n for n in names if n.endswith(".fmu"))
+        ssv = next(n for n in names if n.endswith(".ssv"))
+
+        def variant(name, drop=(), edit=None):
+            bad = self.tmp / f"{name.replace(' ', '_')}.ssp"
+            with zipfile.ZipFile(ssp) as zi, zipfile.ZipFile(bad, "w") as zo:
+                for n in zi.namelist():
+                    if n not in drop:
+                        zo.writestr(n, edit[n](zi.read(n)) if edit and n in edit else zi.read(n))
+            self.bad_run(f"SSP {name}", args=["run", bad, "--out", lambda d: d / "out", "--quiet"], group="ssp")
+
+        variant("missing its first FMU", drop=[fmu])
+        variant("missing its .ssv", drop=[ssv])
+        variant("missing its <System>", edit={"SystemStructure.ssd": lambda b: b.replace(b"ssd:System", b"ssd:Sistem")})
+        variant("holding a bad value", edit={ssv: lambda b: b.replace(b'Real value="', b'Real value="abc', 1)})
+        not_zip = self.tmp / "nz.ssp"
+        not_zip.write_text("plain text")
+        self.bad_run("SSP that is not a zip", args=["run", not_zip, "--out", lambda d: d / "out"], group="ssp")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="cosim reliability benchmark")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix="cosim_reliability_"))
+    try:
+        b = Bench(tmp)
+        b.bad_inputs()
+        b.metric()
+        b.disk()
+        b.case_json()
+        b.signals()
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rows = b.rows
+    res = {
+        "cases": len(rows),
+        "wrong_exit_code": sum(r["exit"] != r["expected"] for r in rows),
+        "tracebacks": sum(r["traceback"] for r in rows),
+        "lost": sum(r["lost"] for r in rows),
+        "heap_messages": sum(r["heap_messages"] for r in rows),
+        "wall_s": time.perf_counter() - t0,
+        "command": "python bench/reliability.py",
+        "results": rows,
+    }
+    path = Path(a.out)
+    try:
+        merged = json.loads(path.read_text())
+    except (OSError, ValueError):
+        merged = {}
+    merged["reliability"] = res
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(merged, indent=2))
+    print(json.dumps({k: v for k, v in res.items() if k != "results"}, indent=2))
+    sys.stdout.flush()
+    os._exit(0 if res["wrong_exit_code"] == res["tracebacks"] == res["lost"] == 0 else 1)
+
+
+if __name__ == "__main__":
+    main()
