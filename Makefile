@@ -35,6 +35,10 @@ test: fmus
 bench: fmus
 	$(BIN)/python bench/run.py --out bench/results.json
 
+.PHONY: reliability
+reliability: fmus   # bad inputs and faults through the CLI -> bench/results.json "reliability"
+	$(BIN)/python bench/reliability.py --out bench/results.json
+
 report: fmus
 	$(BIN)/cosim report study --out results/report
 

@@ -122,7 +122,9 @@ def _info(args) -> int:
 
 def _report(args) -> int:
     from .report import study_report
+    from .results import prepare_out_dir
 
+    prepare_out_dir(Path(args.out))
     path = study_report(Path(args.out), progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
     print(f"report     {path}")
     return 0
@@ -188,7 +190,9 @@ def _sweep(args) -> int:
 
 def _diagnose(args) -> int:
     from .diagnose import diagnose
+    from .results import prepare_out_dir
 
+    prepare_out_dir(Path(args.out))
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, workers=args.workers, progress=say)
     b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]

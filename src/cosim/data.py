@@ -96,8 +96,6 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
         raise DataError(f"{path}: malformed CSV: {exc}") from None
     if arr.ndim == 1:
         arr = arr[None, :] if arr.size else np.zeros((0, len(names)))
-    if len(arr) < MIN_ROWS:
-        raise DataError(f"{path}: {len(arr)} data row{'s' if len(arr) != 1 else ''}; at least {MIN_ROWS} are needed")
     return names, arr
 
 
@@ -148,5 +146,7 @@ def load_rig_data(path: str | Path) -> RigData:
     if np.any(d <= 0):
         i = int(np.flatnonzero(d <= 0)[0])
         raise DataError(f"{csv_path}: time is not increasing at row {i + 3} (t={t[i + 1]} after t={t[i]})")
+    if len(t) < MIN_ROWS:
+        raise DataError(f"{csv_path}: {len(t)} data row{'s' if len(t) != 1 else ''}; at least {MIN_ROWS} are needed")
     return RigData(t, out["displacement"], out["velocity"], out["voltage"], out["force"], out.get("temperature"),
                    str(path), meta)
