@@ -15,8 +15,10 @@ A sweep file::
 
 Each case is one scenario run (``load_scenario(base, overrides=case)``), written to
 ``OUT/cases/<case id>/`` (results.csv, summary.json). The case id is a hash of the
-case's parameters, so an interrupted sweep resumes: cases with a summary are not run
-again. A failing case (invalid parameters, a diverging run) is recorded with its
+case's parameters, so an interrupted sweep resumes: cases with a complete ``case.json``
+(status ok or failed, written atomically) are not run again; interrupted cases (SIGINT,
+SIGTERM: the sweep stops, writes its table with status ``interrupted`` and exits 130 /
+143) and cases whose ``case.json`` is missing or malformed run again. A failing case (invalid parameters, a diverging run) is recorded with its
 error and does not stop the sweep. ``OUT/table.csv`` has one row per case in sweep
 order: parameters, status, error, metrics and the case folder; it does not hold wall
 times (they go to ``OUT/timings.csv``), so the same sweep file gives the same table.
@@ -139,7 +141,11 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
-    """Run one case (in a worker); never raises: failures come back as ``status: failed``."""
+    """Run one case (in a worker); failures come back as ``status: failed``.
+
+    Raises only :class:`~cosim.errors.Interrupted` (a signal in a serial sweep): the partial
+    results are kept in ``out_dir`` but no ``case.json``, so a resume runs the case again.
+    """
     from .errors import MetricError, SimulationError
     from .master import simulate
     from .scenario import load_scenario
