@@ -15,8 +15,10 @@ A sweep file::
 
 Each case is one scenario run (``load_scenario(base, overrides=case)``), written to
 ``OUT/cases/<case id>/`` (results.csv, summary.json). The case id is a hash of the
-case's parameters, so an interrupted sweep resumes: cases with a summary are not run
-again. A failing case (invalid parameters, a diverging run) is recorded with its
+case's parameters, so an interrupted sweep resumes: cases with a complete ``case.json``
+(status ok or failed, written atomically) are not run again; interrupted cases (SIGINT,
+SIGTERM: the sweep stops, writes its table with status ``interrupted`` and exits 130 /
+143) and cases whose ``case.json`` is missing or malformed run again. A failing case (invalid parameters, a diverging run) is recorded with its
 error and does not stop the sweep. ``OUT/table.csv`` has one row per case in sweep
 order: parameters, status, error, metrics and the case folder; it does not hold wall
 times (they go to ``OUT/timings.csv``), so the same sweep file gives the same table.
@@ -33,16 +35,19 @@ import hashlib
 import itertools
 import json
 import os
+import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .errors import CosimError, Problem, ScenarioError
+from . import interrupt
+from .errors import CosimError, Interrupted, Problem, ScenarioError
+from .results import atomic_write
 
 
 class LHSSpec(BaseModel):
@@ -106,14 +111,13 @@ def load_sweep(path: str | Path) -> Sweep:
     """Parse a sweep file (errors as :class:`ScenarioError` naming the file and field)."""
     path = Path(path)
     fname = str(path)
+    from .scenario import read_yaml_text
+
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_bytes()
     except OSError as exc:
         raise ScenarioError([Problem(f"cannot read sweep: {exc.strerror}", fname)]) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
-                                     mark.line + 1 if mark else None)]) from None
+    data, _ = read_yaml_text(text, fname, "sweep")  # binary files, alias bombs, duplicate keys: located errors
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
@@ -137,8 +141,12 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
-    """Run one case (in a worker); never raises: failures come back as ``status: failed``."""
-    from .errors import SimulationError
+    """Run one case (in a worker); failures come back as ``status: failed``.
+
+    Raises only :class:`~cosim.errors.Interrupted` (a signal in a serial sweep): the partial
+    results are kept in ``out_dir`` but no ``case.json``, so a resume runs the case again.
+    """
+    from .errors import MetricError, SimulationError
     from .master import simulate
     from .scenario import load_scenario
 
@@ -154,16 +162,55 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
         res.write_summary(out / "summary.json")
         row["metrics"] = dict(res.metrics)
         row["sim_wall_s"] = res.metadata["wall_time_s"]
-    except SimulationError as exc:
+    except (SimulationError, MetricError) as exc:
         row.update(status="failed", error=str(exc))
         if exc.result is not None:
-            exc.result.write_csv(out / "results.csv")
+            try:
+                exc.result.write_csv(out / "results.csv")
+                exc.result.write_summary(out / "summary.json")
+            except CosimError as wexc:
+                row["error"] += f"; {wexc}"
+    except Interrupted as exc:
+        # not a result: keep the partial results, mark the case to be run again, stop the sweep
+        if exc.result is not None:
+            try:
+                exc.result.write_csv(out / "results.csv")
+            except CosimError:
+                pass
+        raise
     except CosimError as exc:
         row.update(status="failed", error=str(exc))
     except Exception as exc:  # a case must not stop the sweep; record what happened
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - t0
-    (out / "case.json").write_text(json.dumps({"params": params, **row}, indent=2, default=str))
+    text = json.dumps({"params": params, **row}, indent=2, default=str)
+    try:
+        atomic_write(out / "case.json", lambda fh: fh.write(text))  # complete or absent: a resume can trust it
+    except CosimError as exc:
+        row.update(status="failed", error=(row["error"] + "; " if row["error"] else "") + str(exc))
+    return row
+
+
+def read_case(path: Path, params: dict) -> dict | None:
+    """The row stored in a case folder's ``case.json``, or None when the case must run (again).
+
+    None when the file is missing, unreadable, malformed (not JSON, truncated, wrong
+    fields), written for other parameters, or records an interrupted case.
+    """
+    try:
+        row = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        print(f"cosim sweep: {path}: unreadable ({exc}); running the case again", file=sys.stderr)
+        return None
+    ok = (isinstance(row, dict) and row.get("status") in ("ok", "failed") and isinstance(row.get("error", ""), str)
+          and isinstance(row.get("metrics"), dict)
+          and all(isinstance(v, (int, float)) for v in row["metrics"].values())
+          and json.dumps(row.get("params"), sort_keys=True, default=str) == json.dumps(params, sort_keys=True, default=str))
+    if not ok:
+        print(f"cosim sweep: {path}: malformed or for other parameters; running the case again", file=sys.stderr)
+        return None
     return row
 
 
@@ -186,9 +233,28 @@ def get_client(scheduler: str | None = None, n_workers: int | None = None):
     address = scheduler or os.environ.get("COSIM_DASK_SCHEDULER")
     if address:
         return Client(address, timeout="20s")
-    cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    # Worker processes inherit an ignored SIGINT: Ctrl-C reaches the whole process group, and
+    # this process alone handles it (stops, writes the table, shuts the cluster down). A Ctrl-C
+    # while the cluster starts (a few seconds) is ignored too.
+    with _sigint_ignored():
+        cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster)
+
+
+@contextmanager
+def _sigint_ignored():
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progress: bool = True) -> SweepResult:
@@ -200,9 +266,9 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     todo = []
     for i, params in enumerate(sweep.cases):
         cid = case_id(params)
-        done = out / "cases" / cid / "case.json"
-        if done.is_file():
-            rows[i] = json.loads(done.read_text())
+        row = read_case(out / "cases" / cid / "case.json", params)
+        if row is not None:
+            rows[i] = row
         else:
             todo.append((i, params, cid))
     bar = None
@@ -210,12 +276,40 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="case", desc=sweep.name, leave=False)
+    try:
+        _run_cases(sweep, out, todo, rows, client, serial, bar)
+    except Interrupted:
+        # keep every finished case; the others are marked and run by a resume (no case.json)
+        for i, params in enumerate(sweep.cases):
+            if rows[i] is None:
+                rows[i] = {"params": params, "status": "interrupted", "error": "", "metrics": {}, "wall_s": ""}
+        if bar is not None:
+            bar.close()
+        write_table(sweep, rows, out)
+        n = sum(r["status"] != "interrupted" for r in rows)
+        print(f"cosim sweep: interrupted with {n} of {len(rows)} cases done; {out / 'table.csv'} written; "
+              "the same command resumes (interrupted cases run again)", file=sys.stderr)
+        raise
+    if bar is not None:
+        bar.close()
+    table = write_table(sweep, rows, out)
+    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0)
+    try:
+        res.plots = sweep_plots(sweep, rows, out)
+    except Exception as exc:  # plots are a convenience; the table is the result
+        print(f"cosim sweep: plots skipped: {exc}")
+    return res
+
+
+def _run_cases(sweep: Sweep, out: Path, todo: list, rows: list, client, serial: bool, bar) -> None:
+    """Run the cases in ``todo`` (serially or on dask), filling ``rows`` as they finish."""
     if serial:
         for i, params, cid in todo:
             r = run_case(str(sweep.base), sweep.experiment, params, str(out / "cases" / cid))
             rows[i] = {"params": params, **r}
             if bar is not None:
                 bar.update()
+            interrupt.check()  # a signal during a case that still completed: stop after it
     elif todo:
         from dask.distributed import as_completed
 
@@ -234,28 +328,26 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
                 rows[i] = {"params": params, **r}
                 if bar is not None:
                     bar.update()
+        except Interrupted:
+            try:
+                client.cancel(list(futs))
+            except Exception:  # a cluster going down with us: nothing more to cancel
+                pass
+            raise
         finally:
             if own:
                 cluster = getattr(client, "cluster", None)
                 client.close()
                 if cluster is not None:
                     cluster.close()
-    if bar is not None:
-        bar.close()
-    table = write_table(sweep, rows, out)
-    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0)
-    try:
-        res.plots = sweep_plots(sweep, rows, out)
-    except Exception as exc:  # plots are a convenience; the table is the result
-        print(f"cosim sweep: plots skipped: {exc}")
-    return res
 
 
 def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
     names = sweep.param_names
     metric_names = sweep.metrics or sorted({m for r in rows for m in r.get("metrics", {})})
     path = out / "table.csv"
-    with path.open("w", newline="") as fh:
+
+    def table(fh):
         w = csv.writer(fh)
         w.writerow(["case", "id"] + names + ["status", "error"] + metric_names + ["results"])
         for i, (params, r) in enumerate(zip(sweep.cases, rows)):
@@ -263,11 +355,16 @@ def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
             w.writerow([i, cid] + [params.get(n, "") for n in names] + [r["status"], r.get("error", "")]
                        + [repr(r["metrics"][m]) if m in r.get("metrics", {}) else "" for m in metric_names]
                        + [str(Path("cases") / cid)])
-    with (out / "timings.csv").open("w", newline="") as fh:
+
+    def timings(fh):
         w = csv.writer(fh)
         w.writerow(["case", "wall_s"])
         for i, r in enumerate(rows):
             w.writerow([i, r.get("wall_s", "")])
+
+    # all or nothing: a failure here leaves the previous complete table in place
+    atomic_write(path, table, newline="")
+    atomic_write(out / "timings.csv", timings, newline="")
     return path
 
 
