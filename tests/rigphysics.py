@@ -360,11 +360,15 @@ def generate(spec: Spec, out_dir: str | Path) -> Truth:
     sl = slice(0, None, step)
     ts, qs, vs, us, Fs = t[sl], q[sl], v[sl], u[sl], F[sl]
     noise_std = spec.noise * float(np.std(Fs))
-    Fs = Fs + rng.normal(0.0, noise_std, len(Fs))
+    noise = rng.normal(0.0, noise_std, len(Fs))
+    Fs = Fs + noise
     path = out_dir / "record.csv"
     np.savetxt(path, np.column_stack([ts, qs, vs, us, Fs]), delimiter=",",
                header="time,displacement,velocity,voltage,force", comments="", fmt="%.10g")
-    return Truth(spec, path, frozenset(expected), noise_std / float(np.std(Fs)), ratios, params)
+    # the noise as the workflow sees it: after its decimation to about 1 kHz
+    k = int(spec.fs // 1000.0) if spec.fs > 1500.0 else 1
+    noise_nrmse = float(np.std(noise[::k]) / np.std(Fs[::k]))
+    return Truth(spec, path, frozenset(expected), noise_nrmse, ratios, params)
 
 
 def score(truth: Truth, rep: dict) -> dict:

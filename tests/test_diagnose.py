@@ -1,5 +1,8 @@
-"""Discrepancy workflow: hidden effects are named, the gap shrinks, nothing spurious is added,
-and the real MR-damper data run end to end. The final nrmse comes from re-simulating the written FMU."""
+"""Discrepancy workflow, tested on records from physics it does not contain (tests/rigphysics.py):
+an asymmetric bleed/blow-off damper whose law moves with the valve setting, and our white-box monotube
+FMU replayed on the rig; hidden effects in forms that differ from the catalogue's. Plus the real Dyke MR
+damper, bad data, and the calibrated FMU reproducing the fitted model. The full scored set (>= 40
+records) is ``bench/diagnose_score.py``; this is a sample of it."""
 import json
 import subprocess
 import sys
@@ -7,92 +10,182 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.data import DataError, load_rig_data
-from cosim.diagnose import diagnose
-from cosim.synthetic import make_dataset
-from models.effects import CATALOGUE
+from cosim.baseline import Model
+from cosim.data import DataError
+from cosim.diagnose import diagnose, evidence, fit_baseline, prepare, resimulate, write_calibrated_fmu, fmu_parameters
+from rigphysics import Spec, generate, score
 
 from conftest import shared_dir
 
 DYKE = shared_dir() / "data" / "dyke-mr-damper" / "dataset.yaml"
 
 
-def run(tmp_path, effects=(), seed=1, disturbance=None):
-    s = make_dataset(tmp_path / "data.csv", effects, seed=seed, disturbance=disturbance)
-    return s, diagnose(s.path, tmp_path / "out", progress=lambda m: None)
+@pytest.fixture(scope="module")
+def records(tmp_path_factory):
+    cache = {}
+
+    def get(**kw):
+        spec = Spec(**kw)
+        if spec.label not in cache:
+            cache[spec.label] = generate(spec, tmp_path_factory.mktemp("rec"))
+        return cache[spec.label]
+
+    return get
 
 
-@pytest.mark.parametrize("effect", list(CATALOGUE))
-def test_hidden_effect_is_named_first_and_the_gap_halves(tmp_path, fmu_dir, effect):
-    """Randomised parameters (seeded draw), 1 % noise, random stroke and voltage steps."""
-    s, rep = run(tmp_path, (effect,), seed=1 + list(CATALOGUE).index(effect))
-    assert rep["effects_added"][:1] == [effect], (rep["effects_added"], s.truth)
-    assert rep["final"]["nrmse"] <= 0.5 * rep["baseline"]["nrmse"]
+def test_baseline_has_no_static_velocity_band_bias(records, fmu_dir):
+    """Asymmetric bleed/blow-off damper, no effect: in every velocity band (20 quantile bands, steady valve)
+    the mean residual is below a third of the noise standard deviation - a static curve error the noise
+    hides completely - while a symmetric c v + f tanh(v/v0) curve (the old baseline) leaves hundreds of N."""
+    tr = records(damper="table", seed=101, noise=0.01, fs=1000.0)
+    prep = prepare(tr.path)
+    model, fit, _ = fit_baseline(prep)
+    r = prep.rec.F - fit.F
+    sigma = tr.noise_nrmse * np.std(prep.rec.F)
+    steady = (fit.f < 0.02) | (fit.f > 0.98)
+    edges = np.quantile(prep.rec.v, np.linspace(0, 1, 21))
+    idx = np.clip(np.searchsorted(edges, prep.rec.v, side="right") - 1, 0, 19)
+    means = [np.mean(r[steady & (idx == b)]) for b in range(20)]
+    assert max(abs(m) for m in means) < sigma / 3, (means, sigma)
+    # the symmetric law cannot: fit c v + f tanh(v / 0.02) per valve state by least squares
+    worst = 0.0
+    for sel in (fit.f < 0.02, fit.f > 0.98):
+        v = prep.rec.v[sel]
+        A = np.column_stack([v, np.tanh(v / 0.02), np.ones_like(v)])
+        c, *_ = np.linalg.lstsq(A, prep.rec.F[sel], rcond=None)
+        rs = prep.rec.F[sel] - A @ c
+        ib = idx[sel]
+        worst = max(worst, max(abs(np.mean(rs[ib == b])) for b in range(20) if np.any(ib == b)))
+    assert worst > 10 * sigma
+
+
+@pytest.mark.parametrize("effect", ["coulomb_friction", "gas_spring", "hysteresis", "oil_compressibility",
+                                    "valve_dead_time", "thermal_fade"])
+def test_signature_of_a_hidden_effect_is_evidence(records, effect):
+    """The baseline residual of a record with one hidden effect (independent form, seeded size) shows that
+    effect's signature (t >= 5, the predicted sign); on the effect-free record of the same damper it does not."""
+    tr = records(damper="table", effects=(effect,), seed=7, noise=0.01, fs=1000.0,
+                 excitation="steps" if effect == "valve_dead_time" else "random")
+    prep = prepare(tr.path)
+    model, fit, _ = fit_baseline(prep)
+    sig = {s.effect: s for s in evidence(model, fit, prep.has_valve)}
+    assert sig[effect].evidence, (sig[effect], tr.ratios)
+    tr0 = records(damper="table", effects=(), seed=7, noise=0.01, fs=1000.0,
+                  excitation="steps" if effect == "valve_dead_time" else "random")
+    prep0 = prepare(tr0.path)
+    m0, f0, _ = fit_baseline(prep0)
+    sig0 = {s.effect: s for s in evidence(m0, f0, prep0.has_valve)}
+    assert not sig0[effect].evidence, sig0[effect]
+
+
+@pytest.mark.parametrize("kw", [
+    dict(damper="table", effects=(), excitation="sweep", fs=2000.0, noise=0.02, seed=21),
+    dict(damper="table", effects=("coulomb_friction", "valve_dead_time"), excitation="vda", fs=1000.0, noise=0.01,
+         seed=22),
+    dict(damper="whitebox", effects=("hysteresis",), excitation="random", fs=1000.0, noise=0.01, seed=23),
+    dict(damper="table", effects=(), outside="mount_resonance", excitation="random", fs=1000.0, noise=0.01, seed=24),
+], ids=["none", "friction+dead_time", "whitebox+hysteresis", "mount_resonance"])
+def test_workflow_names_the_right_set_on_independent_records(records, fmu_dir, tmp_path, kw):
+    """End to end (re-simulated FMU): the named set equals the hidden one (the white box always carries its
+    gas spring); an effect outside the catalogue adds nothing and is reported unexplained; an effect in the
+    catalogue ends within 1.5x the true noise floor."""
+    tr = records(**kw)
+    rep = diagnose(tr.path, tmp_path / "out", progress=lambda m: None)
+    row = score(tr, rep)
+    assert row["right"], row
+    if kw.get("outside"):
+        assert rep["unexplained"]
+    else:
+        assert row["final_ok"], row
     assert rep["final"]["from"] == "re-simulation of damper_calibrated.fmu"
-    assert not rep["unexplained"]
-    assert (tmp_path / "out" / "damper_calibrated.fmu").is_file()
-    assert set(rep["steps"][0]["parameters"]) == {p[0] for p in CATALOGUE[effect]}
+    # the calibrated FMU reproduces the fitted model (same equations, same sampling)
+    assert rep["final"]["nrmse"] == pytest.approx(rep["final"]["nrmse_fit_model"], rel=0.02, abs=2e-4)
 
 
-def test_no_hidden_effect_adds_nothing(tmp_path, fmu_dir):
-    _, rep = run(tmp_path, (), seed=11)
-    assert rep["effects_added"] == []
-    assert rep["final"]["nrmse"] < 0.02  # the 1 % noise, with fitting error well below it
-    assert not rep["unexplained"]
+def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
+    """Voltage-indexed family (mid curve), field-dependent hysteresis, fluid inertia, gas spring, friction and a
+    second-order valve with dead time: the written FMU, re-simulated through the master, equals the fitting
+    model to rounding."""
+    tr = records(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31)
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=True)
+    effects = ("gas_spring", "coulomb_friction", "field_hysteresis", "fluid_inertia", "valve_second_order",
+               "valve_dead_time")
+    nl = {"tau": 0.006, "L_g": 0.5, "v_s": 0.004, "rho_h": 900.0, "zeta": 0.5, "t_d": 0.0042}
+    p, F, f, names = model.solve_linear(effects, nl)
+    from cosim.baseline import FitResult
 
-
-def test_two_hidden_effects_are_both_named(tmp_path, fmu_dir):
-    _, rep = run(tmp_path, ("gas_spring", "hysteresis"), seed=12)
-    assert set(rep["effects_added"]) == {"gas_spring", "hysteresis"}
-    assert rep["final"]["nrmse"] <= 0.5 * rep["baseline"]["nrmse"]
-
-
-def test_disturbance_outside_the_catalogue_is_reported_unexplained(tmp_path, fmu_dir):
-    _, rep = run(tmp_path, (), seed=13, disturbance="sine")
-    assert rep["effects_added"] == []
-    assert rep["unexplained"] is True
-    assert any(abs(f - 13.0) < 1.0 for f in rep["final"]["localisation"]["psd_peaks_hz"][:2])
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
+    fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
+    F_fmu = resimulate(fmu, prep.rec, tmp_path)
+    np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
 
 
 def test_real_mr_damper_data_end_to_end(tmp_path, fmu_dir):
-    """Dyke MR damper (NEES-2012-1158, DOI 10.4231/D3V11VM6X) from its dataset card."""
+    """Dyke MR damper (NEES-2012-1158, DOI 10.4231/D3V11VM6X) from its dataset card: the re-simulated
+    calibrated FMU reaches nrmse <= 0.12 (issue 9's bar; a public LSTM on this damper reaches about 0.22); the
+    report carries the attribution, the definitions and each round's signature statistics."""
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "diagnose", str(DYKE), "--out", str(tmp_path), "--quiet"],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     rep = json.loads((tmp_path / "report.json").read_text())
-    assert rep["effects_added"], "no effect named on the real data"
-    assert rep["final"]["nrmse"] <= 0.75 * rep["baseline"]["nrmse"]  # shrink by at least 25 %
+    assert rep["final"]["nrmse"] <= 0.12, rep["effects_added"]
+    assert rep["final"]["nrmse"] <= 0.6 * rep["baseline"]["nrmse"]
+    assert "10.4231/D3V11VM6X" in (rep["data"]["attribution"] or "")
+    text = (tmp_path / "report.md").read_text()
+    for needle in ("nrmse = rms(F_model - F_meas) / std(F_meas)", "held-out", "Noise floor", "signature test",
+                   "10.4231/D3V11VM6X", "damper_calibrated.fmu"):
+        assert needle in text
     for f in rep["figures"]:
         assert (tmp_path / f).stat().st_size > 5000
-    text = (tmp_path / "report.md").read_text()
-    assert "explains it best" in text and "damper_calibrated.fmu" in text
+    assert "Traceback" not in p.stderr
 
 
-def test_data_errors_name_column_and_row(tmp_path):
-    good = "time,displacement,velocity,voltage,force\n0,0,0,0,0\n0.001,0,0,0,1\n0.002,0,0,0,2\n"
-    (tmp_path / "a.csv").write_text(good.replace("force", "forse"))
-    with pytest.raises(DataError, match=r"a.csv: missing column for force \(expected 'force'"):
-        load_rig_data(tmp_path / "a.csv")
-    (tmp_path / "b.csv").write_text(good.replace("0.002,0,0,0,2", "0.0005,0,0,0,2"))
-    with pytest.raises(DataError, match=r"b.csv: time is not increasing at row 4"):
-        load_rig_data(tmp_path / "b.csv")
-    (tmp_path / "c.csv").write_text(good.replace("0.001,0,0,0,1", "0.001,0,nan,0,1"))
-    with pytest.raises(DataError, match=r"c.csv: column 'velocity' \(velocity\) has a missing or non-numeric value at row 3"):
-        load_rig_data(tmp_path / "c.csv")
-    card = tmp_path / "card.yaml"
-    card.write_text("file: a2.csv\ncolumns: {time: t, displacement: d, velocity: v, voltage: u, force: f}\n"
-                    "units: {time: s, displacement: furlongs_per_bar, velocity: m/s, voltage: V, force: N}\n")
-    (tmp_path / "a2.csv").write_text("t,d,v,u,f\n0,0,0,0,0\n0.001,0,0,0,1\n")
-    with pytest.raises(DataError, match=r"unit 'furlongs_per_bar' of displacement \(column 'd'\) is unknown"):
-        load_rig_data(card)
-    card.write_text(card.read_text().replace("furlongs_per_bar", "kg"))
-    with pytest.raises(DataError, match=r"unit 'kg' of displacement .* not convertible to m"):
-        load_rig_data(card)
+def _write(path, t, q, v, u, F):
+    np.savetxt(path, np.column_stack([t, q, v, u, F]), delimiter=",", header="time,displacement,velocity,voltage,force",
+               comments="")
+    return path
 
 
-def test_dataset_card_converts_units():
-    d = load_rig_data(DYKE)
-    raw = np.genfromtxt(DYKE.parent / "ranran_50.csv", delimiter=",", skip_header=1, max_rows=3)
-    assert d.q[1] == pytest.approx(raw[1, 2] / 100)  # D in cm
-    assert d.v[1] == pytest.approx(raw[1, 5] / 100)  # V in cm/s
-    assert d.F[1] == pytest.approx(raw[1, 6])
+@pytest.mark.parametrize("case,match", [
+    ("constant_force", r"column force is constant \(5 N\): nothing to fit"),
+    ("few_rows", r"400 rows, the workflow needs at least 800 \(10 per model parameter"),
+    ("one_row", r"d.csv: 1 data row; at least 10 are needed"),
+    ("milliseconds", r"the time column looks like milliseconds declared as seconds"),
+])
+def test_bad_data_is_a_clear_error_with_exit_2(tmp_path, case, match):
+    n = 4000
+    t = np.arange(n) * 1e-3
+    q = 0.01 * np.sin(2 * np.pi * 2 * t)
+    v = np.gradient(q, t)
+    u = np.where(t % 0.5 < 0.25, 0.5, 3.0)
+    F = 1000 * v + 50
+    if case == "constant_force":
+        F = np.full(n, 5.0)
+    elif case == "few_rows":
+        t, q, v, u, F = t[:400], q[:400], v[:400], u[:400], F[:400]
+    elif case == "one_row":
+        t, q, v, u, F = t[:1], q[:1], v[:1], u[:1], F[:1]
+    elif case == "milliseconds":
+        t = t * 1000.0  # the file's time is in ms, declared (native CSV) as s
+    path = _write(tmp_path / "d.csv", t, q, v, u, F)
+    with pytest.raises(DataError, match=match):
+        prepare(path)
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "diagnose", str(path), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr and "%" not in p.stdout
+
+
+def test_unphysical_or_bounded_fit_is_rejected_with_the_reason():
+    from cosim.baseline import FitResult
+    from cosim.diagnose import _physical
+
+    F = np.zeros(10)
+    fit = FitResult(("gas_spring",), {"tau": 0.01, "L_g": 0.3}, {"c0": 0.0, "F_g0": 0.0}, F, F, np.zeros(3), 0, 0, [],
+                    3, column_rms={"F_g0": 2.0})
+    assert "F_g0 = 0 N at its bound 0 (the physical sign)" in _physical(fit, "gas_spring", 1000.0)
+    fit2 = FitResult(("oil_compressibility",), {"tau": 0.01, "tau_c": 1e-4}, {"c0": 0.0}, F, F, np.zeros(3), 0, 0,
+                     ["tau_c"], 3)
+    assert "tau_c = 0.0001 s at its search bound" in _physical(fit2, "oil_compressibility", 1000.0)

@@ -23,7 +23,9 @@ few nonlinear parameters (variable projection)::
 
   ``f(t)`` is the valve's response to the scaled voltage ``(u - u_lo)/(u_hi - u_lo)``
   (clipped to [0, 1]), first order with time constant ``tau`` (fitted), same sampling
-  as the FMU driven by a rig (:func:`models.effects.valve_setting`).
+  as the FMU driven by a rig (:func:`models.effects.valve_setting`), with the voltage
+  delayed by half a sample: a switch first seen at sample ``k`` happened between
+  ``k - 1`` and ``k``, at ``k - 1/2`` on average. A ``valve_dead_time`` counts beyond it.
 
 * **Effects** of :data:`models.effects.CATALOGUE` add columns (with a sign-constrained
   amplitude) or change the columns (lags, delays, fade); see :func:`columns`.
@@ -43,7 +45,7 @@ N_KNOTS = 31  # the damper FMU's table size (models.curves.N_TABLE)
 N_SIDE = (N_KNOTS - 1) // 2
 #: weight of the slope-smoothness penalty, in samples: decides table segments the fit part does not visit
 #: and is negligible (a few samples against hundreds) where it does
-SMOOTH_WEIGHT = 3.0
+SMOOTH_WEIGHT = 1e-3
 
 #: nonlinear parameter -> (unit, lower, upper, log-scaled, start, bound is a physical limit)
 NONLINEAR = {
@@ -296,6 +298,9 @@ class Model:
         self.n_fit = int(len(rec.t) * fit_fraction)
         self.std = float(np.std(rec.F))
         self.q_span = float(np.max(rec.q))
+        #: a voltage switch seen first at sample k happened, on average, half a sample earlier: the
+        #: baseline's valve input is delayed by h/2 (a dead time counts only beyond it)
+        self.t_sample = 0.5 * rec.h
 
     def set_knots(self, knots, v_conv):
         """Use ``knots`` [m/s] (31, ascending, one at 0) and the convex bleed zone ``|v| <= v_conv``."""
@@ -340,10 +345,53 @@ class Model:
 
         self.set_knots(*make_knots(self.rec.v, self.v_conv, density))
 
+    def polish_knots(self, fit: "FitResult", per_side: int = 2) -> "FitResult":
+        """Free-knot refinement: the ``per_side`` knots of each branch next to the largest slope changes
+        of the fitted tables (a blow-off knee) are moved, one at a time, to the position between their
+        neighbours that minimises the fit-part residual (bounded scalar search), then the fit is
+        redone. Returns the refitted baseline."""
+        from scipy.optimize import minimize_scalar
+
+        nl = dict(fit.nonlinear)
+        n = self.n_fit
+
+        def sse(knots):
+            self.set_knots(knots, self.v_conv)
+            _, F, _, _ = self.solve_linear(fit.effects, nl)
+            return float(np.sum((F[:n] - self.rec.F[:n]) ** 2))
+
+        soft, hard = fit.tables(self.M)
+        k = self.knots.copy()
+        i0 = int(np.flatnonzero(k == 0.0)[0])
+        kink = np.zeros(len(k))
+        for T in (soft, hard):
+            d1 = np.diff(T) / np.diff(k)
+            kink[1:-1] += np.abs(np.diff(d1))
+        for side in (-1, 1):
+            idx = [i for i in range(1, len(k) - 1) if (i - i0) * side > 1]
+            best = sorted(idx, key=lambda i: -kink[i])[:per_side]
+            for i in best:
+                lo, hi = k[i - 1], k[i + 1]
+                a, b = lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo)
+
+                def cost(x, i=i):
+                    kk = k.copy()
+                    kk[i] = x
+                    return sse(kk)
+
+                res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 2e-3 * (hi - lo),
+                                                                                      "maxiter": 12})
+                if res.fun < cost(k[i]):
+                    k[i] = res.x
+        self.set_knots(k, self.v_conv)
+        return self.fit(fit.effects, nl)
+
     def nl_bounds(self, name: str) -> tuple[float, float, bool]:
         unit, lo, hi, lg, start, phys = NONLINEAR[name]
         if name == "L_g":
             lo = max(1.05 * self.q_span + 1e-3, 1e-3)
+        if name == "t_d":
+            lo = self.t_sample
         return lo, hi, lg
 
     def solve_linear(self, effects: tuple, nl: dict):
@@ -353,13 +401,21 @@ class Model:
         rows (same minimiser, m x m instead of n x m)."""
         rec = self.rec
         F_prev = None
-        if "thermal_fade" in effects:
-            A0, names, f = columns(rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
-                                   nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
-            F_prev = A0 @ self._lsq(A0, names)
-        A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
-                              has_valve=self.has_valve, mid=self.mid)
-        p = self._lsq(A, names)
+        passes = 1
+        if "thermal_fade" in effects:  # fixed point on theta, driven by the hydraulic force F_hyd v as in the FMU
+            A, names, f = columns(rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
+                                  nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
+            p = self._lsq(A, names)
+            ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+            F_prev = A[:, :ntab] @ p[:ntab]
+            passes = 2
+        for _ in range(passes):
+            A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
+                                  has_valve=self.has_valve, mid=self.mid)
+            p = self._lsq(A, names)
+            if F_prev is not None:
+                ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+                F_prev = A[:, :ntab] @ p[:ntab]
         return p, A @ p, f, names
 
     def _lsq(self, A, names):
@@ -398,6 +454,8 @@ class Model:
         names = (["tau"] if self.has_valve else []) + [p for e in effects for p in EFFECT_PARAMS[e][0]]
         names = list(dict.fromkeys(names))
         fixed = {} if self.has_valve else {"tau": NONLINEAR["tau"][4]}
+        if "valve_dead_time" not in effects:
+            fixed["t_d"] = self.t_sample
         if free is not None:
             fixed.update({nm: start[nm] for nm in names if nm not in free and nm in start})
             names = [nm for nm in names if nm not in fixed]

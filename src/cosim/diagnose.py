@@ -101,13 +101,20 @@ def check_data(d: RigData, n_params: int = 80) -> None:
 
 
 def prepare(path, fs: float | None = None, duration: float | None = None) -> Prepared:
-    """Load, check and (above 1.5 kHz, or to ``fs``) resample the record."""
+    """Load and check the record; above 1.5 kHz (or above ``fs``) keep every k-th sample (k the integer
+    ratio to about 1 kHz, or to ``fs``). Plain decimation, no filter: the noise stays white, and the
+    model, which is sampled like the record, stays exact on the coarser grid."""
     raw = load_rig_data(path)
     if len(raw.t) < 2:
         raise DataError(f"{raw.source}: {len(raw.t)} row: the workflow needs a time series")
     check_data(raw)
-    target = fs if fs is not None else (1000.0 if raw.fs > 1500.0 else None)
-    data = raw if target is None or abs(raw.fs - target) < 1e-6 * target else raw.resample(target)
+    target = fs if fs is not None else 1000.0
+    k = int(raw.fs // target) if raw.fs > 1.5 * target else 1
+    data = raw
+    if k > 1:
+        sl = slice(0, None, k)
+        data = RigData(raw.t[sl], raw.q[sl], raw.v[sl], raw.u[sl], raw.F[sl],
+                       raw.T[sl] if raw.T is not None else None, raw.source, {**raw.meta, "decimated_by": k})
     if duration is not None:
         data = data.window(data.t[0], data.t[0] + duration)
     check_data(data)
@@ -131,6 +138,7 @@ def fit_baseline(prep: Prepared):
     base = model.fit(())
     model.refine_knots(base)
     base = model.fit((), base.nonlinear)
+    base = model.polish_knots(base)
     fam = {"linear_in_f_nrmse_held": base.nrmse_held, "chosen": "soft/hard tables, linear in f [39]"}
     if prep.has_valve:
         m3 = Model(rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
@@ -267,7 +275,7 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     out = {
         "n_parallel": 1.0, "u_lo": prep.u_lo, "u_hi": prep.u_hi, "u_failsafe": prep.u_lo - 1e6,
         "valve": "custom", "valve_order": 2 if "valve_second_order" in fit.effects else 1,
-        "tau": nl["tau"], "zeta": nl.get("zeta", 0.6267), "t_d": nl.get("t_d", 0.0),
+        "tau": nl["tau"], "zeta": nl.get("zeta", 0.6267), "t_d": nl.get("t_d", model.t_sample),
         "v_table": [float(x) for x in model.knots],
         "F_hard": [float(x - shift) for x in hard], "F_soft": [float(x - shift) for x in soft],
         "mid_curve": 1 if fit.mid else 0,
