@@ -171,10 +171,52 @@ def diagnose_bench() -> dict:
     return out
 
 
+def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> dict:
+    """Exit of our FMUs in plain hosts (issue 11, item 1): stress, valgrind, dask worker logs.
+
+    * ``stress``: ``runs_each`` plain fmpy scripts (tests/hosts/fmpy_plain.py: instantiate,
+      1000 steps, terminate, freeInstance, normal interpreter exit) per FMU, ``parallel``
+      processes at once; each must exit 0 with no heap corruption message;
+    * ``valgrind``: one such run of ControllableDamper (1000 steps) under memcheck; invalid
+      reads/writes/frees other than the dynamic loader's strncmp false positive;
+    * ``dask_sweeps``: ``sweeps`` runs of ``cosim sweep`` (8 cases of 1 s, 2 worker processes),
+      corruption messages in the output their workers share.
+    """
+    sys.path.insert(0, str(ROOT / "tests" / "hosts"))
+    import tempfile
+
+    import teardown
+
+    names = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller", "WhiteboxDamper", "Rig"]
+    t0 = time.perf_counter()
+    runs = teardown.stress([ROOT / "build" / "fmus" / f"{n}.fmu" for n in names], runs_each, parallel)
+    per_fmu = {n: {"runs": sum(r["fmu"] == n for r in runs), "clean": sum(r["fmu"] == n and r["clean"] for r in runs),
+                   "exit_codes": sorted({r["rc"] for r in runs if r["fmu"] == n})} for n in names}
+    stress = {"runs": len(runs), "parallel": parallel, "steps": 1000, "clean": sum(r["clean"] for r in runs),
+              "wall_s": time.perf_counter() - t0, "per_fmu": per_fmu,
+              "failures": [r["output"][-300:] for r in runs if not r["clean"]][:5]}
+    vg = teardown.valgrind_run(ROOT / "build" / "fmus" / "ControllableDamper.fmu", 1000)
+    dask_runs = []
+    for _ in range(sweeps):
+        with tempfile.TemporaryDirectory() as d:
+            r = teardown.dask_sweep(Path(d), n_cases=8, stop=1.0, workers=2)
+        dask_runs.append({k: r[k] for k in ("rc", "cases", "workers", "wall_s", "corruption_messages", "table")})
+    return {"stress": stress, "valgrind": vg, "dask_sweeps": dask_runs,
+            "targets": {"stress_clean": "all", "valgrind_invalid_access_errors": 0, "dask_corruption_messages": 0}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    ap.add_argument("--only", choices=["teardown"], help="run one section and update it in --out")
     a = ap.parse_args(argv)
+    if a.only == "teardown":
+        out = Path(a.out)
+        res = json.loads(out.read_text()) if out.is_file() else {}
+        res["teardown"] = teardown_bench()
+        out.write_text(json.dumps(res, indent=2))
+        print(json.dumps(res["teardown"], indent=2))
+        return 0
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
@@ -202,6 +244,7 @@ def main(argv=None) -> int:
     sweep = sweep_bench()
     diag = diagnose_bench()
     res = {
+        "teardown": teardown_bench(),
         "diagnose": diag,
         "sweep": sweep,
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),

@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .curves import F_HARD, F_SOFT, V_GRID, Table
-from .valve import Valve, ValveParams
+from .valve import Valve, ValveParams, resample_zoh, same_step
 
 U_SOFT = 0.5  # [V] lower end of the linear range [40]
 U_HARD = 3.0  # [V] upper end of the linear range [40]
@@ -192,9 +192,10 @@ class BesingerDamper:
     def step(self, v: float, q: float, u: float, h: float) -> float:
         from collections import deque
 
-        if self._h != h:
+        if not same_step(h, self._h):  # a different step: resample the samples in flight
             m = int(self.t_delay / h + 1e-9) + 2
-            self._hist = deque(list(self._hist)[-1:] * m, maxlen=m)
+            hist = list(self._hist)[-1:] * m if self._h is None else resample_zoh(self._hist, self._h, h, m)
+            self._hist = deque(hist, maxlen=m)
             self._h = h
         s_now = scaled_voltage(u, self.f_failsafe)
         self._hist.append((s_now, v))

@@ -15,6 +15,12 @@ handled exactly by splitting the step at the delayed input switch::
     x[k+1] = Phi(h) x[k] + (Gamma(h) - Gamma(h - r)) B u[k-m-1] + Gamma(h - r) B u[k-m]
 
 with ``t_d = m*h + r``, ``0 <= r < h`` and ``Gamma(s) = int_0^s Phi(sigma) d sigma``.
+
+Step sizes equal within a relative :data:`STEP_RTOL` are the same step (hosts such as
+libcosim pass ``1 ms`` with rounding errors of ~1e-16 s). A genuinely different step
+recomputes the matrices and *resamples* the dead-time line onto the new grid
+(:func:`resample_zoh`): the delayed inputs still in flight are kept, not replaced by the
+latest input.
 """
 from __future__ import annotations
 
@@ -32,6 +38,40 @@ SECOND_ORDER_PRESETS: dict[str, tuple[float, float, float]] = {
     "maximal": (0.006, 0.7, 0.005),
 }
 TAU_FIRST_ORDER = 0.0065  # [s], study eq. [41]
+#: communication steps equal within this relative tolerance are treated as the same step
+STEP_RTOL = 1e-9
+
+
+def same_step(h: float, h_ref: float | None) -> bool:
+    """True when ``h`` equals the cached step ``h_ref`` within :data:`STEP_RTOL` (relative)."""
+    return h_ref is not None and abs(h - h_ref) <= STEP_RTOL * abs(h_ref)
+
+
+def resample_zoh(values, h_old: float, h_new: float, n: int) -> list:
+    """Resample a held (zero-order-hold) input history onto a grid of step ``h_new``.
+
+    ``values`` are oldest first; ``values[-1-j]`` was held over the ``j``-th old step back
+    from now, i.e. over the look-back interval ``[j*h_old, (j+1)*h_old)``. Returns ``n``
+    values, oldest first, where entry ``-1-j`` is the mean of the old signal over
+    ``[j*h_new, (j+1)*h_new)`` (exact when the new grid refines the old one). Beyond the
+    oldest old value that value is held. Entries may be floats or tuples of floats.
+    """
+    old = np.asarray(list(values), dtype=float)
+    if len(old) == 0:
+        raise ValueError("resample_zoh: empty history")
+    last = len(old) - 1
+    out = []
+    for j in range(n):
+        a, b = j * h_new, (j + 1) * h_new
+        acc, s = np.zeros(old.shape[1:]), a
+        while s < b - 1e-12 * h_new:
+            k = int(math.floor(s / h_old + 1e-9))  # old piece holding look-back time s
+            end = b if k >= last else min(b, (k + 1) * h_old)
+            acc = acc + (end - s) * old[last - min(k, last)]
+            s = end
+        v = acc / (b - a)
+        out.append(tuple(float(x) for x in v) if v.ndim else float(v))
+    return out[::-1]
 
 
 @dataclass(frozen=True)
@@ -117,7 +157,10 @@ class Valve:
         if r < 1e-12 * h:
             r = 0.0
         self._m, self._r = m, r
-        self._hist = deque([self._v0] * (m + 2), maxlen=m + 2)
+        if self._h is None:
+            self._hist = deque([self._v0] * (m + 2), maxlen=m + 2)
+        else:  # a different step: the inputs in flight are resampled onto the new grid
+            self._hist = deque(resample_zoh(self._hist, self._h, h, m + 2), maxlen=m + 2)
         if p.model == "first_order":
             A = np.array([[-1.0 / p.tau]])
             B = np.array([1.0 / p.tau])
@@ -134,9 +177,7 @@ class Valve:
 
     def step(self, v_sc: float, h: float) -> float:
         """Advance by ``h`` [s] with scaled voltage ``v_sc`` [-] held; return ``f``."""
-        if self._h is None or h != self._h:
-            if self._h is not None:
-                self._v0 = self._hist[-1]
+        if not same_step(h, self._h):
             self._prepare(h)
         hist = self._hist
         hist.append(v_sc)

@@ -28,17 +28,26 @@
 
 static void *real = NULL;
 static char err[2048];
-static int own_python = 0; /* 1: this loader brought Python into a non-Python host */
-static int exit_guard = 0;
 
-/* pythonfmu's exit-time teardown is faulty: a static object it created in fmi2Instantiate is
-   destroyed by the exit handlers and then read again by its finaliser (valgrind: invalid read
-   in finalizePythonInterpreter), which aborted C hosts at exit ("free(): corrupted unsorted
-   chunks") after all their work was done. In hosts where this loader started Python, it
-   registers an on_exit handler after the first instantiation: it runs before that teardown,
-   flushes stdio and ends the process with the host's own exit status. Exit handlers the host
-   registered earlier and library finalisers are skipped. COSIM_FMU_NO_EXIT_GUARD=1 turns it off. */
-static void guard(int status, void *arg) { fflush(NULL); _exit(status); }
+/* pythonfmu 0.7.0's teardown destroys its global std::shared_ptr<PyState> twice: once as a
+   C++ static object (an exit handler registered when the library is loaded) and once more
+   from its __attribute__((destructor)) finalizePythonInterpreter(), which runs later (from
+   _dl_fini) and assigns nullptr to the already destroyed shared_ptr. That second release
+   reads and frees the freed control block (valgrind: "Invalid read of size 4 at
+   finalizePythonInterpreter ... inside a block of size 128 free'd ... by
+   __run_exit_handlers"), which corrupted the heap at exit in every kind of host (plain fmpy
+   scripts: "corrupted double-linked list", dask workers: "free(): corrupted unsorted
+   chunks"). The cause is the order, so this loader fixes the order: right after loading the
+   real library it registers release_pystate() with atexit(). Exit handlers run in reverse
+   order of registration, and handlers of a library that is unloaded earlier run at its
+   dlclose(), so release_pystate() always runs before the static destructor: it calls the
+   library's own finalizePythonInterpreter(), which releases the live shared_ptr (PyState is
+   destroyed while it still exists; in our hosts Python was initialised by the host or by
+   this loader, so PyState owns no interpreter and finalises nothing). The static destructor
+   and the destructor function then see an empty shared_ptr and touch no heap memory. The
+   host's own exit path is unchanged (no _exit, no skipped exit handlers). */
+static void (*p_finalize)(void) = NULL;
+static void release_pystate(void) { if (p_finalize) { void (*f)(void) = p_finalize; p_finalize = NULL; f(); } }
 
 #define FN(name) static name##TYPE *p_##name = NULL;
 FN(fmi2SetDebugLogging) FN(fmi2Instantiate) FN(fmi2FreeInstance) FN(fmi2SetupExperiment)
@@ -94,7 +103,6 @@ static int load(void) {
         if (!init || !save) { snprintf(err, sizeof err, "Python not usable: %s lacks Py_InitializeEx", libpy); return -1; }
         init(0);
         save();
-        own_python = 1;
     }
     real = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
     if (!real) { snprintf(err, sizeof err, "cannot load %s (%s)", lib, dlerror()); return -1; }
@@ -107,6 +115,8 @@ static int load(void) {
     SYM(fmi2GetDirectionalDerivative) SYM(fmi2SetRealInputDerivatives) SYM(fmi2GetRealOutputDerivatives)
     SYM(fmi2DoStep) SYM(fmi2CancelStep) SYM(fmi2GetStatus) SYM(fmi2GetRealStatus) SYM(fmi2GetIntegerStatus)
     SYM(fmi2GetBooleanStatus) SYM(fmi2GetStringStatus)
+    p_finalize = (void (*)(void))dlsym(real, "finalizePythonInterpreter");
+    if (p_finalize && atexit(release_pystate) != 0) p_finalize = NULL;
     return 0;
 }
 
@@ -124,12 +134,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         else fprintf(stderr, "cosim FMU loader: %s\n", err);
         return NULL;
     }
-    fmi2Component c = p_fmi2Instantiate(name, type, guid, res, cb, visible, logging);
-    if (c && own_python && !exit_guard && !getenv("COSIM_FMU_NO_EXIT_GUARD")) {
-        on_exit(guard, NULL);
-        exit_guard = 1;
-    }
-    return c;
+    return p_fmi2Instantiate(name, type, guid, res, cb, visible, logging);
 }
 
 /* everything else needs an instance, so the real library is loaded */
