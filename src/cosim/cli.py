@@ -18,16 +18,23 @@ SCENARIO_DIR = REPO_ROOT / "scenarios"
 
 
 def _run(args) -> int:
-    from .master import simulate
-    from .plots import standard_plots
     from .scenario import load_scenario
 
     if str(args.scenario).endswith(".ssp"):
-        from .ssp import import_ssp
+        from .ssp import open_ssp
 
-        scenario = import_ssp(Path(args.scenario), step=args.step, stop=args.stop)
-    else:
-        scenario = load_scenario(args.scenario)
+        with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
+                      algorithm=getattr(args, "algorithm", None)) as scenario:  # extracted files removed afterwards
+            return _run_scenario(args, scenario)
+    return _run_scenario(args, load_scenario(args.scenario))
+
+
+def _run_scenario(args, scenario) -> int:
+    from .master import simulate
+    from .plots import standard_plots
+
+    for w in scenario.warnings:
+        print(f"cosim: warning: {w}", file=sys.stderr)
     out = Path(args.out or Path("results") / scenario.name)
     out.mkdir(parents=True, exist_ok=True)
     try:

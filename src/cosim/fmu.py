@@ -132,6 +132,15 @@ def extracted_dir(path: Path) -> str:
     return _EXTRACTED[key]
 
 
+def forget_extracted(folder: Path) -> None:
+    """Remove the extraction folders of the FMUs under ``folder`` and drop them from the cache."""
+    import shutil
+
+    folder = Path(folder).resolve()
+    for key in [k for k in _EXTRACTED if Path(k[0]).resolve().is_relative_to(folder)]:
+        shutil.rmtree(_EXTRACTED.pop(key), ignore_errors=True)
+
+
 class LogSink:
     """Collects FMU log messages per instance (the FMI logger callback).
 

@@ -203,6 +203,8 @@ class Scenario:
     record_every: int
     metrics: dict[str, Metric]
     expect: dict[str, Bound]
+    #: advice found while validating (the run goes ahead), e.g. a feedthrough cycle under Jacobi
+    warnings: list[Problem] = field(default_factory=list)
 
 
 # --------------------------------------------------------------------------- YAML with lines
@@ -360,6 +362,33 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             if pv.var.causality == "input":
                 fixed_inputs.add((cname, pv.var.name))
 
+    # port maps: each entry checked once, at its own line; a bad entry makes its uses silent
+    port_maps: dict[tuple[str, str], Port | None] = {}
+    for cname, c in spec.components.items():
+        if cname not in comps:
+            continue
+        for alias, pm in c.ports.items():
+            pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
+            ploc = ("components", cname, "ports", alias)
+            vi = comps[cname].info.variables.get(pm.name)
+            if vi is None:
+                near = _close(pm.name, comps[cname].info.variables)
+                add(f"port map: unknown variable {pm.name!r} of FMU {comps[cname].fmu_path.name}"
+                    + (f" (did you mean {near}?)" if near else ""), *ploc, where=f"{cname}.{alias}")
+                port_maps[(cname, alias)] = None
+                continue
+            # a variable that declares no unit takes the entry's unit (third-party FMUs without units)
+            their_unit = vi.unit if vi.unit is not None else pm.unit
+            our_unit = pm.unit or their_unit
+            try:
+                g, o = unit_factor(their_unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
+            except ValueError as exc:
+                add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {pm.name} [{their_unit}]: {exc}",
+                    *ploc, where=f"{cname}.{alias}")
+                port_maps[(cname, alias)] = None
+                continue
+            port_maps[(cname, alias)] = Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
+
     def port(ref: str, loc, want: str | None) -> Port | None:
         cname, dot, vname = ref.partition(".")
         if not dot or not vname:
@@ -376,6 +405,8 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
             alias, vname = vname, pm.name
         vi = comps[cname].info.variables.get(vname)
+        if vi is None and alias is not None:
+            return None  # reported at the port-map entry
         if vi is None:
             near = _close(vname, comps[cname].info.variables)
             add(f"unknown variable {vname!r} of FMU {comps[cname].fmu_path.name}" + (f" (did you mean {near}?)" if near else ""),
@@ -389,14 +420,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             return None
         if alias is None:
             return Port(cname, vi)
-        our_unit = pm.unit or vi.unit
-        try:
-            g, o = unit_factor(vi.unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
-        except ValueError as exc:
-            add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {vname} [{vi.unit}]: {exc}", *loc,
-                where=ref)
-            return None
-        return Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
+        return port_maps.get((cname, alias))  # None: reported at the port-map entry
 
     conns: list[Connection] = []
     seen_dst: dict[str, int] = {}
@@ -544,17 +568,25 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
         expect[mname] = Bound(b.min, b.max, lines.line("expect", mname), b.reason)
 
     # algebraic loops: cycles through direct feedthrough that no ordering can break
+    warnings: list[Problem] = []
     cyc = _algebraic_loop(comps, conns)
-    if cyc:
-        add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc),
-            "connections", where=cyc[0])
+    if cyc and e.algorithm == "jacobi":
+        # Jacobi feeds every input the previous step's outputs, so a feedthrough cycle is
+        # delayed by one step (as in libcosim's fixed-step algorithm): it runs, but that
+        # delay is part of the result
+        warnings.append(Problem("algebraic loop through direct feedthrough, run with a one-step delay (Jacobi): "
+                                + " -> ".join(cyc), fname, lines.line("connections"), cyc[0]))
+    elif cyc:
+        add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc)
+            + "; use algorithm: jacobi to run it with a one-step delay", "connections", where=cyc[0])
 
     if problems:
         raise ScenarioError(problems)
     if e.order is None:
         order = gauss_seidel_order(comps, conns)
     return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
-                    Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order), rec, record_every, metrics, expect)
+                    Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order), rec, record_every, metrics, expect,
+                    warnings)
 
 
 def _close(name: str, names) -> str | None:
@@ -620,8 +652,8 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
 def _feedthrough_graph(comps: dict[str, Component], conns: list[Connection]) -> dict[str, list[str]]:
     """Port graph: output -> connected inputs, input -> outputs of its FMU that depend on it."""
     g: dict[str, list[str]] = {}
-    for c in conns:
-        g.setdefault(c.src.name, []).append(c.dst.name)
+    for c in conns:  # the FMUs' own variable names (not port-map aliases), as for the dependencies below
+        g.setdefault(f"{c.src.component}.{c.src.var.name}", []).append(f"{c.dst.component}.{c.dst.var.name}")
     for cname, comp in comps.items():
         for out, deps in comp.info.depends.items():
             ins = deps if deps is not None else [n for n, v in comp.info.variables.items() if v.causality == "input"]

@@ -10,9 +10,25 @@ gets the unit conversion implied by its connectors' units. Import reads the same
 inline (``ssd:ParameterValues``) and linear transformations, turns them into a
 scenario and validates it like a YAML scenario. SSP has no standard step size: import
 takes it from the caller, else from the first FMU's ``DefaultExperiment``.
+
+Export also writes ``ssc:Units`` (every unit a connector or parameter references, with
+its SI base-unit exponents) and keeps what SSP has no element for in an annotation of
+type ``org.cosim.scenario`` on the default experiment: the step, the algorithm and the
+recorded variables with their interval. Other tools ignore it; our import reads it.
+
+Import is tolerant of vendor extensions: prefixes that an archive uses without
+declaring them (e.g. ``osp:`` in the Open Simulation Platform's files, which libcosim
+accepts) are bound to a placeholder namespace before parsing. ``source`` paths must
+stay inside the archive. The extracted files live in a temporary folder that
+:func:`open_ssp` (a context manager) removes after use, together with the FMUs'
+extraction folders; :func:`import_ssp` leaves removal to the end of the process.
 """
 from __future__ import annotations
 
+import atexit
+import contextlib
+import re
+import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -27,6 +43,10 @@ NS = {
 }
 for _p, _u in NS.items():
     ET.register_namespace(_p, _u)
+#: annotation type of our own experiment settings (step, algorithm, recording)
+COSIM_ANNOTATION = "org.cosim.scenario"
+COSIM_NS = "urn:cosim:ssp-annotation:1"
+ET.register_namespace("cosim", COSIM_NS)
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -76,13 +96,92 @@ def export_ssp(scenario, out: Path) -> Path:
                            endElement=c.dst.component, endConnector=c.dst.var.name)
         if (c.gain, c.offset) != (1.0, 0.0):
             ET.SubElement(el, _q("ssc", "LinearTransformation"), factor=repr(c.gain), offset=repr(c.offset))
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(e.start), stopTime=repr(e.stop))
+    for comp in scenario.components.values():  # units of parameter values too
+        for pv in comp.params:
+            if pv.var.type == "Real" and pv.var.unit:
+                used[pv.var.unit] = True
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(e.start), stopTime=repr(e.stop))
+    ann = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"), type=COSIM_ANNOTATION)
+    exp = ET.SubElement(ann, f"{{{COSIM_NS}}}Experiment", step=repr(e.step), algorithm=e.algorithm)
+    rec = ET.SubElement(exp, f"{{{COSIM_NS}}}Record", interval=repr(e.step * scenario.record_every))
+    for p in scenario.record:
+        ET.SubElement(rec, f"{{{COSIM_NS}}}Variable", name=f"{p.component}.{p.var.name}")
+    units = _units_element(used)
+    if units is not None:  # ssd:Units follows ssd:System and precedes ssd:DefaultExperiment
+        root.insert(list(root).index(de), units)
     files["SystemStructure.ssd"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         for k, v in files.items():
             z.writestr(k, v)
     return out
+
+
+_SI_BASE = ("kg", "m", "s", "A", "K", "mol", "cd")
+
+
+def _units_element(used: dict):
+    """``ssd:Units`` with one ``ssc:Unit`` per name in ``used`` (SI exponents and factor/offset via pint)."""
+    from .fmu import pint_unit, ureg
+
+    if not used:
+        return None
+    el = ET.Element(_q("ssd", "Units"))
+    u = ureg()
+    for name in used:
+        try:
+            q = u.Quantity(1.0, pint_unit(name)).to_base_units()
+            q0 = u.Quantity(0.0, pint_unit(name)).to_base_units()
+        except Exception:  # a unit pint does not know: defined by its name only
+            ET.SubElement(el, _q("ssc", "Unit"), name=name)
+            continue
+        dims = {str(k): v for k, v in q.unit_items()}
+        attrs = {}
+        for base, key in (("kilogram", "kg"), ("meter", "m"), ("second", "s"), ("ampere", "A"), ("kelvin", "K"),
+                          ("mole", "mol"), ("candela", "cd")):
+            if dims.get(base):
+                attrs[key] = str(int(dims[base]) if float(dims[base]).is_integer() else dims[base])
+        factor, offset = float(q.magnitude - q0.magnitude), float(q0.magnitude)
+        if factor != 1.0:
+            attrs["factor"] = repr(factor)
+        if offset != 0.0:
+            attrs["offset"] = repr(offset)
+        ET.SubElement(ET.SubElement(el, _q("ssc", "Unit"), name=name), _q("ssc", "BaseUnit"), **attrs)
+    return el
+
+
+_PREFIX_RE = re.compile(r"</?([A-Za-z_][\w.-]*):[A-Za-z_]|\s([A-Za-z_][\w.-]*):[A-Za-z_][\w.-]*\s*=")
+
+
+def _parse_xml(path: Path, fname: str, what: str) -> ET.Element:
+    """Parse an SSP XML file; prefixes used without a declaration are bound to a placeholder namespace."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError([Problem(f"{what}: cannot read: {exc}", fname)]) from None
+    declared = set(re.findall(r"xmlns:([A-Za-z_][\w.-]*)\s*=", text)) | {"xml", "xmlns"}
+    used = {a or b for a, b in _PREFIX_RE.findall(text)} - declared
+    if used:  # vendor extensions (libcosim reads such files): bind them on the root element
+        m = re.search(r"<(?![?!])[^\s>/]+", text)
+        if m:
+            decl = "".join(f' xmlns:{p}="urn:cosim:undeclared:{p}"' for p in sorted(used))
+            text = text[:m.end()] + decl + text[m.end():]
+    try:
+        return ET.fromstring(text.encode("utf-8"))
+    except ET.ParseError as exc:
+        raise ScenarioError([Problem(f"{what}: malformed XML: {exc}", fname, exc.position[0] if exc.position else None)]) from None
+
+
+def _inside(tmp: Path, src: str, fname: str, where: str) -> Path:
+    """``src`` resolved inside the extracted archive ``tmp``; a path leaving it is an error."""
+    if src is None or not src.strip():
+        raise ScenarioError([Problem("missing source attribute", fname, None, where)])
+    rel = src[len("file:"):] if src.startswith("file:") else src
+    p = (tmp / rel).resolve()
+    if Path(rel).is_absolute() or not p.is_relative_to(tmp.resolve()):
+        raise ScenarioError([Problem(f"source {src!r} points outside the SSP archive; only files inside it are "
+                                     "used", fname, None, where)])
+    return p
 
 
 def _value(el):
@@ -94,44 +193,89 @@ def _value(el):
     raise ValueError("parameter without a value element")
 
 
-def import_ssp(path: Path, step: float | None = None, stop: float | None = None):
-    """Read an SSP archive into a validated :class:`~cosim.scenario.Scenario`."""
-    from fmpy import read_model_description
+def import_ssp(path: Path, step: float | None = None, stop: float | None = None, algorithm: str | None = None,
+               tmp_dir: Path | None = None):
+    """Read an SSP archive into a validated :class:`~cosim.scenario.Scenario`.
 
-    from .scenario import _Lines, build_scenario
-
+    Parameters
+    ----------
+    path : Path
+        The ``.ssp`` archive.
+    step, stop : float, optional
+        Communication step and stop time [s]; override the archive's (our annotation, the
+        ``DefaultExperiment``, the first FMU's default step).
+    algorithm : {"gauss-seidel", "jacobi"}, optional
+        Overrides the archive's (our annotation; else Gauss-Seidel).
+    tmp_dir : Path, optional
+        Where to extract (must be empty or absent); default a new temporary folder,
+        removed at process exit. :func:`open_ssp` removes it right after use.
+    """
     path = Path(path)
     fname = str(path)
     try:
         z = zipfile.ZipFile(path)
     except (OSError, zipfile.BadZipFile) as exc:
         raise ScenarioError([Problem(f"not an SSP archive: {exc}", fname)]) from None
+    if tmp_dir is None:
+        tmp = Path(tempfile.mkdtemp(prefix="cosim_ssp_"))
+        atexit.register(shutil.rmtree, tmp, True)
+    else:
+        tmp = Path(tmp_dir)
+        tmp.mkdir(parents=True, exist_ok=True)
+    with z:
+        for info in z.infolist():  # zip entries leaving the folder are skipped (zipfile does so too)
+            dest = (tmp / info.filename).resolve()
+            if dest.is_relative_to(tmp.resolve()):
+                z.extract(info, tmp)
+    return _scenario_from(tmp, path, fname, step, stop, algorithm)
+
+
+@contextlib.contextmanager
+def open_ssp(path: Path, step: float | None = None, stop: float | None = None, algorithm: str | None = None):
+    """``with open_ssp(p) as scenario: simulate(scenario)``: the extracted archive and the extraction
+    folders of its FMUs are removed on leaving the block (also after an error)."""
+    from .fmu import forget_extracted
+
     tmp = Path(tempfile.mkdtemp(prefix="cosim_ssp_"))
-    z.extractall(tmp)
+    try:
+        yield import_ssp(path, step, stop, algorithm, tmp_dir=tmp)
+    finally:
+        forget_extracted(tmp)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
+    from fmpy import read_model_description
+
+    from .scenario import _Lines, build_scenario
+
+    step_given = step is not None
     ssd = tmp / "SystemStructure.ssd"
     if not ssd.is_file():
         raise ScenarioError([Problem("SystemStructure.ssd missing from the archive", fname)])
-    try:
-        root = ET.parse(ssd).getroot()
-    except ET.ParseError as exc:
-        raise ScenarioError([Problem(f"SystemStructure.ssd: malformed XML: {exc}", fname)]) from None
+    root = _parse_xml(ssd, fname, "SystemStructure.ssd")
     system = root.find("ssd:System", NS)
+    if system is None:
+        raise ScenarioError([Problem("SystemStructure.ssd has no ssd:System", fname)])
     comps = {}
     for c in system.findall("ssd:Elements/ssd:Component", NS):
-        name, src = c.get("name"), c.get("source")
+        name = c.get("name")
+        fmu = _inside(tmp, c.get("source"), fname, name)
         params = {}
         for pb in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
             if pb.get("source"):
-                ps = ET.parse(tmp / pb.get("source")).getroot()
+                ps = _parse_xml(_inside(tmp, pb.get("source"), fname, name), fname, pb.get("source"))
             else:
                 ps = pb.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            if ps is None:
+                continue
             prefix = pb.get("prefix", "")
             for p in ps.findall("ssv:Parameters/ssv:Parameter", NS):
                 pname = p.get("name")
                 if prefix and pname.startswith(prefix):
                     pname = pname[len(prefix):]
                 params[pname] = _value(p)
-        comps[name] = {"fmu": str(tmp / src), "parameters": params}
+        comps[name] = {"fmu": str(fmu), "parameters": params}
     conns = []
     for c in system.findall("ssd:Connections/ssd:Connection", NS):
         item = {"from": f"{c.get('startElement')}.{c.get('startConnector')}",
@@ -143,14 +287,27 @@ def import_ssp(path: Path, step: float | None = None, stop: float | None = None)
             item["convert_units"] = False  # the transformation is the whole conversion
         conns.append(item)
     de = root.find("ssd:DefaultExperiment", NS)
+    ours = de.find(f"ssd:Annotations/ssc:Annotation[@type='{COSIM_ANNOTATION}']/{{{COSIM_NS}}}Experiment", NS) \
+        if de is not None else None
     start = float(de.get("startTime", 0.0)) if de is not None else 0.0
     stop_ = stop if stop is not None else (float(de.get("stopTime")) if de is not None and de.get("stopTime") else None)
+    if step is None and ours is not None and ours.get("step"):
+        step = float(ours.get("step"))
     if step is None and comps:
         first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
         if first.defaultExperiment is not None and first.defaultExperiment.stepSize:
             step = float(first.defaultExperiment.stepSize)
     if step is None or stop_ is None:
         raise ScenarioError([Problem("SSP gives no step size or stop time: pass --step/--stop", fname)])
+    experiment = {"start": start, "stop": stop_, "step": step}
+    algo = algorithm or (ours.get("algorithm") if ours is not None else None)
+    if algo:
+        experiment["algorithm"] = algo
     data = {"name": root.get("name") or path.stem, "components": comps, "connections": conns,
-            "experiment": {"start": start, "stop": stop_, "step": step}}
+            "experiment": experiment}
+    rec = ours.find(f"{{{COSIM_NS}}}Record", NS) if ours is not None else None
+    if rec is not None:
+        data["record"] = {"variables": [v.get("name") for v in rec.findall(f"{{{COSIM_NS}}}Variable")]}
+        if rec.get("interval") and not step_given:
+            data["record"]["interval"] = float(rec.get("interval"))
     return build_scenario(data, _Lines(None), path, display=fname)
