@@ -102,3 +102,23 @@ def test_resample_zoh_is_mean_preserving_and_exact_on_refinement():
     assert resample_zoh(old, 1e-3, 5e-4, 5) == [2.0, 3.0, 3.0, 4.0, 4.0]
     assert resample_zoh(old, 1e-3, 2e-3, 3) == [1.0, 1.5, 3.5]
     assert resample_zoh([(1.0, 10.0), (2.0, 20.0)], 1e-3, 1e-3, 2) == [(1.0, 10.0), (2.0, 20.0)]
+
+
+def test_besinger_delay_survives_rounded_and_changed_steps():
+    """The Besinger model's 3 ms delay line: rounding-level step changes are the same step; halving the
+    step while a voltage step is in flight keeps it in flight (the force moves at t = 3 ms, not earlier)."""
+    from models.damper import BesingerDamper
+
+    a, b = BesingerDamper(t_delay=0.003), BesingerDamper(t_delay=0.003)
+    for d in (a, b):
+        d.reset(0.0, v0=0.5)
+    fa = [a.step(0.5, 0.0, 3.0, 1e-3) for _ in range(10)]
+    fb = [b.step(0.5, 0.0, 3.0, 1e-3 * (1 + (k > 0) * 5.5e-13)) for k in range(10)]
+    assert fb == fa
+    c = BesingerDamper(t_delay=0.003)
+    c.reset(0.0, v0=0.5)
+    F0 = c.F
+    f = [c.step(0.5, 0.0, 3.0, 1e-3) for _ in range(2)] + [c.step(0.5, 0.0, 3.0, 5e-4) for _ in range(4)]
+    t = np.r_[1e-3, 2e-3, 2e-3 + 5e-4 * np.arange(1, 5)]
+    assert all(x == pytest.approx(F0, rel=1e-12) for x, tt in zip(f, t) if tt < 0.003 - 1e-9)
+    assert f[-1] > F0 * 1.5  # arrived after the dead time
