@@ -293,6 +293,10 @@ def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
     stop_ = stop if stop is not None else (float(de.get("stopTime")) if de is not None and de.get("stopTime") else None)
     if step is None and ours is not None and ours.get("step"):
         step = float(ours.get("step"))
+    if step is None:  # OSP/libcosim's annotation of the default experiment
+        fixed = next((el for el in root.iter() if str(el.tag).endswith("}FixedStepAlgorithm")), None)
+        if fixed is not None and fixed.get("baseStepSize"):
+            step = float(fixed.get("baseStepSize"))
     if step is None and comps:
         first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
         if first.defaultExperiment is not None and first.defaultExperiment.stepSize:
