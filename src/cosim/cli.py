@@ -190,13 +190,17 @@ def _diagnose(args) -> int:
 
 
 def _validate(args) -> int:
-    from .validate import validate
+    from .validate import check
 
     path = locate_fmu(args.fmu, Path.cwd())
-    problems = validate(path)
+    rep = check(path)
+    problems = rep.problems
     for p in problems:
         print(f"{path.name}: {p}")
-    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''}")
+    for w in rep.warnings:
+        print(f"{path.name}: warning: {w}")
+    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''} (FMI standard), "
+          f"{len(rep.warnings)} warning{'s' if len(rep.warnings) != 1 else ''} (advice)")
     return min(len(problems), 125)
 
 

@@ -1,49 +1,70 @@
-"""``cosim validate <fmu>``: fmpy's validation plus our checks; exit code = number of problems.
+"""``cosim validate <fmu>``: FMI-standard problems apart from our house-rule advice.
 
-Our checks (what a tool importing the FMU needs from us): FMI 2.0 co-simulation; a
-``DefaultExperiment``; every variable has a description; every Real has a unit that is
-defined in ``UnitDefinitions``; every output is listed in ``ModelStructure/Outputs``;
-a ``documentation/index.html`` page; a Linux 64-bit binary.
+**Problems** (counted in the exit code): what the FMI 2.0 standard requires, or what makes
+the FMU unusable here: fmpy's validation of the model description; FMI 2.0; a
+co-simulation interface (cosim runs nothing else); every ``unit`` attribute defined in
+``UnitDefinitions``; every output listed in ``ModelStructure/Outputs``.
+
+**Warnings** (advice, exit code unaffected): what our own FMUs provide so that other tools
+and people can use them well, but the standard leaves optional: a ``DefaultExperiment``;
+a description on every variable; a unit on every Real; a ``documentation/index.html``
+page; a Linux 64-bit binary (an FMU for other platforms is valid, it just cannot run
+here). A valid third-party FMU therefore passes with exit code 0 and a list of warnings.
 """
 from __future__ import annotations
 
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 
-def validate(path: str | Path) -> list[str]:
-    """All problems of the FMU at ``path`` (empty list: valid)."""
+@dataclass
+class Report:
+    """``problems``: FMI-standard violations (the exit code); ``warnings``: house-rule advice."""
+
+    problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def check(path: str | Path) -> Report:
+    """Problems and warnings of the FMU at ``path``."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
     path = Path(path)
-    problems = [f"fmpy: {p}" for p in validate_fmu(str(path))]
+    r = Report([f"fmpy: {p}" for p in validate_fmu(str(path))])
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain exceptions for unreadable archives
-        return problems + [f"cannot read the model description: {exc}"]
+        r.problems.append(f"cannot read the model description: {exc}")
+        return r
     if md.fmiVersion != "2.0":
-        problems.append(f"FMI version {md.fmiVersion}, expected 2.0")
+        r.problems.append(f"FMI version {md.fmiVersion}, expected 2.0")
     if md.coSimulation is None:
-        problems.append("no CoSimulation interface")
+        r.problems.append("no CoSimulation interface")
     if md.defaultExperiment is None:
-        problems.append("no DefaultExperiment")
+        r.warnings.append("no DefaultExperiment")
     units = {u.name for u in md.unitDefinitions}
     listed = {u.variable.name for u in md.outputs}
     for v in md.modelVariables:
         if not v.description:
-            problems.append(f"{v.name}: no description")
+            r.warnings.append(f"{v.name}: no description")
         if v.type == "Real":
             if not v.unit and not (v.declaredType and v.declaredType.unit):
-                problems.append(f"{v.name}: Real without a unit")
+                r.warnings.append(f"{v.name}: Real without a unit")
             elif v.unit and v.unit not in units:
-                problems.append(f"{v.name}: unit {v.unit!r} not in UnitDefinitions")
+                r.problems.append(f"{v.name}: unit {v.unit!r} not in UnitDefinitions")
         if v.causality == "output" and v.name not in listed:
-            problems.append(f"{v.name}: output missing from ModelStructure/Outputs")
+            r.problems.append(f"{v.name}: output missing from ModelStructure/Outputs")
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
     if "documentation/index.html" not in names:
-        problems.append("no documentation/index.html")
+        r.warnings.append("no documentation/index.html")
     if md.coSimulation is not None and f"binaries/linux64/{md.coSimulation.modelIdentifier}.so" not in names:
-        problems.append(f"no binaries/linux64/{md.coSimulation.modelIdentifier}.so")
-    return problems
+        r.warnings.append(f"no binaries/linux64/{md.coSimulation.modelIdentifier}.so (cannot run on this platform)")
+    return r
+
+
+def validate(path: str | Path) -> list[str]:
+    """The FMI-standard problems of the FMU at ``path`` (empty list: valid); see :func:`check` for the advice."""
+    return check(path).problems
