@@ -171,14 +171,28 @@ def diagnose_bench() -> dict:
     return out
 
 
+def teardown_master_runs(teardown, parallel: int, runs: int = 12) -> dict:
+    """``runs`` plain scripts running a whole scenario (all its FMUs in one process) with our master, normal exit."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    files = ["hump_nominal.yaml", "stochastic_whitebox_passive.yaml", "brick_first_order.yaml"]
+    jobs = [ROOT / "scenarios" / files[i % len(files)] for i in range(runs)]
+    with ThreadPoolExecutor(parallel) as ex:
+        res = list(ex.map(lambda f: teardown.run_master(f, 1.0), jobs))
+    return {"runs": len(res), "parallel": parallel, "stop_s": 1.0, "scenarios": files,
+            "clean": sum(r["clean"] for r in res), "exit_codes": sorted({r["rc"] for r in res})}
+
+
 def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> dict:
     """Exit of our FMUs in plain hosts (issue 11, item 1): stress, valgrind, dask worker logs.
 
     * ``stress``: ``runs_each`` plain fmpy scripts (tests/hosts/fmpy_plain.py: instantiate,
       1000 steps, terminate, freeInstance, normal interpreter exit) per FMU, ``parallel``
       processes at once; each must exit 0 with no heap corruption message;
+    * ``master_scripts``: plain scripts running whole scenarios with our master, several at once;
     * ``valgrind``: one such run of ControllableDamper (1000 steps) under memcheck; invalid
       reads/writes/frees other than the dynamic loader's strncmp false positive;
+      ``valgrind_c_host``: the same for the C host of tests/c_host on Controller.fmu;
     * ``dask_sweeps``: ``sweeps`` runs of ``cosim sweep`` (8 cases of 1 s, 2 worker processes),
       corruption messages in the output their workers share.
     """
@@ -196,12 +210,15 @@ def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> d
               "wall_s": time.perf_counter() - t0, "per_fmu": per_fmu,
               "failures": [r["output"][-300:] for r in runs if not r["clean"]][:5]}
     vg = teardown.valgrind_run(ROOT / "build" / "fmus" / "ControllableDamper.fmu", 1000)
+    with tempfile.TemporaryDirectory() as d:
+        vg_c = teardown.valgrind_c_host(ROOT / "build" / "fmus", Path(d), 1000)
     dask_runs = []
     for _ in range(sweeps):
         with tempfile.TemporaryDirectory() as d:
             r = teardown.dask_sweep(Path(d), n_cases=8, stop=1.0, workers=2)
         dask_runs.append({k: r[k] for k in ("rc", "cases", "workers", "wall_s", "corruption_messages", "table")})
-    return {"stress": stress, "valgrind": vg, "dask_sweeps": dask_runs,
+    masters = teardown_master_runs(teardown, parallel)
+    return {"stress": stress, "master_scripts": masters, "valgrind": vg, "valgrind_c_host": vg_c, "dask_sweeps": dask_runs,
             "targets": {"stress_clean": "all", "valgrind_invalid_access_errors": 0, "dask_corruption_messages": 0}}
 
 

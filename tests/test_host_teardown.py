@@ -24,6 +24,15 @@ def test_plain_fmpy_runs_of_every_fmu_exit_cleanly_two_at_once(fmu_dir):
     assert bad == []
 
 
+def test_master_runs_with_all_fmus_in_one_process_exit_cleanly(fmu_dir):
+    from concurrent.futures import ThreadPoolExecutor
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    with ThreadPoolExecutor(2) as ex:
+        runs = list(ex.map(lambda f: teardown.run_master(root / f, 0.5), ["hump_nominal.yaml", "stochastic_whitebox_passive.yaml"] * 2))
+    assert [(r["fmu"], r["rc"], r["output"][-300:]) for r in runs if not r["clean"]] == []
+
+
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 def test_no_invalid_access_at_teardown_under_valgrind(fmu_dir):
     # ~25 s: Python and fmpy under memcheck; 10 steps are enough, the fault is in the teardown

@@ -69,3 +69,23 @@ def test_ports_give_a_unit_to_a_variable_without_one(fmu_dir, supplier_fmu, tmp_
     r = simulate(parse_scenario_text(scenario(block).replace(" damper.f,", "")))
     np.testing.assert_allclose(r["damper.F"], ref["damper.F"], rtol=1e-12, atol=1e-9)
     assert np.abs(ref["damper.F"]).max() > 100
+
+
+def test_cli_prints_the_jacobi_loop_warning_and_runs(fmu_dir, supplier_fmu, tmp_path):  # noqa: F811
+    import subprocess
+    import sys
+
+    fmu = variant(supplier_fmu, tmp_path / "NoDeps.fmu",
+                  lambda s: s.replace(' dependencies="1" dependenciesKind="dependent"', ""))
+    t = scenario(BLOCK.format(fmu=fmu, v_unit="m/s"), stop=0.1).replace(" damper.f,", "").split("expect:")[0]
+    f = tmp_path / "loop.yaml"
+    f.write_text(t.replace("algorithm: gauss-seidel", "algorithm: jacobi"))
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(f), "--out", str(tmp_path / "o"), "--quiet"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and (tmp_path / "o" / "results.csv").is_file(), p.stderr
+    assert f"cosim: warning: {f}:" in p.stderr and "algebraic loop through direct feedthrough, run with a one-step " \
+                                                   "delay (Jacobi)" in p.stderr
+    f.write_text(t)
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(f), "--out", str(tmp_path / "o"), "--quiet"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "use algorithm: jacobi" in p.stderr and "Traceback" not in p.stderr

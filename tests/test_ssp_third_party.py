@@ -109,6 +109,15 @@ def test_run_of_an_ssp_leaves_no_temporary_folders(fmu_dir, tmp_path):
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "o" / "results.csv").is_file()
     assert list(tmp.iterdir()) == []
+    # a YAML run and a library run (normal interpreter exit) leave nothing either
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "scenarios/hump_passive.yaml", "--out",
+                        str(tmp_path / "o2"), "--quiet"], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run([sys.executable, "-c", "from cosim.master import simulate; from cosim.scenario import "
+                        "load_scenario; simulate(load_scenario('scenarios/hump_passive.yaml', "
+                        "overrides={'experiment.stop': 0.05}))"], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    assert list(tmp.iterdir()) == []
     # in a process: open_ssp removes the archive's folder and the FMUs' extraction folders
     with open_ssp(arc) as s:
         simulate(s)

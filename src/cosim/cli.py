@@ -18,15 +18,19 @@ SCENARIO_DIR = REPO_ROOT / "scenarios"
 
 
 def _run(args) -> int:
+    from .fmu import forget_extracted
     from .scenario import load_scenario
 
-    if str(args.scenario).endswith(".ssp"):
-        from .ssp import open_ssp
+    try:
+        if str(args.scenario).endswith(".ssp"):
+            from .ssp import open_ssp
 
-        with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
-                      algorithm=getattr(args, "algorithm", None)) as scenario:  # extracted files removed afterwards
-            return _run_scenario(args, scenario)
-    return _run_scenario(args, load_scenario(args.scenario))
+            with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
+                          algorithm=getattr(args, "algorithm", None)) as scenario:  # extracted files removed afterwards
+                return _run_scenario(args, scenario)
+        return _run_scenario(args, load_scenario(args.scenario))
+    finally:
+        forget_extracted()  # the FMUs' extraction folders (main() leaves with os._exit: no atexit handlers)
 
 
 def _run_scenario(args, scenario) -> int:

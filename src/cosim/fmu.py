@@ -5,6 +5,7 @@ preallocated arrays in the hot loop; everything else uses fmpy's Pythonic layer.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import os
 import re
@@ -132,13 +133,20 @@ def extracted_dir(path: Path) -> str:
     return _EXTRACTED[key]
 
 
-def forget_extracted(folder: Path) -> None:
-    """Remove the extraction folders of the FMUs under ``folder`` and drop them from the cache."""
+def forget_extracted(folder: Path | None = None) -> None:
+    """Remove the extraction folders of the FMUs under ``folder`` (default: all) and drop them from the cache.
+
+    Call it once no instance of those FMUs is alive (the CLI does after a run); it also
+    runs at interpreter exit. A loaded binary keeps working after its file is removed.
+    """
     import shutil
 
-    folder = Path(folder).resolve()
-    for key in [k for k in _EXTRACTED if Path(k[0]).resolve().is_relative_to(folder)]:
+    folder = Path(folder).resolve() if folder is not None else None
+    for key in [k for k in _EXTRACTED if folder is None or Path(k[0]).resolve().is_relative_to(folder)]:
         shutil.rmtree(_EXTRACTED.pop(key), ignore_errors=True)
+
+
+atexit.register(forget_extracted)
 
 
 class LogSink:

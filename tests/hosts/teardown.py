@@ -34,6 +34,16 @@ def run_plain(fmu: Path, n_steps: int = 1000, timeout: float = 300.0, prefix=())
             "clean": p.returncode == 0 and not CORRUPTION.search(out) and "ok" in p.stdout, "output": out[-2000:]}
 
 
+def run_master(scenario: Path, stop: float, timeout: float = 300.0) -> dict:
+    """A plain Python script running ``scenario`` with our master (all its FMUs in one process), normal exit."""
+    code = ("import sys; from cosim.master import simulate; from cosim.scenario import load_scenario; "
+            f"r = simulate(load_scenario({str(scenario)!r}, overrides={{'experiment.stop': {stop!r}}})); print('ok')")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
+    out = p.stdout + p.stderr
+    return {"fmu": Path(scenario).stem, "rc": p.returncode, "clean": p.returncode == 0 and not CORRUPTION.search(out)
+            and "ok" in p.stdout, "output": out[-2000:]}
+
+
 def stress(fmus, runs_each: int, parallel: int, n_steps: int = 1000) -> list[dict]:
     """``runs_each`` plain runs of every FMU, ``parallel`` processes at a time (interleaved FMUs)."""
     jobs = [f for _ in range(runs_each) for f in fmus]
@@ -60,14 +70,19 @@ def valgrind_errors(log: str) -> list[str]:
 
 
 def valgrind_run(fmu: Path, n_steps: int, timeout: float = 600.0) -> dict:
-    """One plain fmpy run under memcheck (PYTHONMALLOC=malloc so that every Python block is tracked)."""
+    """One plain fmpy run under memcheck (PYTHONMALLOC=malloc so that every Python block is tracked).
+
+    Only addressability is checked (``--undef-value-errors=no``: CPython is full of benign
+    uninitialised-value reports, and this halves the run time); invalid reads, writes and
+    frees are all still reported.
+    """
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
         logf = Path(d) / "vg.log"
         env = {**os.environ, "PYTHONMALLOC": "malloc"}
         t0 = time.perf_counter()
-        p = subprocess.run(["valgrind", "--tool=memcheck", "--leak-check=no", f"--log-file={logf}", sys.executable,
+        p = subprocess.run(["valgrind", "--tool=memcheck", "--leak-check=no", "--undef-value-errors=no", f"--log-file={logf}", sys.executable,
                             str(PLAIN), str(fmu), str(n_steps)], capture_output=True, text=True, timeout=timeout, env=env)
         log = logf.read_text()
     errs = valgrind_errors(log)
@@ -97,3 +112,32 @@ def dask_sweep(out: Path, n_cases: int, stop: float, workers: int = 2) -> dict:
     return {"rc": p.returncode, "cases": n_cases, "workers": workers, "wall_s": time.perf_counter() - t0,
             "corruption_messages": CORRUPTION.findall(text), "table": (out / "res" / "table.csv").is_file(),
             "output": text[-1500:]}
+
+
+def valgrind_c_host(fmu_dir: Path, work: Path, n_steps: int = 200, timeout: float = 600.0) -> dict:
+    """tests/c_host/host.c (dlopen RTLD_LOCAL, no Python in the process until our loader brings it) on
+    Controller.fmu under memcheck, with a clean environment; invalid accesses as in :func:`valgrind_errors`."""
+    import math
+
+    import fmpy
+    from fmpy import extract, read_model_description
+
+    root = HERE.parents[1]
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    exe = work / "c_host"
+    subprocess.run(["gcc", "-O2", "-o", str(exe), str(root / "tests" / "c_host" / "host.c"),
+                    f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-ldl", "-lm"], check=True)
+    fmu = Path(fmu_dir) / "Controller.fmu"
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unz = extract(str(fmu), str(work / "unz"))
+    args = [str(exe), unz, md.coSimulation.modelIdentifier, md.guid, str(vr["v"]), str(vr["F"]), str(vr["u"]),
+            "-500.0", "0.05", repr(2 * math.pi * 2), "0.001", str(n_steps)]
+    logf = work / "vg.log"
+    t0 = time.perf_counter()
+    p = subprocess.run(["valgrind", "--tool=memcheck", "--leak-check=no", "--undef-value-errors=no",
+                        f"--log-file={logf}", *args], capture_output=True, text=True, timeout=timeout,
+                       env={"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")})
+    return {"host": "c_host (RTLD_LOCAL)", "fmu": "Controller", "steps": n_steps, "rc": p.returncode,
+            "wall_s": time.perf_counter() - t0, "invalid_access_errors": valgrind_errors(logf.read_text())}
