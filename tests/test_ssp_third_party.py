@@ -138,3 +138,18 @@ def test_export_defines_every_unit_it_references(fmu_dir, tmp_path):
     assert referenced and referenced <= set(defined)
     assert {k: v for k, v in defined["N"].attrib.items()} == {"kg": "1", "m": "1", "s": "-2"}
     assert defined["Pa"].attrib == {"kg": "1", "m": "-1", "s": "-2"}
+
+
+def test_export_is_valid_against_the_ssp_schemas(fmu_dir, tmp_path):
+    etree = pytest.importorskip("lxml.etree")
+    xsd = Path(__file__).parent / "data" / "ssp1_xsd"
+    s = load_scenario("scenarios/hump_nominal.yaml", overrides={"experiment.stop": 0.1})
+    arc = export_ssp(s, tmp_path / "n.ssp")
+    ssd_schema = etree.XMLSchema(etree.parse(str(xsd / "SystemStructureDescription.xsd")))
+    ssv_schema = etree.XMLSchema(etree.parse(str(xsd / "SystemStructureParameterValues.xsd")))
+    with zipfile.ZipFile(arc) as z:
+        assert ssd_schema.validate(etree.fromstring(z.read("SystemStructure.ssd"))), ssd_schema.error_log
+        ssvs = [n for n in z.namelist() if n.endswith(".ssv")]
+        assert ssvs
+        for n in ssvs:
+            assert ssv_schema.validate(etree.fromstring(z.read(n))), (n, ssv_schema.error_log)

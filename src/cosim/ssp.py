@@ -156,20 +156,32 @@ _PREFIX_RE = re.compile(r"</?([A-Za-z_][\w.-]*):[A-Za-z_]|\s([A-Za-z_][\w.-]*):[
 def _parse_xml(path: Path, fname: str, what: str) -> ET.Element:
     """Parse an SSP XML file; prefixes used without a declaration are bound to a placeholder namespace."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError([Problem(f"{what}: cannot read: {exc}", fname)]) from None
-    declared = set(re.findall(r"xmlns:([A-Za-z_][\w.-]*)\s*=", text)) | {"xml", "xmlns"}
-    used = {a or b for a, b in _PREFIX_RE.findall(text)} - declared
-    if used:  # vendor extensions (libcosim reads such files): bind them on the root element
-        m = re.search(r"<(?![?!])[^\s>/]+", text)
-        if m:
-            decl = "".join(f' xmlns:{p}="urn:cosim:undeclared:{p}"' for p in sorted(used))
-            text = text[:m.end()] + decl + text[m.end():]
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError([Problem(f"{what}: cannot read: {exc.strerror}", fname)]) from None
     try:
-        return ET.fromstring(text.encode("utf-8"))
+        return ET.fromstring(data)
     except ET.ParseError as exc:
-        raise ScenarioError([Problem(f"{what}: malformed XML: {exc}", fname, exc.position[0] if exc.position else None)]) from None
+        first = exc
+    if "unbound prefix" in str(first):  # vendor extensions such as OSP's osp: (libcosim reads such files)
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            text = None
+        if text is not None:
+            declared = set(re.findall(r"xmlns:([A-Za-z_][\w.-]*)\s*=", text)) | {"xml", "xmlns"}
+            used = {a or b for a, b in _PREFIX_RE.findall(text)} - declared
+            m = re.search(r"<(?![?!])[^\s>/]+", text)
+            if used and m:
+                decl = "".join(f' xmlns:{p}="urn:cosim:undeclared:{p}"' for p in sorted(used))
+                text = text[:m.end()] + decl + text[m.end():]
+                text = re.sub(r"^<\?xml[^>]*\?>", "", text.lstrip("\ufeff"))  # now a str: no encoding declaration
+                try:
+                    return ET.fromstring(text)
+                except ET.ParseError as exc:
+                    first = exc
+    raise ScenarioError([Problem(f"{what}: malformed XML: {first}", fname,
+                                 first.position[0] if getattr(first, "position", None) else None)])
 
 
 def _inside(tmp: Path, src: str, fname: str, where: str) -> Path:
