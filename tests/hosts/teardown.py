@@ -18,6 +18,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 PLAIN = HERE / "fmpy_plain.py"
+#: glibc writes its fatal messages ("corrupted double-linked list") to /dev/tty when it can;
+#: this makes it write them to stderr, where the checks below read them
+ENV = {**os.environ, "LIBC_FATAL_STDERR_": "1", "PYTHONFAULTHANDLER": "0"}
 
 #: what glibc prints when it detects heap corruption (malloc.c), and a generic abort
 CORRUPTION = re.compile(r"corrupted|double free|free\(\): invalid|malloc\(\): |munmap_chunk|Aborted|core dumped|"
@@ -28,7 +31,7 @@ def run_plain(fmu: Path, n_steps: int = 1000, timeout: float = 300.0, prefix=())
     """One plain fmpy run of ``fmu``; returns rc, output, wall time and whether it was clean."""
     t0 = time.perf_counter()
     p = subprocess.run([*prefix, sys.executable, str(PLAIN), str(fmu), str(n_steps)], capture_output=True,
-                       text=True, timeout=timeout, env={**os.environ, "PYTHONFAULTHANDLER": "0"})
+                       text=True, timeout=timeout, env=ENV)
     out = p.stdout + p.stderr
     return {"fmu": Path(fmu).stem, "rc": p.returncode, "wall_s": time.perf_counter() - t0,
             "clean": p.returncode == 0 and not CORRUPTION.search(out) and "ok" in p.stdout, "output": out[-2000:]}
@@ -38,7 +41,7 @@ def run_master(scenario: Path, stop: float, timeout: float = 300.0) -> dict:
     """A plain Python script running ``scenario`` with our master (all its FMUs in one process), normal exit."""
     code = ("import sys; from cosim.master import simulate; from cosim.scenario import load_scenario; "
             f"r = simulate(load_scenario({str(scenario)!r}, overrides={{'experiment.stop': {stop!r}}})); print('ok')")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=ENV)
     out = p.stdout + p.stderr
     return {"fmu": Path(scenario).stem, "rc": p.returncode, "clean": p.returncode == 0 and not CORRUPTION.search(out)
             and "ok" in p.stdout, "output": out[-2000:]}
@@ -80,7 +83,7 @@ def valgrind_run(fmu: Path, n_steps: int, timeout: float = 600.0) -> dict:
 
     with tempfile.TemporaryDirectory() as d:
         logf = Path(d) / "vg.log"
-        env = {**os.environ, "PYTHONMALLOC": "malloc"}
+        env = {**ENV, "PYTHONMALLOC": "malloc"}
         t0 = time.perf_counter()
         p = subprocess.run(["valgrind", "--tool=memcheck", "--leak-check=no", "--undef-value-errors=no", f"--log-file={logf}", sys.executable,
                             str(PLAIN), str(fmu), str(n_steps)], capture_output=True, text=True, timeout=timeout, env=env)
@@ -107,7 +110,7 @@ def dask_sweep(out: Path, n_cases: int, stop: float, workers: int = 2) -> dict:
     cosim = Path(sys.executable).parent / "cosim"
     t0 = time.perf_counter()
     p = subprocess.run([str(cosim), "sweep", str(out / "sweep.yaml"), "--out", str(out / "res"), "--workers",
-                        str(workers), "--quiet"], capture_output=True, text=True, timeout=900)
+                        str(workers), "--quiet"], capture_output=True, text=True, timeout=900, env=ENV)
     text = p.stdout + p.stderr
     return {"rc": p.returncode, "cases": n_cases, "workers": workers, "wall_s": time.perf_counter() - t0,
             "corruption_messages": CORRUPTION.findall(text), "table": (out / "res" / "table.csv").is_file(),
