@@ -142,39 +142,143 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
     }
 
 
-def diagnose_bench() -> dict:
-    """Discrepancy workflow with the full catalogue: 20 s of 1 kHz synthetic data (two hidden effects)
-    and the real Dyke MR-damper record (24.6 s, resampled to 1 kHz), 2 worker processes."""
+def _timed_cli(args: list, cwd=None) -> dict:
+    """Run ``cosim ...`` as a whole process; wall time and the child's peak resident memory."""
+    import resource
+    import subprocess
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"wall_s": wall, "exit_code": p.returncode, "peak_rss_gb": max(peak, before) / 1024 ** 2,
+            "stderr_tail": p.stderr[-300:] if p.returncode else ""}
+
+
+def diagnose_bench(score: bool = True) -> dict:
+    """Discrepancy workflow (issue 9), each measured as the whole ``cosim diagnose`` command:
+
+    * ``independent_20s``: 20 s at 1 kHz from tests/rigphysics.py (asymmetric table damper,
+      hidden Coulomb friction), target < 30 s;
+    * ``dyke_mr_damper``: the real record (24.6 s at 3 kHz, decimated to 1 kHz), nrmse target <= 0.12;
+    * ``rows_2M``: a 2 000 000-row native CSV (400 s at 5 kHz), peak memory target < 0.6 GB;
+    * ``score``: bench/diagnose_score.py, >= 40 independent records (targets there).
+    """
+    import os
     import tempfile
 
-    from cosim.diagnose import diagnose
-    from cosim.synthetic import make_dataset
+    sys.path.insert(0, str(ROOT / "tests"))
+    from rigphysics import Spec, generate
 
     out = {}
     with tempfile.TemporaryDirectory() as d:
-        s = make_dataset(Path(d) / "syn.csv", ("gas_spring", "hysteresis"), seed=12, duration=20.0)
-        t0 = time.perf_counter()
-        rep = diagnose(s.path, Path(d) / "syn", progress=lambda m: None)
-        out["synthetic_20s"] = {"wall_s": time.perf_counter() - t0, "effects_added": rep["effects_added"],
-                                "baseline_nrmse": rep["baseline"]["nrmse"], "final_nrmse": rep["final"]["nrmse"]}
-        import os
-
+        d = Path(d)
+        tr = generate(Spec(damper="table", effects=("coulomb_friction",), seed=5, noise=0.01, fs=1000.0), d / "ind")
+        r = _timed_cli(["diagnose", tr.path, "--out", d / "ind_out", "--quiet"])
+        rep = json.loads((d / "ind_out" / "report.json").read_text()) if r["exit_code"] == 0 else {}
+        out["independent_20s"] = {**r, "effects_added": rep.get("effects_added"),
+                                  "final_nrmse": rep.get("final", {}).get("nrmse"), "target_wall_s": 30.0}
         shared = Path(os.environ.get("COSIM_SHARED", ROOT.parent / "shared"))
         card = shared / "data" / "dyke-mr-damper" / "dataset.yaml"
         if card.is_file():
-            t0 = time.perf_counter()
-            rep = diagnose(card, Path(d) / "real", progress=lambda m: None)
-            out["dyke_mr_damper"] = {"wall_s": time.perf_counter() - t0, "effects_added": rep["effects_added"],
-                                     "baseline_nrmse": rep["baseline"]["nrmse"], "final_nrmse": rep["final"]["nrmse"],
-                                     "unexplained": rep["unexplained"]}
-    out["targets"] = {"wall_s_max": 120.0}
+            r = _timed_cli(["diagnose", card, "--out", d / "dyke", "--quiet"])
+            rep = json.loads((d / "dyke" / "report.json").read_text()) if r["exit_code"] == 0 else {}
+            out["dyke_mr_damper"] = {**r, "effects_added": rep.get("effects_added"),
+                                     "baseline_nrmse": rep.get("baseline", {}).get("nrmse"),
+                                     "final_nrmse": rep.get("final", {}).get("nrmse"),
+                                     "noise_floor_nrmse": rep.get("noise_floor_nrmse"),
+                                     "unexplained": rep.get("unexplained"), "target_final_nrmse": 0.12}
+        big = generate(Spec(damper="table", effects=("hysteresis",), seed=6, noise=0.01, fs=5000.0, duration=400.0),
+                       d / "big")
+        rows = sum(1 for _ in open(big.path)) - 1
+        r = _timed_cli(["diagnose", big.path, "--out", d / "big_out", "--quiet"])
+        out["rows_2M"] = {**r, "rows": rows, "target_peak_rss_gb": 0.6}
+    if score:
+        import diagnose_score
+
+        sp = diagnose_score.specs()
+        t0 = time.perf_counter()
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(2) as ex:
+            rows_ = list(ex.map(diagnose_score.run_one, sp))
+        summary = diagnose_score.summarise(rows_)
+        summary["wall_time_s"] = time.perf_counter() - t0
+        out["score"] = {"summary": summary, "rows": rows_}
     return out
+
+
+def teardown_master_runs(teardown, parallel: int, runs: int = 12) -> dict:
+    """``runs`` plain scripts running a whole scenario (all its FMUs in one process) with our master, normal exit."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    files = ["hump_nominal.yaml", "stochastic_whitebox_passive.yaml", "brick_first_order.yaml"]
+    jobs = [ROOT / "scenarios" / files[i % len(files)] for i in range(runs)]
+    with ThreadPoolExecutor(parallel) as ex:
+        res = list(ex.map(lambda f: teardown.run_master(f, 1.0), jobs))
+    return {"runs": len(res), "parallel": parallel, "stop_s": 1.0, "scenarios": files,
+            "clean": sum(r["clean"] for r in res), "exit_codes": sorted({r["rc"] for r in res})}
+
+
+def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> dict:
+    """Exit of our FMUs in plain hosts (issue 11, item 1): stress, valgrind, dask worker logs.
+
+    * ``stress``: ``runs_each`` plain fmpy scripts (tests/hosts/fmpy_plain.py: instantiate,
+      1000 steps, terminate, freeInstance, normal interpreter exit) per FMU, ``parallel``
+      processes at once; each must exit 0 with no heap corruption message;
+    * ``master_scripts``: plain scripts running whole scenarios with our master, several at once;
+    * ``valgrind``: one such run of ControllableDamper (1000 steps) under memcheck; invalid
+      reads/writes/frees other than the dynamic loader's strncmp false positive;
+      ``valgrind_c_host``: the same for the C host of tests/c_host on Controller.fmu;
+    * ``dask_sweeps``: ``sweeps`` runs of ``cosim sweep`` (8 cases of 1 s, 2 worker processes),
+      corruption messages in the output their workers share.
+    """
+    sys.path.insert(0, str(ROOT / "tests" / "hosts"))
+    import tempfile
+
+    import teardown
+
+    names = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller", "WhiteboxDamper", "Rig"]
+    t0 = time.perf_counter()
+    runs = teardown.stress([ROOT / "build" / "fmus" / f"{n}.fmu" for n in names], runs_each, parallel)
+    per_fmu = {n: {"runs": sum(r["fmu"] == n for r in runs), "clean": sum(r["fmu"] == n and r["clean"] for r in runs),
+                   "exit_codes": sorted({r["rc"] for r in runs if r["fmu"] == n})} for n in names}
+    stress = {"runs": len(runs), "parallel": parallel, "steps": 1000, "clean": sum(r["clean"] for r in runs),
+              "wall_s": time.perf_counter() - t0, "per_fmu": per_fmu,
+              "failures": [r["output"][-300:] for r in runs if not r["clean"]][:5]}
+    vg = teardown.valgrind_run(ROOT / "build" / "fmus" / "ControllableDamper.fmu", 1000)
+    with tempfile.TemporaryDirectory() as d:
+        vg_c = teardown.valgrind_c_host(ROOT / "build" / "fmus", Path(d), 1000)
+    dask_runs = []
+    for _ in range(sweeps):
+        with tempfile.TemporaryDirectory() as d:
+            r = teardown.dask_sweep(Path(d), n_cases=8, stop=1.0, workers=2)
+        dask_runs.append({k: r[k] for k in ("rc", "cases", "workers", "wall_s", "corruption_messages", "table")})
+    masters = teardown_master_runs(teardown, parallel)
+    return {"stress": stress, "master_scripts": masters, "valgrind": vg, "valgrind_c_host": vg_c, "dask_sweeps": dask_runs,
+            "targets": {"stress_clean": "all", "valgrind_invalid_access_errors": 0, "dask_corruption_messages": 0}}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    ap.add_argument("--only", choices=["teardown", "diagnose"], help="run one section and update it in --out")
     a = ap.parse_args(argv)
+    if a.only == "diagnose":
+        out = Path(a.out)
+        res = json.loads(out.read_text()) if out.is_file() else {}
+        res["diagnose"] = diagnose_bench()
+        out.write_text(json.dumps(res, indent=2, default=str))
+        print(json.dumps(res["diagnose"].get("score", {}).get("summary"), indent=2))
+        return 0
+    if a.only == "teardown":
+        out = Path(a.out)
+        res = json.loads(out.read_text()) if out.is_file() else {}
+        res["teardown"] = teardown_bench()
+        out.write_text(json.dumps(res, indent=2))
+        print(json.dumps(res["teardown"], indent=2))
+        return 0
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
@@ -202,6 +306,7 @@ def main(argv=None) -> int:
     sweep = sweep_bench()
     diag = diagnose_bench()
     res = {
+        "teardown": teardown_bench(),
         "diagnose": diag,
         "sweep": sweep,
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),

@@ -140,6 +140,11 @@ class Table:
         self._slope = [(F[i + 1] - F[i]) / (v[i + 1] - v[i]) for i in range(len(v) - 1)]
         self._n = len(v)
 
+    def slope(self, x: float) -> float:
+        """Slope [N s/m] of the segment holding ``x`` (end segments extended)."""
+        i = bisect_right(self.v, x) - 1
+        return self._slope[min(max(i, 0), self._n - 2)]
+
     def __call__(self, x: float) -> float:
         """Interpolated force [N] at velocity ``x`` [m/s]."""
         i = bisect_right(self.v, x) - 1

@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .curves import F_HARD, F_SOFT, V_GRID, Table
-from .valve import Valve, ValveParams
+from .valve import Valve, ValveParams, resample_zoh, same_step
 
 U_SOFT = 0.5  # [V] lower end of the linear range [40]
 U_HARD = 3.0  # [V] upper end of the linear range [40]
@@ -139,6 +139,17 @@ class ControllableDamper:
         Fs = self.soft(v)
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
 
+    def slope(self, v: float) -> float:
+        """Local damping slope dF/dv [N s/m] at the current setting (for a series compliance)."""
+        f = self.f
+        if self.mid is not None:
+            sm = self.mid.slope(v)
+            s = (self.soft.slope(v) + 2.0 * f * (sm - self.soft.slope(v)) if f <= 0.5
+                 else sm + (2.0 * f - 1.0) * (self.hard.slope(v) - sm))
+        else:
+            s = f * self.hard.slope(v) + (1.0 - f) * self.soft.slope(v)
+        return self.p.n_parallel * s
+
     def extra_force(self, v: float, q: float) -> float:
         """Force of switched-on extra effects [N]; none in the core model."""
         return 0.0
@@ -149,7 +160,7 @@ class ControllableDamper:
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
         if self.effects is not None:
-            self.F = self.effects.step(self.F, v, q, h, self.f)
+            self.F = self.effects.step(self.F, v, q, h, self.f, self.slope(v))
         return self.F
 
 
@@ -207,9 +218,10 @@ class BesingerDamper:
     def step(self, v: float, q: float, u: float, h: float) -> float:
         from collections import deque
 
-        if self._h != h:
+        if not same_step(h, self._h):  # a different step: resample the samples in flight
             m = int(self.t_delay / h + 1e-9) + 2
-            self._hist = deque(list(self._hist)[-1:] * m, maxlen=m)
+            hist = list(self._hist)[-1:] * m if self._h is None else resample_zoh(self._hist, self._h, h, m)
+            self._hist = deque(hist, maxlen=m)
             self._h = h
         s_now = scaled_voltage(u, self.f_failsafe)
         self._hist.append((s_now, v))

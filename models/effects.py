@@ -9,7 +9,11 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
   negative to absorb a constant load-cell offset.
 * ``coulomb_friction`` - seal friction, smoothed sign: ``F_c tanh(v / v_s)``.
 * ``oil_compressibility`` - compliance in series: the hydraulic force lags,
-  ``tau_c dF_hyd/dt = F_base' - F_hyd`` (first order, exact per step).
+  ``tau_c dF_hyd/dt = F_base' - F_hyd`` (first order, exact per step). With an oil column
+  stiffness ``k_oil`` [N/m] > 0 the time constant is that of a spring in series with the
+  damping element, ``tau = c(v) / k_oil`` with ``c = dF_base/dv`` the local slope of the
+  interpolated curve (at least 1 N s/m): short in the bleed zone, long at the knee
+  (the workflow's ``oil_compliance`` variant).
 * ``hysteresis`` - rate-independent Dahl loop: ``dz/dq = rho (1 - z sign(dq))``,
   ``F_hys = F_h z``, exact for a monotone stroke increment within a step:
   ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``. With ``F_h_hard >= 0`` the loop
@@ -55,6 +59,7 @@ CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
     "thermal_fade": [("k_fade", "1/J", 0.0, 1e-3, 1e-5), ("tau_th", "s", 0.5, 2000.0, 20.0)],
 }
 VALVE_EFFECTS = ("valve_dead_time", "valve_second_order")
+C_FLOOR = 1.0  # [N s/m] least damping slope of the series-compliance time constant
 
 
 @dataclass
@@ -73,6 +78,7 @@ class EffectValues:
     tau_th: float = 20.0
     F_h_hard: float = -1.0  # < 0: the loop force does not depend on the valve setting (F_h)
     m_e: float = 0.0
+    k_oil: float = 0.0  # > 0: series compliance, tau = max(c, 1 N s/m) / k_oil instead of tau_c
 
 
 class EffectChain:
@@ -110,7 +116,7 @@ class EffectChain:
     def output(self, F_base: float, v: float, q: float, f: float = 0.0) -> float:
         return self.F_hyd + self._static(v, q, f)
 
-    def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0) -> float:
+    def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0, c: float = 0.0) -> float:
         e, on = self.e, self.on
         if "hysteresis" in on:
             dq = q - self.q_prev
@@ -122,7 +128,7 @@ class EffectChain:
         self.v_prev = v
         F1 = F_base * (1.0 - self.theta) if "thermal_fade" in on else F_base
         if "oil_compressibility" in on:
-            a = math.exp(-h / e.tau_c)
+            a = math.exp(-h / (e.tau_c if e.k_oil <= 0 else max(c, C_FLOOR) / e.k_oil))
             self.F_hyd = a * self.F_hyd + (1.0 - a) * F1
         else:
             self.F_hyd = F1
@@ -177,6 +183,28 @@ def backward_acceleration(v: np.ndarray, h: float) -> np.ndarray:
     """``(v[k] - v[k-1]) / h`` [m/s^2], 0 at the first sample (the FMU's ``fluid_inertia``), shape (n,)."""
     v = np.asarray(v, float)
     return np.concatenate([[0.0], np.diff(v) / h])
+
+
+def lag_varying(X: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Lag with a coefficient per sample, of each column of ``X`` (n,) or (n, m):
+    ``y[0] = x[0]``, ``y[k] = a[k] y[k-1] + (1 - a[k]) x[k]``."""
+    X = np.asarray(X, float)
+    Y = np.empty_like(X)
+    Y[0] = X[0]
+    b = 1.0 - a
+    y = X[0].copy() if X.ndim > 1 else float(X[0])
+    for k in range(1, len(X)):
+        y = a[k] * y + b[k] * X[k]
+        Y[k] = y
+    return Y
+
+
+def table_slope(v: np.ndarray, v_table, F_table) -> np.ndarray:
+    """Slope [N s/m] of the table segment holding each ``v`` (end segments extended), shape (n,)."""
+    vt, Ft = np.asarray(v_table, float), np.asarray(F_table, float)
+    sl = np.diff(Ft) / np.diff(vt)
+    i = np.clip(np.searchsorted(vt, v, side="right") - 1, 0, len(vt) - 2)
+    return sl[i]
 
 
 def lag_first_order(X: np.ndarray, h: float, tau: float) -> np.ndarray:
@@ -251,11 +279,15 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         return arr
 
     Fh, Fs = interp(F_hard), interp(F_soft)
+    sh, ss = table_slope(v, vt, F_hard), table_slope(v, vt, F_soft)
     if F_mid is None:
         F_base = n_parallel * (f * Fh + (1.0 - f) * Fs)
+        c_loc = n_parallel * (f * sh + (1.0 - f) * ss)
     else:
         Fm = interp(F_mid)
+        sm = table_slope(v, vt, F_mid)
         F_base = n_parallel * np.where(f <= 0.5, Fs + 2 * f * (Fm - Fs), Fm + (2 * f - 1) * (Fh - Fm))
+        c_loc = n_parallel * np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
     if effects is None or not (set(effects.on) - set(VALVE_EFFECTS)):
         return F_base
     e, on = effects, set(effects.on)
@@ -272,18 +304,25 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
     if "hysteresis" in on:
         z = dahl_state(q, e.rho_h)
         add += (e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f) * z
+    if "oil_compressibility" in on:
+        a_k = (np.full(n, math.exp(-h / e.tau_c)) if e.k_oil <= 0
+               else np.exp(-h * e.k_oil / np.maximum(c_loc, C_FLOOR)))
+    else:
+        a_k = np.zeros(n)
     if "thermal_fade" in on:
         F_hyd = np.empty(n)
         F_hyd[0] = F_base[0]
-        a = math.exp(-h / e.tau_c) if "oil_compressibility" in on else 0.0
         b = math.exp(-h / e.tau_th)
         c = e.tau_th * (1.0 - b) * e.k_fade
         th, Fh_ = 0.0, F_base[0]
         for k in range(1, n):
             F1 = F_base[k] * (1.0 - th)
+            a = a_k[k]
             Fh_ = a * Fh_ + (1.0 - a) * F1
             F_hyd[k] = Fh_
             th = th * b + c * Fh_ * v[k]
+    elif "oil_compressibility" in on and e.k_oil > 0:
+        F_hyd = lag_varying(F_base, a_k)
     elif "oil_compressibility" in on:
         a = math.exp(-h / e.tau_c)
         F_hyd = np.concatenate([[F_base[0]], lfilter([1.0 - a], [1.0, -a], F_base[1:], zi=[a * F_base[0]])[0]])

@@ -33,13 +33,27 @@ def records(tmp_path_factory):
     return get
 
 
-def test_baseline_has_no_static_velocity_band_bias(records, fmu_dir):
+@pytest.fixture(scope="module")
+def baselines(records):
+    cache = {}
+
+    def get(**kw):
+        tr = records(**kw)
+        key = tr.spec.label
+        if key not in cache:
+            prep = prepare(tr.path)
+            model, fit, _ = fit_baseline(prep)
+            cache[key] = (tr, prep, model, fit)
+        return cache[key]
+
+    return get
+
+
+def test_baseline_has_no_static_velocity_band_bias(baselines, fmu_dir):
     """Asymmetric bleed/blow-off damper, no effect: in every velocity band (20 quantile bands, steady valve)
     the mean residual is below a third of the noise standard deviation - a static curve error the noise
     hides completely - while a symmetric c v + f tanh(v/v0) curve (the old baseline) leaves hundreds of N."""
-    tr = records(damper="table", seed=101, noise=0.01, fs=1000.0)
-    prep = prepare(tr.path)
-    model, fit, _ = fit_baseline(prep)
+    tr, prep, model, fit = baselines(damper="table", seed=7, noise=0.01, fs=1000.0)
     r = prep.rec.F - fit.F
     sigma = tr.noise_nrmse * np.std(prep.rec.F)
     steady = (fit.f < 0.02) | (fit.f > 0.98)
@@ -61,19 +75,14 @@ def test_baseline_has_no_static_velocity_band_bias(records, fmu_dir):
 
 @pytest.mark.parametrize("effect", ["coulomb_friction", "gas_spring", "hysteresis", "oil_compressibility",
                                     "valve_dead_time", "thermal_fade"])
-def test_signature_of_a_hidden_effect_is_evidence(records, effect):
+def test_signature_of_a_hidden_effect_is_evidence(baselines, effect):
     """The baseline residual of a record with one hidden effect (independent form, seeded size) shows that
     effect's signature (t >= 5, the predicted sign); on the effect-free record of the same damper it does not."""
-    tr = records(damper="table", effects=(effect,), seed=7, noise=0.01, fs=1000.0,
-                 excitation="steps" if effect == "valve_dead_time" else "random")
-    prep = prepare(tr.path)
-    model, fit, _ = fit_baseline(prep)
+    exc = "steps" if effect == "valve_dead_time" else "random"
+    tr, prep, model, fit = baselines(damper="table", effects=(effect,), seed=7, noise=0.01, fs=1000.0, excitation=exc)
     sig = {s.effect: s for s in evidence(model, fit, prep.has_valve)}
     assert sig[effect].evidence, (sig[effect], tr.ratios)
-    tr0 = records(damper="table", effects=(), seed=7, noise=0.01, fs=1000.0,
-                  excitation="steps" if effect == "valve_dead_time" else "random")
-    prep0 = prepare(tr0.path)
-    m0, f0, _ = fit_baseline(prep0)
+    tr0, prep0, m0, f0 = baselines(damper="table", effects=(), seed=7, noise=0.01, fs=1000.0, excitation=exc)
     sig0 = {s.effect: s for s in evidence(m0, f0, prep0.has_valve)}
     assert not sig0[effect].evidence, sig0[effect]
 

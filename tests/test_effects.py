@@ -75,3 +75,25 @@ record: {{variables: [d.F]}}
     Fv = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.004, zeta=0.4, order=2,
                   t_d=0.0032, u_lo=0.0, u_hi=2.25, u_failsafe=-1.0, effects=EV)
     np.testing.assert_allclose(r["d.F"], Fv, rtol=1e-9, atol=1e-6)
+
+
+def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
+    """Series compliance (k_oil), field-dependent hysteresis (F_h_hard), fluid inertia and the voltage-indexed
+    family (F_mid): the fitting twin equals the FMU's per-step model to rounding."""
+    t, q, v, u = inputs()
+    ev = EffectValues(("oil_compressibility", "hysteresis", "fluid_inertia", "coulomb_friction"), F_c=40.0, v_s=0.01,
+                      F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e5)
+    valve = ValveParams("first_order", 0.0065, 0.6, 0.0015)
+    F_mid = tuple(0.3 * a + 0.7 * b for a, b in zip(F_HARD, F_SOFT))
+    d = ControllableDamper(DamperParams(V_GRID, F_HARD, F_SOFT, 1.0, valve, 0.6, 0.0, 2.25, -1.0, F_mid))
+    d.effects = EffectChain(ev)
+    d.reset(u[0], v[0], q[0])
+    Fs = [d.F] + [d.step(v[k], q[k], u[k], H) for k in range(1, len(t))]
+    Fv = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.0065, t_d=0.0015, u_lo=0.0,
+                  u_hi=2.25, u_failsafe=-1.0, effects=ev, F_mid=F_mid)
+    np.testing.assert_allclose(Fv, Fs, rtol=1e-9, atol=1e-7)
+    # and the compliance matters: a stiff column (k_oil -> large) is another force
+    ev2 = EffectValues(ev.on, F_c=40.0, v_s=0.01, F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e8)
+    Fv2 = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.0065, t_d=0.0015, u_lo=0.0,
+                   u_hi=2.25, u_failsafe=-1.0, effects=ev2, F_mid=F_mid)
+    assert np.max(np.abs(Fv2 - Fv)) > 50.0

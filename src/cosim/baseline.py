@@ -54,6 +54,7 @@ NONLINEAR = {
     "v_s": ("m/s", 5e-4, 0.05, True, 0.005, True),  # lower: ideal Coulomb
     "rho_h": ("1/m", 50.0, 2e4, True, 1000.0, False),
     "tau_c": ("s", 1e-4, 0.05, True, 0.003, False),
+    "k_oil": ("N/m", 1e4, 1e9, True, 1e6, False),
     "t_d": ("s", 0.0, 0.05, False, 0.005, False),
     "zeta": ("1", 0.08, 2.0, True, 0.5, False),
     "k_fade": ("1/J", 1e-9, 1e-2, True, 1e-5, False),
@@ -66,6 +67,7 @@ EFFECT_PARAMS = {
     "hysteresis": (("rho_h",), ("F_h",)),
     "field_hysteresis": (("rho_h",), ("F_h", "F_h_hard")),
     "oil_compressibility": (("tau_c",), ()),
+    "oil_compliance": (("k_oil",), ()),
     "fluid_inertia": ((), ("m_e",)),
     "valve_dead_time": (("t_d",), ()),
     "valve_second_order": (("zeta",), ()),
@@ -184,7 +186,7 @@ def dahl(q: np.ndarray, rho: float) -> np.ndarray:
 
 
 def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
-            has_valve: bool = True, mid: bool = False, WM=None):
+            has_valve: bool = True, mid: bool = False, WM=None, c_slope=None):
     """Design matrix ``A`` (n, m) and linear parameter names for ``effects`` at nonlinear values ``nl``.
 
     Column order: the tables (``c0``, soft slopes, hard slopes), then the effect
@@ -226,6 +228,10 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
             A = A * (1.0 - theta)[:, None]
     if "oil_compressibility" in effects:
         A = lag_first_order(A, rec.h, nl["tau_c"])
+    if "oil_compliance" in effects and c_slope is not None:
+        from models.effects import C_FLOOR, lag_varying
+
+        A = lag_varying(A, np.exp(-rec.h * nl["k_oil"] / np.maximum(c_slope, C_FLOOR)))
     extra = []
     for e in effects:
         if e == "gas_spring":
@@ -401,22 +407,47 @@ class Model:
         rows (same minimiser, m x m instead of n x m)."""
         rec = self.rec
         F_prev = None
+        c_slope = None
         passes = 1
-        if "thermal_fade" in effects:  # fixed point on theta, driven by the hydraulic force F_hyd v as in the FMU
-            A, names, f = columns(rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
-                                  nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
+        if "thermal_fade" in effects or "oil_compliance" in effects:
+            # fixed point: theta driven by the hydraulic force F_hyd v, the compliance's time constant by the
+            # local slope of the tables, both taken from the previous pass (as the FMU does step by step)
+            pre = tuple(e for e in effects if e not in ("thermal_fade", "oil_compliance"))
+            A, names, f = columns(rec, self.knots, self.M, self.lo_hi, pre, nl, WM=self.WM,
+                                  has_valve=self.has_valve, mid=self.mid)
             p = self._lsq(A, names)
             ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
             F_prev = A[:, :ntab] @ p[:ntab]
+            c_slope = self.static_slope(p, f)
             passes = 2
         for _ in range(passes):
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
-                                  has_valve=self.has_valve, mid=self.mid)
+                                  has_valve=self.has_valve, mid=self.mid, c_slope=c_slope)
             p = self._lsq(A, names)
-            if F_prev is not None:
+            if passes > 1:
                 ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
                 F_prev = A[:, :ntab] @ p[:ntab]
+                c_slope = self.static_slope(p, f)
         return p, A @ p, f, names
+
+    def static_slope(self, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Local damping slope dF/dv [N s/m] of the tables in ``p`` at each sample's velocity and setting."""
+        ns = N_SIDE
+        k = self.knots
+        seg = np.clip(np.searchsorted(k, self.rec.v, side="right") - 1, 0, len(k) - 2)
+
+        def sl(block):
+            T = self.M @ np.concatenate([[p[0]], block])
+            return (np.diff(T) / np.diff(k))[seg]
+
+        ss = sl(p[1:1 + 2 * ns])
+        if not self.has_valve:
+            return ss
+        sh = sl(p[1 + 2 * ns:1 + 4 * ns])
+        if self.mid:
+            sm = sl(p[1 + 4 * ns:1 + 6 * ns])
+            return np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
+        return f * sh + (1 - f) * ss
 
     def _lsq(self, A, names):
         from scipy.optimize import lsq_linear

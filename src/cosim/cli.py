@@ -20,18 +20,28 @@ SCENARIO_DIR = REPO_ROOT / "scenarios"
 
 
 def _run(args) -> int:
-    from .master import simulate
-    from .plots import standard_plots
+    from .fmu import forget_extracted
     from .scenario import load_scenario
 
-    if str(args.scenario).endswith(".ssp"):
-        from .ssp import import_ssp
+    try:
+        if str(args.scenario).endswith(".ssp"):
+            from .ssp import open_ssp
 
-        scenario = import_ssp(Path(args.scenario), step=args.step, stop=args.stop)
-    else:
-        scenario = load_scenario(args.scenario)
+            with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
+                          algorithm=getattr(args, "algorithm", None)) as scenario:  # extracted files removed afterwards
+                return _run_scenario(args, scenario)
+        return _run_scenario(args, load_scenario(args.scenario))
+    finally:
+        forget_extracted()  # the FMUs' extraction folders (main() leaves with os._exit: no atexit handlers)
+
+
+def _run_scenario(args, scenario) -> int:
+    from .master import simulate
+    from .plots import standard_plots
     from .results import prepare_out_dir
 
+    for w in scenario.warnings:
+        print(f"cosim: warning: {w}", file=sys.stderr)
     out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
     try:
         result = simulate(scenario, progress=not args.quiet)
@@ -207,13 +217,17 @@ def _diagnose(args) -> int:
 
 
 def _validate(args) -> int:
-    from .validate import validate
+    from .validate import check
 
     path = locate_fmu(args.fmu, Path.cwd())
-    problems = validate(path)
+    rep = check(path)
+    problems = rep.problems
     for p in problems:
         print(f"{path.name}: {p}")
-    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''}")
+    for w in rep.warnings:
+        print(f"{path.name}: warning: {w}")
+    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''} (FMI standard), "
+          f"{len(rep.warnings)} warning{'s' if len(rep.warnings) != 1 else ''} (advice)")
     return min(len(problems), 125)
 
 

@@ -88,6 +88,15 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     names = [h.strip().strip('"').strip() for h in header.strip().split(",")]
     import warnings
 
+    try:  # numpy's C reader: fast and lean (2 M rows in ~0.1 GB); anything irregular goes the careful way
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            arr = np.loadtxt(path, delimiter=",", skiprows=1, dtype=float, ndmin=2)
+        if arr.shape[1] != len(names):
+            raise ValueError("column count differs from the header")
+        return names, arr
+    except (ValueError, IndexError):
+        pass
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "empty input file": reported below as 0 rows

@@ -51,6 +51,11 @@ from .data import DataError, RigData, load_rig_data
 from .fmu import REPO_ROOT
 from .signatures import noise_floor, signatures
 
+#: samples analysed at most (after decimation): 120 s at 1 kHz; longer records are cut (the report says so)
+MAX_SAMPLES = 120_000
+#: alternative forms of one physical effect: at most one of each pair in a model
+VARIANTS = ({"hysteresis", "field_hysteresis"}, {"oil_compressibility", "oil_compliance"})
+FAMILY = {"field_hysteresis": "hysteresis", "oil_compliance": "oil_compressibility"}
 VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
@@ -117,6 +122,10 @@ def prepare(path, fs: float | None = None, duration: float | None = None) -> Pre
                        raw.T[sl] if raw.T is not None else None, raw.source, {**raw.meta, "decimated_by": k})
     if duration is not None:
         data = data.window(data.t[0], data.t[0] + duration)
+    if len(data.t) > MAX_SAMPLES:  # a long record: its first MAX_SAMPLES samples (fit 70 %, held-out 30 %)
+        data = RigData(data.t[:MAX_SAMPLES], data.q[:MAX_SAMPLES], data.v[:MAX_SAMPLES], data.u[:MAX_SAMPLES],
+                       data.F[:MAX_SAMPLES], data.T[:MAX_SAMPLES] if data.T is not None else None, data.source,
+                       {**data.meta, "analysed_samples": MAX_SAMPLES, "record_samples": len(raw.t)})
     check_data(data)
     u_lo, u_hi = float(np.percentile(data.u, 1)), float(np.percentile(data.u, 99))
     has_valve = u_hi - u_lo > 0.05
@@ -221,8 +230,10 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
                 cands.append(s.effect)
                 if s.effect == "hysteresis" and has_valve:
                     cands.append("field_hysteresis")
-        cands = [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY)
-                 and not ({c, *current.effects} >= {"hysteresis", "field_hysteresis"})]
+                if s.effect == "oil_compressibility":
+                    cands.append("oil_compliance")
+        cands = [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY) and c not in current.effects
+                 and not any({c, *current.effects} >= pair for pair in VARIANTS)]
         if not cands:
             rnd["stop"] = "no signature test shows evidence of a further catalogue effect"
             break
@@ -255,7 +266,7 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
         steps.append({"name": e, "parameters": _params_report(ft, e), "nrmse_fit_before": current.nrmse_fit,
                       "nrmse_fit_after": ft.nrmse_fit, "nrmse_held_before": current.nrmse_held,
                       "nrmse_held_after": ft.nrmse_held,
-                      "evidence": next((s.as_dict() for s in sigs if s.effect == e.replace("field_", "")), None)})
+                      "evidence": next((s.as_dict() for s in sigs if s.effect == FAMILY.get(e, e)), None)})
         current = ft
     floor = min(floor, noise_floor(model.rec.F - current.F) / model.std)
     return current, steps, rounds, floor
@@ -283,10 +294,11 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     if fit.mid:
         out["F_mid"] = [float(x - shift) for x in fit.mid_table(model.M)]
     for e in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade", "fluid_inertia"):
-        out[e] = 1 if e in fit.effects or (e == "hysteresis" and "field_hysteresis" in fit.effects) else 0
+        out[e] = 1 if e in fit.effects or (e == "hysteresis" and "field_hysteresis" in fit.effects) or (
+            e == "oil_compressibility" and "oil_compliance" in fit.effects) else 0
     if "field_hysteresis" in fit.effects:
         out["F_h_hard"] = lin["F_h_hard"]
-    for k in ("L_g", "v_s", "tau_c", "rho_h", "k_fade", "tau_th"):
+    for k in ("L_g", "v_s", "tau_c", "rho_h", "k_fade", "tau_th", "k_oil"):
         if k in nl:
             out[k] = nl[k]
     for k in ("F_g0", "F_c", "F_h", "m_e"):
@@ -418,6 +430,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     loc1 = localise(rec, F_final, model.std, model.n_fit)
     report = {
         "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
+                 "decimated_by": prep.data.meta.get("decimated_by", 1),
+                 "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
                  "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
                  "attribution": attribution(prep.data)},
         "definitions": {
