@@ -37,6 +37,7 @@ class ControllableDamper(CosimSlave):
         Var("gas_spring", "parameter", "", "effect gas_spring on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("F_g0", "parameter", "N", "gas_spring: static force at q = 0", 0.0),
         Var("L_g", "parameter", "m", "gas_spring: gas column length as stroke", 0.3),
+        Var("tau_g", "parameter", "s", "gas_spring: thermal time constant of the gas (0: isothermal)", 0.0, min=0.0),
         Var("coulomb_friction", "parameter", "", "effect coulomb_friction on (1) or off (0)", 0, "Integer",
             min=0, max=1),
         Var("F_c", "parameter", "N", "coulomb_friction: friction force", 0.0),
@@ -93,7 +94,7 @@ class ControllableDamper(CosimSlave):
         if on:
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
                                                           self.F_h, self.rho_h, self.k_fade, self.tau_th,
-                                                          self.F_h_hard, self.m_e, self.k_oil))
+                                                          self.F_h_hard, self.m_e, self.k_oil, self.tau_g))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

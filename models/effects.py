@@ -3,9 +3,17 @@
 Each effect is a physically meaningful term with named parameters (SI units). In the
 damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dynamics):
 
-* ``gas_spring``  - static force of the gas compartment, [35]/[38] (isothermal):
-  ``F_gas = F_g0 * L_g / (L_g - q)``; ``F_g0`` [N] at ``q = 0``, ``L_g`` [m] the gas
-  column length expressed as stroke (the study's ``q_max - q0``). ``F_g0`` may be
+* ``gas_spring``  - force of the gas compartment, [35]/[38]:
+  ``F_gas = F_g0 * theta * L_g / (L_g - q)``; ``F_g0`` [N] at ``q = 0``, ``L_g`` [m] the gas
+  column length expressed as stroke (the study's ``q_max - q0``), ``theta = T_gas / T_wall``.
+  With ``tau_g = 0`` the gas is isothermal (``theta = 1``, the static law); with a thermal
+  time constant ``tau_g`` [s] > 0 it heats on compression and cools through the wall,
+  [33] in relative form, per step (operator split, exact in both limits)::
+
+      theta <- theta * ((L_g - q_prev) / (L_g - q))**(kappa - 1)   (adiabatic, kappa = 1.4)
+      theta <- 1 + (theta - 1) * exp(-h / tau_g)                      (heat exchange)
+
+  which opens a force-stroke loop at frequencies near ``1 / (2 pi tau_g)``. ``F_g0`` may be
   negative to absorb a constant load-cell offset.
 * ``coulomb_friction`` - seal friction, smoothed sign: ``F_c tanh(v / v_s)``.
 * ``oil_compressibility`` - compliance in series: the hydraulic force lags,
@@ -42,6 +50,7 @@ equations over whole arrays (used for fitting), so both give the same numbers.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -59,6 +68,7 @@ CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
     "thermal_fade": [("k_fade", "1/J", 0.0, 1e-3, 1e-5), ("tau_th", "s", 0.5, 2000.0, 20.0)],
 }
 VALVE_EFFECTS = ("valve_dead_time", "valve_second_order")
+KAPPA_GAS = 1.4  # nitrogen
 C_FLOOR = 1.0  # [N s/m] least damping slope of the series-compliance time constant
 
 
@@ -79,6 +89,7 @@ class EffectValues:
     F_h_hard: float = -1.0  # < 0: the loop force does not depend on the valve setting (F_h)
     m_e: float = 0.0
     k_oil: float = 0.0  # > 0: series compliance, tau = max(c, 1 N s/m) / k_oil instead of tau_c
+    tau_g: float = 0.0  # > 0: gas temperature dynamics with this thermal time constant [s]
 
 
 class EffectChain:
@@ -95,7 +106,7 @@ class EffectChain:
             gap = e.L_g - q
             if gap <= 0:
                 raise ValueError(f"gas_spring: stroke q={q} m reaches the gas column length L_g={e.L_g} m")
-            add += e.F_g0 * e.L_g / gap
+            add += e.F_g0 * self.theta_g * e.L_g / gap
         if "coulomb_friction" in self.on:
             add += e.F_c * math.tanh(v / e.v_s)
         if "fluid_inertia" in self.on:
@@ -111,6 +122,7 @@ class EffectChain:
         self.q_prev = q
         self.v_prev = v
         self.acc = 0.0
+        self.theta_g = 1.0
         self.F_hyd = F_base
 
     def output(self, F_base: float, v: float, q: float, f: float = 0.0) -> float:
@@ -123,6 +135,11 @@ class EffectChain:
             if dq != 0.0:
                 s = 1.0 if dq > 0 else -1.0
                 self.z = s + (self.z - s) * math.exp(-e.rho_h * abs(dq))
+        if "gas_spring" in on and e.tau_g > 0:
+            gap0, gap1 = e.L_g - self.q_prev, e.L_g - q
+            if gap1 > 0 and gap0 > 0:
+                self.theta_g *= (gap0 / gap1) ** (KAPPA_GAS - 1.0)
+            self.theta_g = 1.0 + (self.theta_g - 1.0) * math.exp(-h / e.tau_g)
         self.q_prev = q
         self.acc = (v - self.v_prev) / h if h > 0 else 0.0
         self.v_prev = v
@@ -138,6 +155,17 @@ class EffectChain:
         return self.F_hyd + self._static(v, q, f)
 
 
+@functools.lru_cache(maxsize=256)
+def _valve_matrices(order: int, tau: float, zeta: float, t_d: float, h: float):
+    """``(m, Phi, Gamma_a, Gamma_b)`` of :class:`models.valve.Valve` for step ``h`` (cached: fits repeat them)."""
+    from .valve import Valve, ValveParams
+
+    valve = Valve(ValveParams("first_order" if order == 1 else "second_order", tau, zeta, t_d))
+    valve.reset(0.0)
+    valve._prepare(h)
+    return valve._m, valve._Phi, valve._Ga, valve._Gb
+
+
 def valve_setting(t, u, *, u_lo=0.5, u_hi=3.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0, u_failsafe=None,
                   f_failsafe=0.6) -> np.ndarray:
     """Valve setting ``f`` [-], shape (n,), for a voltage ``u`` [V] sampled on the uniform grid ``t`` [s].
@@ -148,29 +176,23 @@ def valve_setting(t, u, *, u_lo=0.5, u_hi=3.0, tau=0.0065, zeta=0.6267, order=1,
     """
     from scipy.signal import lfilter, ss2tf
 
-    from .valve import Valve, ValveParams
-
     t, u = np.asarray(t, float), np.asarray(u, float)
     n = len(t)
     h = float(t[1] - t[0])
     vsc = np.clip((u - u_lo) / (u_hi - u_lo), 0.0, 1.0)
     if u_failsafe is not None:
         vsc = np.where(u < u_failsafe, f_failsafe, vsc)
-    vp = ValveParams("first_order" if order == 1 else "second_order", tau, zeta, t_d)
-    valve = Valve(vp)
-    valve.reset(vsc[0])
-    valve._prepare(h)
-    m = valve._m
+    m, Phi, Ga, Gb = _valve_matrices(order, float(tau), float(zeta), float(t_d), h)
     f0 = vsc[0]
     # the input of step k is w_k = vsc[k+1]; w_j = vsc[0] for j < 0; arr[j + m + 1] = w_j
     arr = np.concatenate([np.full(m + 1, f0), vsc[1:]])
     ub = arr[1:n]  # w_{k-m}, k = 0..n-2
     ua = arr[0:n - 1]  # w_{k-m-1}
     if order == 1:
-        P, Ga, Gb = valve._Phi[0][0], valve._Ga[0], valve._Gb[0]
+        P, Ga, Gb = Phi[0][0], Ga[0], Gb[0]
         g = Ga * (ua - f0) + Gb * (ub - f0)
         return f0 + np.concatenate([[0.0], lfilter([1.0], [1.0, -P], g)])
-    Phi, Ga, Gb = np.array(valve._Phi), np.array(valve._Ga), np.array(valve._Gb)
+    Phi, Ga, Gb = np.array(Phi), np.array(Ga), np.array(Gb)
     C = np.array([1.0, 0.0])
     y = np.zeros(n - 1)
     for G, inp in ((Ga, ua), (Gb, ub)):
@@ -218,6 +240,22 @@ def lag_first_order(X: np.ndarray, h: float, tau: float) -> np.ndarray:
         return np.concatenate([[X[0]], lfilter([1.0 - a], [1.0, -a], X[1:], zi=[a * X[0]])[0]])
     zi = (a * X[0])[None, :]
     return np.vstack([X[:1], lfilter([1.0 - a], [1.0, -a], X[1:], axis=0, zi=zi)[0]])
+
+
+def gas_theta(q: np.ndarray, L_g: float, tau_g: float, h: float) -> np.ndarray:
+    """Relative gas temperature ``theta`` [-], shape (n,), of the FMU's ``gas_spring`` (``tau_g = 0``: ones)."""
+    q = np.asarray(q, float)
+    if tau_g <= 0:
+        return np.ones(len(q))
+    gap = L_g - q
+    ratio = (np.maximum(gap[:-1], 1e-12) / np.maximum(gap[1:], 1e-12)) ** (KAPPA_GAS - 1.0)
+    b = math.exp(-h / tau_g)
+    th = [1.0] * len(q)
+    x = 1.0
+    for k, r in enumerate(ratio.tolist()):
+        x = 1.0 + (x * r - 1.0) * b
+        th[k + 1] = x
+    return np.array(th)
 
 
 def dahl_state(q: np.ndarray, rho: float) -> np.ndarray:
@@ -296,7 +334,7 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         gap = e.L_g - q
         if np.any(gap <= 0):
             raise ValueError(f"gas_spring: stroke reaches the gas column length L_g={e.L_g} m")
-        add += e.F_g0 * e.L_g / gap
+        add += e.F_g0 * gas_theta(q, e.L_g, e.tau_g, h) * e.L_g / gap
     if "coulomb_friction" in on:
         add += e.F_c * np.tanh(v / e.v_s)
     if "fluid_inertia" in on:

@@ -106,6 +106,8 @@ def _excitation(spec: Spec, rng, fs_int: float):
         v = 1.5 * v_amp * np.sin(2 * np.pi * 1.3 * t) + 0.4 * v_amp * np.sin(2 * np.pi * 4.1 * t + 1.0)
     else:
         raise ValueError(spec.excitation)
+    # no drift: the stroke is the integral of a velocity without content below 0.2 Hz
+    v = v - sosfiltfilt(butter(2, 0.2, fs=fs_int, output="sos"), v)
     q = np.cumsum(v) / fs_int
     q -= np.mean(q)
     # voltage: switches at random instants
@@ -296,8 +298,9 @@ def _whitebox_record(spec: Spec, rng, t, q, v, out_dir: Path):
     from cosim.master import simulate
     from cosim.scenario import parse_scenario_text
 
-    q_abs = 0.40 + q * (0.004 / max(np.std(q), 1e-9))
-    v_abs = v * (0.004 / max(np.std(q), 1e-9))
+    k = min(1.0, 0.025 / max(float(np.max(np.abs(q))), 1e-9))  # stay within 0.40 +/- 25 mm (end stop 0.439 m)
+    q_abs = 0.40 + k * q
+    v_abs = k * v
     csv = out_dir / "whitebox_stroke.csv"
     np.savetxt(csv, np.column_stack([t, q_abs, v_abs, np.zeros_like(t)]), delimiter=",",
                header="time,displacement,velocity,voltage", comments="", fmt="%.12g")

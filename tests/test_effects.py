@@ -78,11 +78,13 @@ record: {{variables: [d.F]}}
 
 
 def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
-    """Series compliance (k_oil), field-dependent hysteresis (F_h_hard), fluid inertia and the voltage-indexed
-    family (F_mid): the fitting twin equals the FMU's per-step model to rounding."""
+    """Series compliance (k_oil), field-dependent hysteresis (F_h_hard), fluid inertia, a gas spring with gas
+    temperature dynamics (tau_g) and the voltage-indexed family (F_mid): the fitting twin equals the FMU's
+    per-step model to rounding."""
     t, q, v, u = inputs()
-    ev = EffectValues(("oil_compressibility", "hysteresis", "fluid_inertia", "coulomb_friction"), F_c=40.0, v_s=0.01,
-                      F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e5)
+    ev = EffectValues(("oil_compressibility", "hysteresis", "fluid_inertia", "coulomb_friction", "gas_spring"),
+                      F_c=40.0, v_s=0.01, F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e5,
+                      F_g0=300.0, L_g=0.05, tau_g=0.02)
     valve = ValveParams("first_order", 0.0065, 0.6, 0.0015)
     F_mid = tuple(0.3 * a + 0.7 * b for a, b in zip(F_HARD, F_SOFT))
     d = ControllableDamper(DamperParams(V_GRID, F_HARD, F_SOFT, 1.0, valve, 0.6, 0.0, 2.25, -1.0, F_mid))
@@ -93,7 +95,8 @@ def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
                   u_hi=2.25, u_failsafe=-1.0, effects=ev, F_mid=F_mid)
     np.testing.assert_allclose(Fv, Fs, rtol=1e-9, atol=1e-7)
     # and the compliance matters: a stiff column (k_oil -> large) is another force
-    ev2 = EffectValues(ev.on, F_c=40.0, v_s=0.01, F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e8)
+    ev2 = EffectValues(ev.on, F_c=40.0, v_s=0.01, F_h=30.0, F_h_hard=200.0, rho_h=1500.0, m_e=3.0, k_oil=4e8,
+                       F_g0=300.0, L_g=0.05, tau_g=0.02)
     Fv2 = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.0065, t_d=0.0015, u_lo=0.0,
                    u_hi=2.25, u_failsafe=-1.0, effects=ev2, F_mid=F_mid)
     assert np.max(np.abs(Fv2 - Fv)) > 50.0

@@ -51,6 +51,7 @@ SMOOTH_WEIGHT = 1e-3
 NONLINEAR = {
     "tau": ("s", 2e-4, 0.1, True, 0.008, False),
     "L_g": ("m", None, 5.0, True, 0.1, True),  # lower bound set from the stroke; upper: a linear spring
+    "tau_g": ("s", 1e-3, 100.0, True, 0.05, True),  # limits: isothermal, adiabatic
     "v_s": ("m/s", 5e-4, 0.05, True, 0.005, True),  # lower: ideal Coulomb
     "rho_h": ("1/m", 50.0, 2e4, True, 1000.0, False),
     "tau_c": ("s", 1e-4, 0.05, True, 0.003, False),
@@ -62,7 +63,7 @@ NONLINEAR = {
 }
 #: effect -> (nonlinear parameters, linear amplitudes (>= 0))
 EFFECT_PARAMS = {
-    "gas_spring": (("L_g",), ("F_g0",)),
+    "gas_spring": (("L_g", "tau_g"), ("F_g0",)),
     "coulomb_friction": (("v_s",), ("F_c",)),
     "hysteresis": (("rho_h",), ("F_h",)),
     "field_hysteresis": (("rho_h",), ("F_h", "F_h_hard")),
@@ -236,7 +237,10 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
     for e in effects:
         if e == "gas_spring":
             Lg = nl["L_g"]
-            extra.append(("F_g0", Lg / (Lg - rec.q) - 1.0))  # zero at q = 0: c0 carries F_g0 itself
+            from models.effects import gas_theta
+
+            th = gas_theta(rec.q, Lg, nl.get("tau_g", 0.0), rec.h)
+            extra.append(("F_g0", th * Lg / (Lg - rec.q) - 1.0))  # zero at q = 0, theta = 1: c0 carries F_g0
         elif e == "coulomb_friction":
             extra.append(("F_c", np.tanh(rec.v / nl["v_s"])))
         elif e == "hysteresis":
@@ -304,6 +308,7 @@ class Model:
         self.n_fit = int(len(rec.t) * fit_fraction)
         self.std = float(np.std(rec.F))
         self.q_span = float(np.max(rec.q))
+        self.q_range = float(np.ptp(rec.q))
         #: a voltage switch seen first at sample k happened, on average, half a sample earlier: the
         #: baseline's valve input is delayed by h/2 (a dead time counts only beyond it)
         self.t_sample = 0.5 * rec.h
@@ -386,7 +391,7 @@ class Model:
                     return sse(kk)
 
                 res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 2e-3 * (hi - lo),
-                                                                                      "maxiter": 12})
+                                                                                      "maxiter": 8})
                 if res.fun < cost(k[i]):
                     k[i] = res.x
         self.set_knots(k, self.v_conv)
@@ -394,8 +399,8 @@ class Model:
 
     def nl_bounds(self, name: str) -> tuple[float, float, bool]:
         unit, lo, hi, lg, start, phys = NONLINEAR[name]
-        if name == "L_g":
-            lo = max(1.05 * self.q_span + 1e-3, 1e-3)
+        if name == "L_g":  # the gas column stays open over the measured stroke
+            lo = max(self.q_span + 0.05 * self.q_range + 1e-4, 1e-3)
         if name == "t_d":
             lo = self.t_sample
         return lo, hi, lg
@@ -544,7 +549,8 @@ class Model:
         at_bound = []
         for nm, xi, a, b in zip(names, sol.x, xl, xh):
             tol = 1e-3 * (b - a)
-            if (xi - a < tol and not (NONLINEAR[nm][5] and nm in ("v_s",))) or (b - xi < tol and nm != "L_g"):
+            if (xi - a < tol and not (NONLINEAR[nm][5] and nm in ("v_s", "tau_g"))) or (
+                    b - xi < tol and nm not in ("L_g", "tau_g")):
                 at_bound.append(nm)
         lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
         return FitResult(tuple(effects), nl, lin, F, f, p, self.nrmse(F, slice(0, n)), self.nrmse(F, slice(n, None)),

@@ -197,13 +197,14 @@ def _params_report(fit: FitResult, effect: str) -> dict:
 
 def _fit_candidate(args):
     model, current, c = args
-    free = tuple(EFFECT_PARAMS[c][0]) + (("tau",) if c in ("valve_dead_time", "valve_second_order") else ())
+    free = tuple(EFFECT_PARAMS[c][0]) + tuple(p for e in current.effects for p in EFFECT_PARAMS[e][0]) + (
+        ("tau",) if c in ("valve_dead_time", "valve_second_order") else ())
     return model.fit(current.effects + (c,), dict(current.nonlinear), free=free)
 
 
 def fit_candidates(model: Model, current: FitResult, cands: list, workers: int = 1) -> dict:
-    """Fit each candidate added to ``current``: only the new effect's nonlinear parameters (and the valve
-    time constant for a valve effect) are free, all linear ones refitted."""
+    """Fit each candidate added to ``current``: the new effect's and the accepted effects' nonlinear
+    parameters are free (and the valve time constant for a valve effect), all linear ones refitted."""
     return {c: _fit_candidate((model, current, c)) for c in cands}
 
 
@@ -298,7 +299,7 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
             e == "oil_compressibility" and "oil_compliance" in fit.effects) else 0
     if "field_hysteresis" in fit.effects:
         out["F_h_hard"] = lin["F_h_hard"]
-    for k in ("L_g", "v_s", "tau_c", "rho_h", "k_fade", "tau_th", "k_oil"):
+    for k in ("L_g", "tau_g", "v_s", "tau_c", "rho_h", "k_fade", "tau_th", "k_oil"):
         if k in nl:
             out[k] = nl[k]
     for k in ("F_g0", "F_c", "F_h", "m_e"):
