@@ -112,15 +112,15 @@ def test_workflow_names_the_right_set_on_independent_records(records, fmu_dir, t
 
 
 def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
-    """Voltage-indexed family (mid curve), field-dependent hysteresis, fluid inertia, gas spring, friction and a
-    second-order valve with dead time: the written FMU, re-simulated through the master, equals the fitting
+    """Voltage-indexed family (mid curve), field-dependent hysteresis, fluid inertia, gas spring with gas
+    temperature dynamics, friction and a second-order valve with dead time: the written FMU, re-simulated through the master, equals the fitting
     model to rounding."""
     tr = records(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31)
     prep = prepare(tr.path)
     model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=True)
     effects = ("gas_spring", "coulomb_friction", "field_hysteresis", "fluid_inertia", "valve_second_order",
                "valve_dead_time")
-    nl = {"tau": 0.006, "L_g": 0.5, "v_s": 0.004, "rho_h": 900.0, "zeta": 0.5, "t_d": 0.0042}
+    nl = {"tau": 0.006, "L_g": 0.5, "tau_g": 0.03, "v_s": 0.004, "rho_h": 900.0, "zeta": 0.5, "t_d": 0.0042}
     p, F, f, names = model.solve_linear(effects, nl)
     from cosim.baseline import FitResult
 

@@ -30,7 +30,7 @@ with what the others cannot explain):
   [kg], positive (the force leads the velocity-driven model, unlike a compliance);
 * ``valve_dead_time`` / ``valve_second_order`` - **residual concentrated after voltage
   steps**: the excess residual power in the 30 ms after each step over that elsewhere
-  (block t), with the coefficients of the valve-driven force's first and second
+  (t over the steps, the independent events here), with the coefficients of the valve-driven force's first and second
   derivatives as notes;
 * ``thermal_fade`` - **slow drift across time**: the trend of the per-block relative
   gain ``<r, F> / <F, F>``, negative for a fading damper [1/s].
@@ -195,21 +195,19 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
         for k in steps:
             after[k:k + w] = True
         ratio = float(np.mean(r[after] ** 2) / np.mean(r[~after] ** 2)) if after.any() and (~after).any() else np.nan
-        est = []  # per block: mean square residual after steps minus elsewhere, over the elsewhere level
-        for sl in _blocks(n):
-            ab, rb = after[sl], r[sl]
-            if ab.sum() > 3 and (~ab).sum() > 3:
-                base_ms = np.mean(rb[~ab] ** 2)
-                est.append((np.mean(rb[ab] ** 2) - base_ms) / max(base_ms, 1e-300))
+        base_ms = float(np.mean(r[~after] ** 2)) if (~after).any() else np.nan
+        # per step (the independent events): log of the mean square residual in its window over the level
+        # elsewhere (a log ratio: near 0 for noise, and not ruled by the few largest steps)
+        est = [np.log(max(np.mean(r[k:k + w] ** 2), 1e-300) / max(base_ms, 1e-300)) for k in steps if k + w <= n]
         m_c, t_c = _t(np.array(est)) if len(est) >= 4 else (float("nan"), 0.0)
         ev = bool(len(steps) >= 4 and ratio > 1.5 and t_c >= T_EVIDENCE)
         note = (f"{len(steps)} voltage steps; residual power in the 30 ms after steps / elsewhere = {ratio:.2f} "
-                f"(block t = {t_c:.1f}); t(valve lag) = {ts['valve_lag']:.1f}, "
+                f"(t over the steps = {t_c:.1f}); t(valve lag) = {ts['valve_lag']:.1f}, "
                 f"t(valve overshoot) = {ts['valve_overshoot']:.1f}")
         out.append(Signature("valve_dead_time", "residual concentrated after voltage steps (excess residual power "
-                             "in the 30 ms after a step, relative)", m_c, "1", t_c, ev, note))
+                             "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
         out.append(Signature("valve_second_order", "residual concentrated after voltage steps (excess residual power "
-                             "in the 30 ms after a step, relative)", m_c, "1", t_c, ev, note))
+                             "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
     # thermal fade: trend of the relative gain per block
     gains_b, mids = [], []
     for sl in _blocks(n):
