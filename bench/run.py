@@ -156,7 +156,7 @@ def _timed_cli(args: list, cwd=None) -> dict:
             "stderr_tail": p.stderr[-300:] if p.returncode else ""}
 
 
-def diagnose_bench(score: bool = True) -> dict:
+def diagnose_bench(score: bool = True, score_from: str | None = None) -> dict:
     """Discrepancy workflow (issue 9), each measured as the whole ``cosim diagnose`` command:
 
     * ``independent_20s``: 20 s at 1 kHz from tests/rigphysics.py (asymmetric table damper,
@@ -194,7 +194,10 @@ def diagnose_bench(score: bool = True) -> dict:
         rows = sum(1 for _ in open(big.path)) - 1
         r = _timed_cli(["diagnose", big.path, "--out", d / "big_out", "--quiet"])
         out["rows_2M"] = {**r, "rows": rows, "target_peak_rss_gb": 0.6}
-    if score:
+    if score_from:  # a scored set produced by bench/diagnose_score.py on the same code
+        out["score"] = json.loads(Path(score_from).read_text())
+        out["score"]["from"] = str(score_from)
+    elif score:
         import diagnose_score
 
         sp = diagnose_score.specs()
@@ -264,11 +267,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
     ap.add_argument("--only", choices=["teardown", "diagnose"], help="run one section and update it in --out")
+    ap.add_argument("--score-from", help="with --only diagnose: take the scored records from this "
+                    "bench/diagnose_score.py output instead of scoring again")
     a = ap.parse_args(argv)
     if a.only == "diagnose":
         out = Path(a.out)
         res = json.loads(out.read_text()) if out.is_file() else {}
-        res["diagnose"] = diagnose_bench()
+        res["diagnose"] = diagnose_bench(score_from=a.score_from)
         out.write_text(json.dumps(res, indent=2, default=str))
         print(json.dumps(res["diagnose"].get("score", {}).get("summary"), indent=2))
         return 0

@@ -204,13 +204,16 @@ def _diagnose(args) -> int:
 
     prepare_out_dir(Path(args.out))
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
-    rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, workers=args.workers, progress=say)
+    rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, progress=say)
     b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]
-    print(f"baseline   nrmse {b:.4f}")
+    print(f"baseline   nrmse {b:.4f} (held-out {rep['baseline']['nrmse_held']:.4f})")
     for s in rep["steps"]:
-        print(f"added      {s['name']}: nrmse {s['nrmse_before']:.4f} -> {s['nrmse_after']:.4f}")
+        print(f"added      {s['name']}: held-out nrmse {s['nrmse_held_before']:.4f} -> {s['nrmse_held_after']:.4f}")
+    if not rep["steps"]:
+        print("added      nothing (no catalogue effect with evidence passed the checks; see report.md)")
     print(f"final      nrmse {f:.4f} (re-simulated damper_calibrated.fmu), {100 * (1 - f / b):.0f} % below baseline")
-    print(f"unexplained residual: {'yes' if rep['unexplained'] else 'no'}")
+    print(f"noise      floor nrmse {rep['noise_floor_nrmse']:.4f}; unexplained residual: "
+          f"{'yes' if rep['unexplained'] else 'no'}")
     print(f"report     {Path(args.out) / 'report.md'}")
     print(f"fmu        {rep['final']['fmu']}")
     return 0
@@ -264,10 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     dg = sub.add_parser("diagnose", help="discrepancy workflow on measured damper data")
     dg.add_argument("data", help="native CSV or dataset card YAML")
     dg.add_argument("--out", required=True)
-    dg.add_argument("--fs", type=float, default=1000.0, help="resampling rate [Hz] (default 1000)")
-    dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.10,
-                    help="relative held-out improvement needed to accept an effect (default 0.10)")
-    dg.add_argument("--workers", type=int, default=2, help="processes for candidate fits")
+    dg.add_argument("--fs", type=float, default=None,
+                    help="records sampled above 1.5x this rate [Hz] keep every k-th sample (default 1000)")
+    dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.05,
+                    help="relative held-out improvement needed to accept an effect (default 0.05)")
     dg.add_argument("--quiet", action="store_true")
     dg.set_defaults(fn=_diagnose)
     rep = sub.add_parser("report", help="run all study scenarios and write a Markdown report")

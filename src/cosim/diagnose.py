@@ -19,13 +19,14 @@ calibrated FMU.
    stroke; hysteresis: loop opening; oil compressibility: a velocity-driven lag, checked
    against a resonance by band; valve dead time / second order: residual after voltage
    steps; thermal fade: drift across time). Only effects with evidence are fitted.
-4. **Fit and select**: each candidate is added and everything refitted; the one with the
-   lowest held-out nrmse is accepted if (a) it lowers the held-out nrmse by at least
+4. **Fit and select**: each candidate is added and refitted (its own and the accepted
+   effects' time constants free); the one with the lowest held-out nrmse is accepted if (a) it lowers the held-out nrmse by at least
    ``min_gain`` (5 %) relative, (b) it removes at least 25 % of the held-out excess over
    the noise floor (``nrmse^2 - floor^2``) or lowers the held-out nrmse by twice
    ``min_gain``, and (c) its parameters are physical and not
-   at a search bound; otherwise the report says which rule rejected it. Repeat on the new
-   residual.
+   at a search bound; otherwise the report says which rule rejected it. When no candidate
+   with evidence (t >= 5) is accepted, those with weak evidence (3 <= t < 5) are tried with
+   twice the gain required. Repeat on the new residual.
 5. **Noise floor** (:func:`cosim.signatures.noise_floor`): the measurement noise from the
    best model's residual (robust spread of its first difference), as nrmse. A model
    within 1.15x of it needs no effect; a final nrmse above 1.5x of it is **unexplained**.
@@ -49,7 +50,7 @@ import numpy as np
 from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record
 from .data import DataError, RigData, load_rig_data
 from .fmu import REPO_ROOT
-from .signatures import noise_floor, signatures
+from .signatures import T_EVIDENCE, noise_floor, signatures
 
 #: samples analysed at most (after decimation): 120 s at 1 kHz; longer records are cut (the report says so)
 MAX_SAMPLES = 120_000
@@ -195,11 +196,60 @@ def _params_report(fit: FitResult, effect: str) -> dict:
     return out
 
 
+T_WEAK = 3.0
+
+
+def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: set) -> list:
+    """Catalogue effects (with their variants) whose signature has the predicted sign and ``t >= t_min``."""
+    from .signatures import T_EVIDENCE as T5
+
+    cands = []
+    for s in sigs:
+        ok = s.evidence if t_min >= T5 else (not s.evidence and _signed_t(s) >= t_min)
+        if ok and s.effect not in current.effects:
+            cands.append(s.effect)
+            if s.effect == "hysteresis" and has_valve:
+                cands.append("field_hysteresis")
+            if s.effect == "oil_compressibility":
+                cands.append("oil_compliance")
+    return [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY) and c not in current.effects
+            and c not in tried and not any({c, *current.effects} >= pair for pair in VARIANTS)]
+
+
+def _signed_t(s) -> float:
+    """The signature's t in the direction its effect predicts (thermal fade: a negative trend)."""
+    return -s.t if s.effect == "thermal_fade" else s.t
+
+
+def _judge(model: Model, current: FitResult, cands: list, floor: float, min_gain: float, excess_share: float,
+           rnd: dict, label: str, escape_gain: float):
+    """Fit ``cands``, record each in ``rnd['tried']`` with its verdict; return ``(effect, fit)`` of the best
+    accepted one or None."""
+    fits = fit_candidates(model, current, cands)
+    chosen = None
+    for e, ft in sorted(fits.items(), key=lambda kv: kv[1].nrmse_held):
+        gain = 1.0 - ft.nrmse_held / current.nrmse_held
+        ex0 = current.nrmse_held ** 2 - floor ** 2
+        ex1 = ft.nrmse_held ** 2 - floor ** 2
+        why = _physical(ft, e, model.std)
+        if why is None and gain < min_gain:
+            why = f"held-out nrmse improves by {100 * gain:.1f} % (< {100 * min_gain:.0f} % required)"
+        if why is None and ex0 > 0 and (ex0 - ex1) < excess_share * ex0 and gain < escape_gain:
+            why = (f"removes {100 * (ex0 - ex1) / ex0:.0f} % of the held-out excess over the noise floor "
+                   f"(< {100 * excess_share:.0f} % required, or a gain of {100 * escape_gain:.0f} %)")
+        rnd["tried"].append({"effect": e, "tier": label, "nrmse_fit": ft.nrmse_fit, "nrmse_held": ft.nrmse_held,
+                             "gain": gain, "parameters": _params_report(ft, e),
+                             "accepted": why is None and chosen is None, "rejected_because": why})
+        if why is None and chosen is None:
+            chosen = (e, ft)
+    return chosen
+
+
 def _fit_candidate(args):
     model, current, c = args
     free = tuple(EFFECT_PARAMS[c][0]) + tuple(p for e in current.effects for p in EFFECT_PARAMS[e][0]) + (
         ("tau",) if c in ("valve_dead_time", "valve_second_order") else ())
-    return model.fit(current.effects + (c,), dict(current.nonlinear), free=free)
+    return model.fit(current.effects + (c,), dict(current.nonlinear), free=free, max_nfev=15)
 
 
 def fit_candidates(model: Model, current: FitResult, cands: list, workers: int = 1) -> dict:
@@ -225,39 +275,21 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
             rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} is within {NO_EFFECT_FACTOR}x the noise floor "
                            f"{floor:.4f}: nothing left to explain")
             break
-        cands = []
-        for s in sigs:
-            if s.evidence and s.effect not in current.effects:
-                cands.append(s.effect)
-                if s.effect == "hysteresis" and has_valve:
-                    cands.append("field_hysteresis")
-                if s.effect == "oil_compressibility":
-                    cands.append("oil_compliance")
-        cands = [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY) and c not in current.effects
-                 and not any({c, *current.effects} >= pair for pair in VARIANTS)]
-        if not cands:
-            rnd["stop"] = "no signature test shows evidence of a further catalogue effect"
-            break
-        fits = fit_candidates(model, current, cands)
-        ranked = sorted(fits.items(), key=lambda kv: kv[1].nrmse_held)
         chosen = None
-        for e, ft in ranked:
-            gain = 1.0 - ft.nrmse_held / current.nrmse_held
-            ex0 = current.nrmse_held ** 2 - floor ** 2
-            ex1 = ft.nrmse_held ** 2 - floor ** 2
-            why = _physical(ft, e, model.std)
-            if why is None and gain < min_gain:
-                why = f"held-out nrmse improves by {100 * gain:.1f} % (< {100 * min_gain:.0f} % required)"
-            if why is None and ex0 > 0 and (ex0 - ex1) < EXCESS_SHARE * ex0 and gain < 2 * min_gain:
-                why = (f"removes {100 * (ex0 - ex1) / ex0:.0f} % of the held-out excess over the noise floor "
-                       f"(< {100 * EXCESS_SHARE:.0f} % required)")
-            rnd["tried"].append({"effect": e, "nrmse_fit": ft.nrmse_fit, "nrmse_held": ft.nrmse_held,
-                                 "gain": gain, "parameters": _params_report(ft, e),
-                                 "accepted": why is None and chosen is None, "rejected_because": why})
-            if why is None and chosen is None:
-                chosen = (e, ft)
+        tiers = ((T_EVIDENCE, 1.0, "evidence"), (T_WEAK, 2.0, "weak evidence (t >= 3): twice the gain required"))
+        tried_any = False
+        for t_min, strict, label in tiers:
+            cands = _candidates(sigs, current, has_valve, t_min, tried={t["effect"] for t in rnd["tried"]})
+            if not cands:
+                continue
+            tried_any = True
+            chosen = _judge(model, current, cands, floor, strict * min_gain, EXCESS_SHARE, rnd, label,
+                            escape_gain=2 * min_gain)
+            if chosen is not None:
+                break
         if chosen is None:
-            rnd["stop"] = "every candidate with evidence was rejected (see 'rejected_because')"
+            rnd["stop"] = ("every candidate with evidence was rejected (see 'rejected_because')" if tried_any else
+                           "no signature test shows evidence of a further catalogue effect")
             break
         e, ft = chosen
         joint = model.fit(ft.effects, ft.nonlinear)  # everything free once the effect is accepted
@@ -397,12 +429,11 @@ def localise(rec: Record, F_model: np.ndarray, std: float, n_fit: int) -> dict:
 
 
 def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, min_gain: float = 0.05,
-             max_effects: int = 3, workers: int = 1, duration: float | None = None, progress=print,
+             max_effects: int = 3, duration: float | None = None, progress=print,
              resimulate_fmu: bool = True) -> dict:
     """Run the whole workflow (module docstring); write ``report.json``, ``report.md``, plots and the FMU.
 
-    Returns the report as a dict (the content of ``report.json``). ``workers`` is kept for
-    the command line and ignored (the candidates are few and fitted in turn)."""
+    Returns the report as a dict (the content of ``report.json``)."""
     from . import plots_diagnose
 
     t_start = time.perf_counter()
