@@ -27,7 +27,7 @@ $(FMUS) &: $(STAMP) $(FMU_SRC)
 	$(BIN)/python fmus/build.py --dest $(FMU_DIR)
 
 run: fmus
-	$(BIN)/cosim run $(DEFAULT_SCENARIO) --out results/default
+	$(BIN)/cosim run $(DEFAULT_SCENARIO) --out results/default --plots
 
 test: fmus
 	$(BIN)/python -m pytest -q

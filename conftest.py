@@ -34,13 +34,13 @@ class ScenarioFile(pytest.File):
 
 class ScenarioItem(pytest.Item):
     def runtest(self):
-        from cosim.cli import check_expectations
+        from cosim.expectations import check_expectations
         from cosim.master import simulate
         from cosim.scenario import load_scenario
 
         scenario = load_scenario(self.path)
         result = simulate(scenario)
-        failed = [c for c in check_expectations(scenario, result) if not c["ok"]]
+        failed = [c for c in check_expectations(scenario, result) if not c.ok]
         if failed:
             raise ExpectationFailed(self.path, failed)
 
@@ -59,7 +59,7 @@ class ScenarioItem(pytest.Item):
 
 class ExpectationFailed(AssertionError):
     def __init__(self, path, failed):
-        lines = [f"{path}:{c['line']}: {c['metric']} = {c['value']:.6g} outside [{c['min']}, {c['max']}]" for c in failed]
+        lines = [f"{path}:{c.line}: {c.metric} = {c.value:.6g} outside the bound {c.interval}" for c in failed]
         super().__init__("\n".join(lines))
 
 

@@ -40,7 +40,7 @@ def build_trivial(dest: Path) -> Path:
 
 def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: float) -> float:
     """Seconds for ``n_steps`` of raw set/doStep/get on trivial instances with the given (n_in, n_out)."""
-    from cosim.fmu import LogSink, instantiate, read_fmu
+    from cosim.fmu import LogSink, instantiate, raw_functions, read_fmu
 
     info = read_fmu(fmu_path)
     sink = LogSink.shared()
@@ -50,7 +50,7 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
         f.exitInitializationMode()
-        fn = f._functions
+        fn = raw_functions(f)
         in_vrs = (ctypes.c_uint * max(1, n_in))(*range(n_in))
         out_vrs = (ctypes.c_uint * max(1, n_out))(*range(4, 4 + n_out))
         insts.append((f.component, fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"], in_vrs, n_in,
@@ -70,6 +70,7 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
 
 def do_step_costs(scenario, n: int = 20000) -> dict:
     """Mean fmi2DoStep time [us] of each component, alone, inputs held at their initial values."""
+    from cosim.fmu import raw_functions
     from cosim.master import Master
 
     m = Master(scenario)
@@ -78,7 +79,7 @@ def do_step_costs(scenario, n: int = 20000) -> dict:
     out = {}
     h = scenario.experiment.step
     for name, fmu in m.fmus.items():
-        ds, c = fmu._functions["fmi2DoStep"], fmu.component
+        ds, c = raw_functions(fmu)["fmi2DoStep"], fmu.component
         t0 = time.perf_counter()
         for k in range(n):
             ds(c, k * h, h, 1)

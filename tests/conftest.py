@@ -15,13 +15,13 @@ sys.path.insert(0, str(ROOT / "fmus"))
 
 
 def shared_dir() -> Path:
-    """The project's shared/ folder: beside the repository (CI and work trees), or $COSIM_SHARED."""
+    """The project's shared/ folder: $COSIM_SHARED, else ``shared/`` beside the repository."""
     import os
 
-    for d in (os.environ.get("COSIM_SHARED"), ROOT.parent / "shared", "/work/shared"):
+    for d in (os.environ.get("COSIM_SHARED"), ROOT.parent / "shared"):
         if d and (Path(d) / "data").is_dir():
             return Path(d)
-    raise FileNotFoundError("shared/ not found beside the repository; set COSIM_SHARED")
+    raise FileNotFoundError(f"shared/ not found: set COSIM_SHARED or put it at {ROOT.parent / 'shared'}")
 
 
 @pytest.fixture(scope="session")

@@ -146,7 +146,7 @@ def test_cli_run_list_info(tmp_path):
     assert p.returncode == 0 and "Total damper force, positive when resisting compression" in p.stdout
     sc = tmp_path / "short.yaml"
     sc.write_text(open("scenarios/hump_passive.yaml").read().replace("stop: 8", "stop: 0.5"))
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(sc), "--out", str(tmp_path / "r")],
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(sc), "--out", str(tmp_path / "r"), "--plots"],
                        capture_output=True, text=True)
     assert p.returncode in (0, 1), p.stderr  # a 0.5 s hump run may miss the 8 s bounds
     for f in ("results.csv", "summary.json", "time_responses.png", "force_velocity.png"):

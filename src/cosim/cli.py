@@ -17,47 +17,117 @@ from .fmu import REPO_ROOT, locate_fmu, read_fmu
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
 
+class UsageError(CosimError, ValueError):
+    """An option the command cannot honour, or a malformed option value (exit code 2)."""
+
+    exit_code = 2
+
+
+def _say(args, *lines, level: int = 0) -> None:
+    """Print ``lines`` at verbosity ``level`` (-1: even with -q; 0: default; 1: with -v)."""
+    if _verbosity(args) >= level:
+        for line in lines:
+            print(line)
+
+
+def _verbosity(args) -> int:
+    return -1 if getattr(args, "quiet", False) else int(getattr(args, "verbose", 0) or 0)
+
+
+def _overrides(args) -> dict:
+    """``--set k=v`` (repeatable) plus ``--stop``, ``--step``, ``--algorithm`` as one overrides mapping."""
+    from .scenario import parse_override
+
+    sets: dict = {}
+    for text in args.set or []:
+        try:
+            k, v = parse_override(text)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        sets[k] = v
+    for key, val in (("experiment.stop", args.stop), ("experiment.step", args.step),
+                     ("experiment.algorithm", args.algorithm)):
+        if val is not None:
+            sets[key] = val
+    return sets
+
+
+def _formats(args) -> list[str]:
+    from .output import FORMATS
+
+    fmts = [f.strip() for text in (args.format or ["csv"]) for f in text.split(",") if f.strip()]
+    bad = [f for f in fmts if f not in FORMATS]
+    if bad:
+        raise UsageError(f"--format: must be one of {', '.join(FORMATS)}, got {', '.join(bad)}")
+    return list(dict.fromkeys(fmts))
+
+
 def _run(args) -> int:
+    from .api import Result, load_scenario
+    from .expectations import check_expectations
     from .master import simulate
-    from .plots import standard_plots
-    from .scenario import load_scenario
+    from .output import DEFAULT_PRECISION, write_run
 
-    if str(args.scenario).endswith(".ssp"):
-        from .ssp import import_ssp
-
-        scenario = import_ssp(Path(args.scenario), step=args.step, stop=args.stop)
-    else:
-        scenario = load_scenario(args.scenario)
+    formats = _formats(args)
+    if args.precision is not None and not 1 <= args.precision <= 17:
+        raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
+    precision = args.precision or DEFAULT_PRECISION
+    scenario = load_scenario(args.scenario, set=_overrides(args) or None)
     out = Path(args.out or Path("results") / scenario.name)
-    out.mkdir(parents=True, exist_ok=True)
     try:
-        result = simulate(scenario, progress=not args.quiet)
+        result = simulate(scenario, progress=_verbosity(args) >= 0)
     except SimulationError as exc:
         if exc.result is not None:
-            exc.result.write_csv(out / "results.csv")
-            exc.result.write_summary(out / "summary.json")
-            print(f"partial results (up to t={exc.result.time[-1] if len(exc.result.time) else scenario.experiment.start:.6g} s) "
-                  f"written to {out}", file=sys.stderr)
+            write_run(exc.result, out, formats, precision)
+            t_last = exc.result.time[-1] if len(exc.result.time) else scenario.experiment.start
+            print(f"partial results (up to t={t_last:.6g} s) written to {out}", file=sys.stderr)
         raise
-    csv_path = result.write_csv(out / "results.csv")
     checks = check_expectations(scenario, result)
-    result.metadata["expectations"] = checks
-    json_path = result.write_summary(out / "summary.json")
-    plots = standard_plots(result, out)
+    paths = write_run(result, out, formats, precision, checks)
+    plots = Result(result, scenario, out).plot(out=out, reference=_reference(args)) if args.plots else []
+    _report_run(args, scenario, result, checks, paths, plots)
+    return 1 if any(not c.ok for c in checks) else 0
+
+
+def _reference(args):
+    if not getattr(args, "reference", None):
+        return None
+    from .api import read_results
+
+    return read_results(args.reference)
+
+
+def _report_run(args, scenario, result, checks, paths, plots) -> None:
     md = result.metadata
-    print(f"scenario   {scenario.name}: {md['n_steps']} steps of {md['step']} s, {md['algorithm']}, "
-          f"order {' -> '.join(md['order'])}")
-    print(f"wall time  {md['wall_time_s']:.2f} s  (real-time factor {(md['stop'] - md['start']) / md['wall_time_s']:.1f}x)")
+    units = md.get("metric_units", {})
+    _say(args, f"scenario   {scenario.name}: {md['n_steps']} steps of {md['step']} s, {md['algorithm']}, "
+               f"order {' -> '.join(md['order'])}",
+         f"wall time  {md['wall_time_s']:.2f} s  (real-time factor {(md['stop'] - md['start']) / md['wall_time_s']:.1f}x)")
+    if _verbosity(args) >= 1:
+        for name, c in scenario.components.items():
+            ps = ", ".join(f"{p.var.name}={p.value!r}" for p in c.params)
+            print(f"component  {name}: {c.fmu_path.name}" + (f" ({ps})" if ps else ""))
     for k, v in result.metrics.items():
-        print(f"metric     {k} = {v:.6g}")
-    failed = [c for c in checks if not c["ok"]]
+        u = units.get(k, "1")
+        _say(args, f"metric     {k} = {v:.6g}" + ("" if u == "1" else f" {u}"))
     for c in checks:
-        print(f"expect     {c['metric']} = {c['value']:.6g} in [{c['min']}, {c['max']}]: {'ok' if c['ok'] else 'FAILED'}")
-    print(f"results    {csv_path}")
-    print(f"summary    {json_path}")
+        _say(args, f"expect     {c}", level=-1 if not c.ok else 0)
+    for p in paths:
+        _say(args, f"{'summary' if p.suffix == '.json' else 'results':<10} {p}", level=-1)
     for p in plots:
+        _say(args, f"plot       {p}")
+    if not plots:
+        _say(args, "plots      none drawn (add --plots, or run 'cosim plot DIR' later)", level=1)
+
+
+def _plot(args) -> int:
+    from .api import read_results
+
+    res = read_results(args.folder)
+    paths = res.plot(*(args.kind or []), out=Path(args.out or args.folder), reference=_reference(args))
+    for p in paths:
         print(f"plot       {p}")
-    return 1 if failed else 0
+    return 0
 
 
 def _export_ssp(args) -> int:
@@ -69,20 +139,81 @@ def _export_ssp(args) -> int:
     return 0
 
 
-def check_expectations(scenario, result) -> list[dict]:
-    """Compare metrics with the scenario's ``expect:`` bounds."""
-    out = []
-    for name, b in scenario.expect.items():
-        v = result.metrics[name]
-        ok = (b.min is None or v >= b.min) and (b.max is None or v <= b.max)
-        out.append({"metric": name, "value": v, "min": b.min, "max": b.max, "ok": bool(ok), "line": b.line})
-    return out
+def check_expectations(scenario, result) -> list:
+    """Compare metrics with the scenario's ``expect:`` bounds (see :mod:`cosim.expectations`)."""
+    from .expectations import check_expectations as check
+
+    return check(scenario, result)
+
+
+def _describe(path: Path) -> str:
+    """The first sentence of a YAML file's ``description:`` (or its leading comment)."""
+    import yaml
+
+    try:
+        text = path.read_text()
+        data = yaml.safe_load(text)
+    except (OSError, yaml.YAMLError):
+        return "(unreadable)"
+    desc = data.get("description") if isinstance(data, dict) else None
+    if not desc:
+        first = text.lstrip().splitlines()[0] if text.strip() else ""
+        desc = first.lstrip("# ").strip() if first.startswith("#") else ""
+    desc = " ".join(str(desc).split())
+    m = desc.find(". ")
+    desc = desc[: m + 1] if m > 0 else desc
+    return desc if len(desc) <= 110 else desc[:107] + "..."
 
 
 def _list(args) -> int:
-    for p in sorted(SCENARIO_DIR.glob("*.yaml")):
-        print(p.relative_to(Path.cwd()) if p.is_relative_to(Path.cwd()) else p)
+    for title, folder in (("scenarios", SCENARIO_DIR), ("sweeps", REPO_ROOT / "sweeps")):
+        files = sorted(folder.glob("*.yaml"))
+        if not files:
+            continue
+        print(f"{title}:")
+        rel = [str(p.relative_to(Path.cwd()) if p.is_relative_to(Path.cwd()) else p) for p in files]
+        w = max(len(r) for r in rel)
+        for r, p in zip(rel, files):
+            print(f"  {r:<{w}}  {_describe(p)}" if _verbosity(args) >= 0 else r)
     return 0
+
+
+_ARRAY = __import__("re").compile(r"^(.*)\[(\d+)\]$")
+
+
+def _fmt_start(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _info_rows(md) -> list[tuple]:
+    """One row per scalar variable, one per array ``name[1..n]`` (its start values in one line)."""
+    rows, arrays = [], {}
+    for v in md.modelVariables:
+        m = _ARRAY.match(v.name)
+        if m:
+            key = (m[1], v.causality, v.type, v.unit or "")
+            if key not in arrays:
+                arrays[key] = []
+                rows.append(("array", key, v.description))
+            arrays[key].append(v.start)
+        else:
+            rows.append(("scalar", v, None))
+    out = []
+    for kind, item, desc in rows:
+        if kind == "scalar":
+            v = item
+            out.append((v.name, v.causality, v.type, v.unit or "", _fmt_start(v.start), v.description or ""))
+        else:
+            name, caus, typ, unit = item
+            vals = arrays[item]
+            d = (desc or "").split(", element")[0]
+            out.append((f"{name}[1..{len(vals)}]", caus, typ, unit,
+                        "[" + ", ".join(f"{float(x):g}" if x is not None else "?" for x in vals) + "]", d))
+    return out
 
 
 def _info(args) -> int:
@@ -94,11 +225,14 @@ def _info(args) -> int:
     de = md.defaultExperiment
     if de is not None:
         print(f"default experiment: start {de.startTime}, stop {de.stopTime}, step {de.stepSize}")
-    w = max(len(v.name) for v in md.modelVariables)
-    print(f"{'variable':<{w}}  {'causality':<10} {'type':<8} {'unit':<7} {'start':<12} description")
-    for v in md.modelVariables:
-        start = "" if v.start is None else str(v.start)
-        print(f"{v.name:<{w}}  {v.causality:<10} {v.type:<8} {(v.unit or ''):<7} {start[:12]:<12} {v.description or ''}")
+    rows = _info_rows(md)
+    w = max(len(r[0]) for r in rows)
+    print(f"{'variable':<{w}}  {'causality':<10} {'type':<8} {'unit':<7} description; start")
+    for name, caus, typ, unit, start, desc in rows:
+        line = f"{name:<{w}}  {caus:<10} {typ:<8} {unit:<7} {desc}"
+        if start != "":
+            line += f"; start {start}"
+        print(line)
     return 0
 
 
@@ -110,44 +244,84 @@ def _report(args) -> int:
     return 0
 
 
+#: identify test -> the options it uses (any other given option is an error)
+IDENTIFY_OPTIONS = {
+    "vda": {"damper", "voltage", "data", "out"},
+    "warming": {"out"},
+    "constant-velocity": {"damper", "voltage", "out"},
+    "step": {"valve", "velocity", "u_from", "u_to", "data", "out"},
+    "tune": {"valve", "out"},
+}
+_IDENTIFY_FLAGS = {"damper": "--damper", "voltage": "--voltage", "valve": "--valve", "velocity": "--velocity",
+                   "u_from": "--u-from", "u_to": "--u-to", "data": "--data", "out": "--out"}
+
+
 def _identify(args) -> int:
     from . import identify as idf
+    from . import identify_out as io
 
+    allowed = IDENTIFY_OPTIONS[args.test]
+    bad = [flag for key, flag in _IDENTIFY_FLAGS.items() if getattr(args, key) is not None and key not in allowed]
+    if bad:
+        raise UsageError(f"identify {args.test}: {', '.join(bad)} does not apply (it takes "
+                         f"{', '.join(_IDENTIFY_FLAGS[k] for k in sorted(allowed)) or 'no options'})")
+    d = {k: getattr(args, k) for k in ("damper", "voltage", "valve", "velocity", "u_from", "u_to")}
+    damper, voltage, valve = d["damper"] or "whitebox", d["voltage"] if d["voltage"] is not None else 3.0, \
+        d["valve"] or "nominal"
+    out = Path(args.out) if args.out else None
     if args.test == "vda":
-        r = idf.vda_test(args.damper, voltage=args.voltage)
+        r = idf.vda_test(damper, voltage=voltage) if args.data is None else io.vda_from_data(args.data)
         print(f"{'hub [mm]':>8} {'rpm':>5} {'v_peak [m/s]':>12} {'F_comp [N]':>11} {'F_reb [N]':>11} {'work [J]':>9}")
         for p in r.points:
             print(f"{1000 * p.hub:8.0f} {p.rpm:5.0f} {p.v_peak:12.4f} {p.F_compression:11.1f} {p.F_rebound:11.1f} {p.work:9.2f}")
+        paths = io.write_vda(r, out) if out else []
     elif args.test == "warming":
         w = idf.warming_table()
         print(f"c_oil = {w.c_oil:.0f} J/(kg K), m_oil = {w.m_oil} kg")
         for r in w.rows:
             print(f"{r.rpm:5.0f} rpm  E = {r.energy:8.1f} J  dT = {r.dT:.3f} K  (study {r.dT_study} K)")
+        paths = io.write_warming(w, out) if out else []
     elif args.test == "constant-velocity":
-        for v, F in idf.constant_velocity_test(args.damper, voltage=args.voltage):
+        pts = idf.constant_velocity_test(damper if d["damper"] else "controllable", voltage=voltage)
+        for v, F in pts:
             print(f"v = {v:+.3f} m/s  F = {F:+10.1f} N")
+        paths = io.write_constant_velocity(pts, out) if out else []
     elif args.test == "step":
-        s = idf.voltage_step_test(args.velocity, args.u_from, args.u_to, valve=args.valve)
-        f = idf.fit_valve(s.t, s.y, "first_order" if args.valve == "first_order" else "second_order")
+        if args.data is None:
+            st = idf.voltage_step_test(d["velocity"] if d["velocity"] is not None else -0.26,
+                                       d["u_from"] if d["u_from"] is not None else 0.5,
+                                       d["u_to"] if d["u_to"] is not None else 3.0, valve=valve)
+        else:
+            st = io.step_from_data(args.data)
+        f = idf.fit_valve(st.t, st.y, "first_order" if valve == "first_order" else "second_order")
         for k, v in f.values.items():
             lo, hi = f.ci95[k]
             print(f"{k:5s} = {v:.5g}  (95 % CI {lo:.5g} .. {hi:.5g})")
-    elif args.test == "tune":
-        z = idf.ziegler_nichols(args.valve)
+        paths = io.write_step(st, f, out) if out else []
+    else:
+        z = idf.ziegler_nichols(valve)
         print(f"g_0 = {z.g_0:.4f}, T_0 = {1000 * z.T_0:.3f} ms (valve {z.valve}, h = {z.step} s)")
         print(f"Ziegler-Nichols: K_p = {z.ziegler_nichols[0]:.4f}, K_i = {z.ziegler_nichols[1]:.5f} s, K_d = {z.ziegler_nichols[2]:.5f} s")
         print(f"optimised:       K_p = {z.optimised[0]:.4f}, K_i = {z.optimised[1]:.5f} s, K_d = {z.optimised[2]:.5f} s")
+        paths = io.write_json(z, out / "tune.json") if out else []
+    for p in paths:
+        print(f"{'plot' if p.suffix == '.png' else 'written':<10} {p}")
     return 0
 
 
 def _sweep(args) -> int:
     from .sweep import get_client, load_sweep, run_sweep
 
+    from .sweep import check_cases, derived_warnings
+
     sw = load_sweep(args.sweep)
+    for w in derived_warnings(sw):
+        print(f"cosim: warning: {w}", file=sys.stderr)
+    check_cases(sw)  # every case valid before a cluster starts
     out = Path(args.out or Path("results") / "sweeps" / sw.name)
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:
-        res = run_sweep(sw, out, client=client, serial=args.serial, progress=not args.quiet)
+        res = run_sweep(sw, out, client=client, serial=args.serial, progress=_verbosity(args) >= 0)
     finally:
         if client is not None:
             cluster = getattr(client, "cluster", None)
@@ -194,59 +368,83 @@ def _validate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="count", default=0, help="say more (components, timings)")
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bar; print only paths and failures")
     ap = argparse.ArgumentParser(prog="cosim", description="Co-simulation of controllable dampers (FMI 2.0)")
+    ap.add_argument("--version", action="version", version=f"cosim {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run a scenario YAML")
+
+    def cmd(name, help_, fn):
+        p = sub.add_parser(name, help=help_, description=help_, parents=[common])
+        p.set_defaults(fn=fn)
+        return p
+
+    r = cmd("run", "run a scenario YAML (or an SSP archive)", _run)
     r.add_argument("scenario")
     r.add_argument("--out", help="output folder (default results/<scenario name>)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--step", type=float, help="macro step [s] for SSP archives (default: the first FMU's)")
-    r.add_argument("--stop", type=float, help="stop time [s] for SSP archives (default: the SSD's)")
-    r.set_defaults(fn=_run)
-    ex = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 archive")
+    r.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE",
+                   help="override a parameter or experiment field, e.g. damper.valve=nominal, road.speed='30 km/h' "
+                        "(repeatable; checked like the file)")
+    r.add_argument("--stop", type=float, help="stop time [s] (overrides the file's experiment.stop)")
+    r.add_argument("--step", type=float, help="macro step [s] (overrides experiment.step)")
+    r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm")
+    r.add_argument("--format", action="append", metavar="FMT",
+                   help="results file format(s): csv (default), parquet, mat; repeat or comma-separate")
+    r.add_argument("--precision", type=int, help="significant digits in CSV (default 10; 17 = exact)")
+    r.add_argument("--plots", action="store_true", help="draw the per-run plots (PNG) into the output folder")
+    r.add_argument("--reference", help="results folder of a passive run, drawn as reference in the plots")
+    ex = cmd("export-ssp", "write a scenario as an SSP 1.0 archive", _export_ssp)
     ex.add_argument("scenario")
     ex.add_argument("-o", "--output", required=True)
-    ex.set_defaults(fn=_export_ssp)
-    l_ = sub.add_parser("list", help="list the shipped scenarios")
-    l_.set_defaults(fn=_list)
-    i = sub.add_parser("info", help="show an FMU's variables")
+    cmd("list", "list the shipped scenarios and sweeps with one-line descriptions", _list)
+    i = cmd("info", "show an FMU's variables (arrays on one line)", _info)
     i.add_argument("fmu", help="FMU file or name of a built FMU")
-    i.set_defaults(fn=_info)
-    sw = sub.add_parser("sweep", help="run a sweep YAML on dask.distributed")
+    pl = cmd("plot", "draw the per-run plots of a results folder", _plot)
+    pl.add_argument("folder")
+    pl.add_argument("kind", nargs="*", help="plot kinds (default: all that apply): " + ", ".join(_plot_kinds()))
+    pl.add_argument("--out", help="folder for the PNG files (default: the results folder)")
+    pl.add_argument("--reference", help="results folder of a passive run")
+    sw = cmd("sweep", "run a sweep YAML on dask.distributed", _sweep)
     sw.add_argument("sweep")
     sw.add_argument("--out", help="output folder (default results/sweeps/<name>)")
     sw.add_argument("--scheduler", help="tcp://HOST:PORT of a running dask scheduler (or $COSIM_DASK_SCHEDULER)")
     sw.add_argument("--workers", type=int, help="workers of the embedded LocalCluster (default: cores)")
     sw.add_argument("--serial", action="store_true", help="run the cases in this process, no dask")
-    sw.add_argument("--quiet", action="store_true")
-    sw.set_defaults(fn=_sweep)
-    va = sub.add_parser("validate", help="validate an FMU (fmpy + our checks); exit code = number of problems")
+    va = cmd("validate", "validate an FMU (fmpy + our checks); exit code = number of problems", _validate)
     va.add_argument("fmu")
-    va.set_defaults(fn=_validate)
-    dg = sub.add_parser("diagnose", help="discrepancy workflow on measured damper data")
+    dg = cmd("diagnose", "discrepancy workflow on measured damper data", _diagnose)
     dg.add_argument("data", help="native CSV or dataset card YAML")
     dg.add_argument("--out", required=True)
     dg.add_argument("--fs", type=float, default=1000.0, help="resampling rate [Hz] (default 1000)")
     dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.10,
                     help="relative held-out improvement needed to accept an effect (default 0.10)")
     dg.add_argument("--workers", type=int, default=2, help="processes for candidate fits")
-    dg.add_argument("--quiet", action="store_true")
-    dg.set_defaults(fn=_diagnose)
-    rep = sub.add_parser("report", help="run all study scenarios and write a Markdown report")
+    rep = cmd("report", "run all study scenarios and write a Markdown report", _report)
     rep.add_argument("what", choices=["study"])
     rep.add_argument("--out", default="results/report")
-    rep.add_argument("--quiet", action="store_true")
-    rep.set_defaults(fn=_report)
-    idn = sub.add_parser("identify", help="identification tests on our damper FMUs")
-    idn.add_argument("test", choices=["vda", "warming", "constant-velocity", "step", "tune"])
-    idn.add_argument("--damper", default="whitebox", choices=["whitebox", "controllable", "besinger"])
-    idn.add_argument("--voltage", type=float, default=3.0)
-    idn.add_argument("--valve", default="nominal", choices=["first_order", "minimal", "nominal", "maximal"])
-    idn.add_argument("--velocity", type=float, default=-0.26)
-    idn.add_argument("--u-from", dest="u_from", type=float, default=0.5)
-    idn.add_argument("--u-to", dest="u_to", type=float, default=3.0)
-    idn.set_defaults(fn=_identify)
+    idn = cmd("identify", "identification tests on our damper FMUs or on your rig data", _identify)
+    idn.add_argument("test", choices=list(IDENTIFY_OPTIONS))
+    idn.add_argument("--damper", choices=["whitebox", "controllable", "besinger"],
+                     help="vda (default whitebox), constant-velocity (default controllable)")
+    idn.add_argument("--voltage", type=float, help="held control voltage [V] (vda, constant-velocity; default 3)")
+    idn.add_argument("--valve", choices=["first_order", "minimal", "nominal", "maximal"],
+                     help="valve model (step, tune; default nominal)")
+    idn.add_argument("--velocity", type=float, help="step: constant stroke velocity [m/s] (default -0.26)")
+    idn.add_argument("--u-from", dest="u_from", type=float, help="step: voltage before the step [V] (default 0.5)")
+    idn.add_argument("--u-to", dest="u_to", type=float, help="step: voltage after the step [V] (default 3)")
+    idn.add_argument("--data", help="your rig CSV (time, displacement, velocity, voltage, force in SI, or a dataset "
+                                    "card YAML) instead of a simulated test (vda, step)")
+    idn.add_argument("--out", help="folder for CSV, JSON and plots")
     return ap
+
+
+def _plot_kinds() -> list[str]:
+    from .plots_run import KINDS
+
+    return list(KINDS)
 
 
 def main(argv=None) -> int:

@@ -112,7 +112,7 @@ def load_rig_data(path: str | Path) -> RigData:
         units = {**QUANTITIES, **OPTIONAL}
         meta = {}
     names, arr = _read_csv(csv_path)
-    from .fmu import pint_unit, ureg
+    from .units import unit_factor
 
     out = {}
     for qty, si in {**QUANTITIES, **OPTIONAL}.items():
@@ -127,11 +127,10 @@ def load_rig_data(path: str | Path) -> RigData:
             raise DataError(f"{csv_path}: column {col!r} ({qty}) has a missing or non-numeric value at row {bad[0] + 2}")
         unit = units.get(qty, si)
         try:
-            factor = ureg().Quantity(1.0, pint_unit(unit)).to(pint_unit(si)).magnitude
-            offset = ureg().Quantity(0.0, pint_unit(unit)).to(pint_unit(si)).magnitude
-        except Exception:
+            gain, offset = unit_factor(unit, si)
+        except ValueError:
             raise DataError(f"{path}: unit {unit!r} of {qty} (column {col!r}) is unknown or not convertible to {si}") from None
-        out[qty] = (x - 0.0) * (factor - offset) + offset
+        out[qty] = x * gain + offset
     t = out["time"]
     d = np.diff(t)
     if np.any(d <= 0):

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -199,38 +198,14 @@ def instantiate(info: FMUInfo, instance_name: str, sink: LogSink) -> FMU2Slave:
     return fmu
 
 
-_UNIT_RE = re.compile(r"([A-Za-z])(\d)")
+def raw_functions(fmu: FMU2Slave) -> dict:
+    """The raw ctypes FMI 2.0 functions of an instantiated FMU, by C name (``fmi2DoStep``, ...).
 
-
-def pint_unit(fmi_unit: str | None) -> str:
-    """Translate an FMI unit string (``m/s2``, ``N.s/m``, ``1``) into pint syntax."""
-    if fmi_unit in (None, "", "1", "-"):
-        return "dimensionless"
-    return _UNIT_RE.sub(r"\1**\2", fmi_unit.replace(".", "*"))
-
-
-@lru_cache(maxsize=1)
-def ureg():
-    """The shared pint registry."""
-    import pint
-
-    return pint.UnitRegistry()
-
-
-def unit_factor(from_unit: str | None, to_unit: str | None) -> tuple[float, float]:
-    """``(gain, offset)`` converting values in ``from_unit`` to ``to_unit``.
-
-    Raises
-    ------
-    ValueError
-        If the units are unknown to pint or of different dimensions.
+    For hot loops that call ``fn(component, vrs, n, values)`` with preallocated ctypes
+    arrays. The one place that reaches into fmpy's private ``_functions`` table.
     """
-    if (from_unit or "1") == (to_unit or "1"):
-        return 1.0, 0.0
-    u = ureg()
-    try:
-        a = u.Quantity(0.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
-        b = u.Quantity(1.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
-    except Exception as exc:
-        raise ValueError(f"units {from_unit!r} and {to_unit!r} are not compatible ({type(exc).__name__})") from None
-    return b - a, a
+    return fmu._functions
+
+
+# Unit conversion lives in cosim.units (the one place); these names stay importable from here.
+from .units import pint_unit, unit_factor, ureg  # noqa: E402,F401

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .master import simulate
-from .scenario import parse_scenario_text
+from .scenario import load_scenario
 
 DAMPERS = {
     "controllable": "ControllableDamper",
@@ -31,8 +31,8 @@ DAMPERS = {
 }
 
 
-def _damper_block(damper: str, params: dict) -> tuple[str, str]:
-    """YAML component block and connections for a damper fed by the rig."""
+def _damper_component(damper: str, params: dict) -> tuple[dict, list[str]]:
+    """Scenario component (as Python objects) and connections for a damper fed by the rig."""
     if damper not in DAMPERS:
         raise ValueError(f"damper: must be one of {sorted(DAMPERS)}, got {damper!r}")
     p = dict(params)
@@ -43,18 +43,22 @@ def _damper_block(damper: str, params: dict) -> tuple[str, str]:
         conns.append("rig.u -> damper.u")
         if damper == "besinger":
             p["damper_model"] = "besinger"
-    ps = ", ".join(f"{k}: {v}" for k, v in p.items())
-    return f"  damper: {{fmu: {DAMPERS[damper]}, parameters: {{{ps}}}}}\n", "\n".join(f"  - {c}" for c in conns)
+    return {"fmu": DAMPERS[damper], "parameters": p}, conns
+
+
+def rig_scenario(damper: str, rig: dict, stop: float, step: float = 1e-3, damper_params: dict | None = None):
+    """The validated rig + damper :class:`~cosim.scenario.Scenario`, built from Python objects (no YAML text)."""
+    comp, conns = _damper_component(damper, damper_params or {})
+    data = {"name": f"rig-{damper}", "components": {"rig": {"fmu": "Rig", "parameters": dict(rig)}, "damper": comp},
+            "connections": conns,
+            "experiment": {"start": 0.0, "stop": float(stop), "step": float(step), "algorithm": "jacobi"},
+            "record": {"variables": ["rig.q", "rig.v", "rig.u", "damper.F"]}}
+    return load_scenario(data)
 
 
 def run_rig(damper: str, rig: dict, stop: float, step: float = 1e-3, damper_params: dict | None = None):
     """Run the rig + damper scenario; returns the :class:`~cosim.results.RunResult`."""
-    rp = ", ".join(f"{k}: {v}" for k, v in rig.items())
-    block, conns = _damper_block(damper, damper_params or {})
-    text = (f"components:\n  rig: {{fmu: Rig, parameters: {{{rp}}}}}\n{block}connections:\n{conns}\n"
-            f"experiment: {{start: 0.0, stop: {stop!r}, step: {step!r}, algorithm: jacobi}}\n"
-            "record: {variables: [rig.q, rig.v, rig.u, damper.F]}\n")
-    return simulate(parse_scenario_text(text, name=f"rig-{damper}.yaml"))
+    return simulate(rig_scenario(damper, rig, stop, step, damper_params))
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import FMUError, SimulationError
-from .fmu import LogSink, instantiate
+from .fmu import LogSink, instantiate, raw_functions
 from .results import RunResult
 from .scenario import Scenario
 
@@ -188,7 +188,7 @@ class Master:
             outs = per[name]
             out_vrs = (ctypes.c_uint * max(1, len(outs)))(*[v.vr for v in outs])
             out_ptr = ctypes.cast(base + 8 * offset[name], dptr)
-            f = fmu._functions
+            f = raw_functions(fmu)
             self.insts.append(_Inst(name, fmu, fmu.component, f["fmi2SetReal"], f["fmi2DoStep"], f["fmi2GetReal"],
                                     in_vrs, in_buf, n_in, ident, linear, out_vrs, out_ptr, len(outs)))
 
@@ -377,6 +377,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
     from .errors import MetricError
 
     result = Master(scenario, progress=progress).run()
+    result.metadata["metric_units"] = {name: m.unit for name, m in scenario.metrics.items()}
     for name, m in scenario.metrics.items():
         try:
             result.metrics[name] = evaluate(m, result)

@@ -17,6 +17,10 @@ accelerations).
   ``RMS_comp = 0``.
 * ``ecov_comp`` [52]: ``sqrt(J_min / int x^2 dt)`` over the same overlap.
 * ``max_abs``, ``mean``: ``max |x|`` and ``mean(x)``.
+* ``comfort_wk``: ISO 2631-1 Wk frequency-weighted RMS acceleration ``a_w`` [m/s^2]
+  (:func:`comfort_wk`).
+
+Each metric's unit is :func:`metric_unit` of its kind and signal unit.
 """
 from __future__ import annotations
 
@@ -231,3 +235,24 @@ def windowed_average(v: np.ndarray, F: np.ndarray, n: int = 50) -> WindowedAvera
 
 KINDS["comfort_wk"] = Kind(lambda x, y, dt, o: comfort_wk(x, dt), False,
                            "ISO 2631-1 Wk-weighted RMS acceleration")
+
+
+#: metric kinds whose value is dimensionless (ratios of energies)
+_DIMENSIONLESS = {"ecov", "ecov_comp"}
+
+
+def metric_unit(kind: str, signal_unit: str | None) -> str:
+    """Unit of a metric's value, from its kind and the signal's FMI unit string.
+
+    ``rms``, ``rms_err``, ``rms_comp``, ``max_abs``, ``mean`` keep the signal's unit;
+    ``ecov``/``ecov_comp`` are ratios (``1``); ``vdv`` is the signal's unit times
+    ``s^(1/4)`` [48] (``m/s1.75`` for an acceleration); ``comfort_wk`` is ``m/s2``.
+    """
+    u = signal_unit or "1"
+    if kind in _DIMENSIONLESS:
+        return "1"
+    if kind == "comfort_wk":
+        return "m/s2"
+    if kind == "vdv":
+        return "m/s1.75" if u == "m/s2" else f"{u}.s0.25"
+    return u

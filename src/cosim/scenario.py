@@ -38,7 +38,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import FMUError, Problem, ScenarioError
-from .fmu import FMUInfo, VarInfo, locate_fmu, pint_unit, read_fmu, unit_factor, ureg
+from .fmu import FMUInfo, VarInfo, locate_fmu, read_fmu
+from .units import UnitSyntaxError, convert_string, unit_factor
 
 # --------------------------------------------------------------------------- schema
 
@@ -179,6 +180,7 @@ class Metric:
     signal: str
     reference: str | None
     options: dict
+    unit: str = "1"  # of the metric's value (see cosim.metrics.metric_unit)
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,16 @@ class Scenario:
     record_every: int
     metrics: dict[str, Metric]
     expect: dict[str, Bound]
+    #: the parsed document the scenario was built from (overrides applied), for re-building
+    source: Any = field(default=None, repr=False, compare=False)
+
+    def with_overrides(self, overrides: dict, origin: str = "override") -> "Scenario":
+        """A new scenario: this one's document with ``overrides`` (validated like the file)."""
+        if self.source is None:
+            raise ScenarioError([Problem("this scenario cannot take overrides (not built from a document)", self.name)])
+        base = self.file if self.file is not None else Path.cwd() / f"{self.name}.yaml"
+        return build_scenario(self.source, _Lines(None), base, overrides, display=None if self.file else self.name,
+                              origin=origin)
 
 
 # --------------------------------------------------------------------------- YAML with lines
@@ -259,29 +271,37 @@ def _read_yaml(path: Path) -> tuple[Any, _Lines]:
 _CONN_RE = re.compile(r"^\s*([A-Za-z_][\w]*)\.(\S+)\s*->\s*([A-Za-z_][\w]*)\.(\S+)\s*$")
 
 
-def load_scenario(path: str | Path, overrides: dict | None = None) -> Scenario:
-    """Read, parse and validate a scenario file.
+def load_scenario(path: str | Path | dict, overrides: dict | None = None, origin: str = "override") -> Scenario:
+    """Read, parse and validate a scenario file (or a mapping of the same schema).
 
     Parameters
     ----------
-    path : str or Path
-        The YAML file.
+    path : str, Path or dict
+        The YAML file, or the scenario as Python objects (the YAML schema as dicts and
+        lists; relative FMU paths are then relative to the working directory).
     overrides : dict, optional
-        ``{"component.parameter": value}`` applied over the file's parameters, and
-        ``{"experiment.stop": value}`` (any experiment field) over the experiment
-        (used by sweeps).
+        ``{"component.parameter": value}`` over the file's parameters and
+        ``{"experiment.stop": value}`` (any experiment or record field) over the
+        experiment; applied to the parsed document *before* validation, so they pass
+        every check the file does (see :func:`apply_overrides`).
+    origin : str
+        How problems in ``overrides`` are located (``--set``, ``set=``, ``sweep case 3``).
 
     Raises
     ------
     ScenarioError
-        With every problem found, each located by file:line and component.variable.
+        With every problem found, each located by file:line (or ``origin``) and
+        component.variable.
     """
+    if isinstance(path, dict):
+        return build_scenario(path, _Lines(None), Path.cwd() / "<dict>", overrides, display="<dict>", origin=origin)
     path = Path(path)
     data, lines = _read_yaml(path)
-    return build_scenario(data, lines, path, overrides)
+    return build_scenario(data, lines, path, overrides, origin=origin)
 
 
-def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None = None) -> Scenario:
+def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None = None,
+                        overrides: dict | None = None) -> Scenario:
     """Like :func:`load_scenario` for YAML text (tests, generated scenarios)."""
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
@@ -291,23 +311,131 @@ def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None
         raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", name,
                                      mark.line + 1 if mark else None)]) from None
     fake = Path(base_dir or Path.cwd()) / name
-    return build_scenario(data, _Lines(node), fake, None, display=name)
+    return build_scenario(data, _Lines(node), fake, overrides, display=name)
+
+
+#: top-level sections an override key may address besides ``component.parameter``
+_OVERRIDE_SECTIONS = ("experiment", "record")
+
+
+def apply_overrides(data: Any, overrides: dict | None, origin: str = "override") -> tuple[Any, dict, list[Problem]]:
+    """Apply ``{"component.parameter" | "experiment.field" | "record.field": value}`` to parsed YAML.
+
+    Returns ``(data, marks, problems)``: a copy of ``data`` with the values put in place,
+    ``marks`` mapping each overridden document path to ``"origin: key"`` (so a later
+    check locates its problem there instead of a file line), and problems that cannot
+    be placed at all (a key without a dot, an unknown component). Every override route
+    (CLI ``--set``/``--stop``/``--step``/``--algorithm``, the API's ``set=``, sweep
+    cases) goes through here and then through the same checks as the file.
+    """
+    import copy
+
+    if not overrides:
+        return data, {}, []
+    if not isinstance(data, dict):
+        return data, {}, []
+    data = copy.deepcopy(data)
+    marks: dict[tuple, str] = {}
+    problems: list[Problem] = []
+    comps = data.get("components") if isinstance(data.get("components"), dict) else {}
+    for key, value in overrides.items():
+        head, dot, tail = str(key).partition(".")
+        if not dot or not tail:
+            problems.append(Problem(f"expected component.parameter or experiment.field, got {key!r}", origin,
+                                    where=str(key)))
+            continue
+        if head in _OVERRIDE_SECTIONS:
+            sec = data.setdefault(head, {})
+            if not isinstance(sec, dict):
+                continue  # the schema check reports the malformed section
+            sec[tail] = value
+            marks[(head, tail)] = origin
+        elif head in comps and isinstance(comps[head], dict):
+            params = comps[head].setdefault("parameters", {})
+            if isinstance(params, dict):
+                params[tail] = value
+                marks[("components", head, "parameters", tail)] = origin
+        else:
+            near = _close(head, list(comps) + list(_OVERRIDE_SECTIONS))
+            problems.append(Problem(f"unknown component {head!r}" + (f" (did you mean {near}?)" if near else ""),
+                                    origin, where=str(key)))
+    return data, marks, problems
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"damper.valve=nominal"`` -> ``("damper.valve", "nominal")``; values read as YAML scalars.
+
+    ``road.speed=30 km/h`` gives the string ``"30 km/h"`` (converted later with its
+    unit), ``K_p=0.5`` a float, ``[1, 2]`` a list. Raises ValueError without ``=``.
+    """
+    key, eq, raw = text.partition("=")
+    if not eq or not key.strip():
+        raise ValueError(f"--set expects component.parameter=value, got {text!r}")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key.strip(), value
+
+
+class _Ctx:
+    """State of one validation: the parsed spec, where things are, and the problems found."""
+
+    def __init__(self, fname: str, lines: _Lines, marks: dict, base: Path):
+        self.fname, self.lines, self.marks, self.base = fname, lines, marks, base
+        self.problems: list[Problem] = []
+        self.spec: ScenarioSpec | None = None
+
+    def add(self, msg: str, *loc, where: str | None = None) -> None:
+        """Record a problem at document path ``loc`` (an overridden path names its origin)."""
+        for n in range(len(loc), 0, -1):
+            if tuple(loc[:n]) in self.marks:
+                self.problems.append(Problem(msg, self.marks[tuple(loc[:n])], None, where))
+                return
+        self.problems.append(Problem(msg, self.fname, self.lines.line(*loc), where))
 
 
 def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None = None,
-                   display: str | None = None) -> Scenario:
-    """Validate parsed YAML ``data`` into a :class:`Scenario` (see :func:`load_scenario`)."""
+                   display: str | None = None, origin: str = "override") -> Scenario:
+    """Validate parsed YAML ``data`` (plus ``overrides``) into a :class:`Scenario` (see :func:`load_scenario`).
+
+    The checks run section by section (schema, components, parameters, connections,
+    unconnected inputs, experiment, record, metrics, expectations, algebraic loops);
+    every problem of every section is collected and raised at once.
+    """
     fname = display or str(path)
-    problems: list[Problem] = []
+    data, marks, early = apply_overrides(data, overrides, origin)
+    ctx = _Ctx(fname, lines, marks, path.parent)
+    ctx.problems += early
+    spec = _check_schema(ctx, data)
+    ctx.spec = spec
+    comps = _check_components(ctx)
+    fixed_inputs = _check_parameters(ctx, comps)
+    conns, attempted = _check_connections(ctx, comps, fixed_inputs)
+    _check_inputs(ctx, comps, attempted, fixed_inputs)
+    exp = _check_experiment(ctx, comps)
+    rec, record_every = _check_record(ctx, comps, conns, exp)
+    metrics = _check_metrics(ctx, rec, exp, record_every)
+    expect = _check_expect(ctx)
+    cyc = _algebraic_loop(comps, conns)
+    if cyc:
+        ctx.add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc),
+                "connections", where=cyc[0])
+    if ctx.problems:
+        raise ScenarioError(ctx.problems)
+    if spec.experiment.order is None:
+        exp = Experiment(exp.start, exp.stop, exp.step, exp.n_steps, exp.algorithm, gauss_seidel_order(comps, conns))
+    return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
+                    exp, rec, record_every, metrics, expect, source=data)
 
-    def add(msg, *loc, where=None):
-        problems.append(Problem(msg, fname, lines.line(*loc), where))
 
+def _check_schema(ctx: _Ctx, data: Any) -> ScenarioSpec:
+    """The document against :class:`ScenarioSpec` (types, required and unknown fields)."""
     if not isinstance(data, dict):
-        raise ScenarioError([Problem("a scenario must be a YAML mapping with components, connections and "
-                                     "experiment", fname, lines.line())])
+        raise ScenarioError(ctx.problems + [Problem("a scenario must be a YAML mapping with components, connections "
+                                                    "and experiment", ctx.fname, ctx.lines.line())])
     try:
-        spec = ScenarioSpec.model_validate(data)
+        return ScenarioSpec.model_validate(data)
     except ValidationError as exc:
         for err in exc.errors():
             loc = tuple(err["loc"])
@@ -315,246 +443,280 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
             loc = tuple(x for x in loc if not (isinstance(x, str) and (x in ("str", "ConnectionSpec")
                                                                           or x.startswith("function-"))))
             where = ".".join(str(x) for x in loc) or None
-            add(f"{err['msg']}" + (f" (got {err['input']!r})" if err["type"] != "missing" and
-                                   not isinstance(err.get("input"), (dict, list)) else ""), *loc, where=where)
-        raise ScenarioError(problems) from None
+            ctx.add(f"{err['msg']}" + (f" (got {err['input']!r})" if err["type"] != "missing" and
+                                       not isinstance(err.get("input"), (dict, list)) else ""), *loc, where=where)
+        raise ScenarioError(ctx.problems) from None
 
-    base = path.parent
-    overrides = dict(overrides or {})
-    exp_over = {k.split(".", 1)[1]: overrides.pop(k) for k in list(overrides) if k.startswith("experiment.")}
-    if exp_over:
-        spec = spec.model_copy(update={"experiment": spec.experiment.model_copy(update=exp_over)})
+
+def _check_components(ctx: _Ctx) -> dict[str, Component]:
+    """Component names are identifiers and their FMUs exist and are readable."""
     comps: dict[str, Component] = {}
-    for cname, c in spec.components.items():
+    for cname, c in ctx.spec.components.items():
         if not re.match(r"^[A-Za-z_]\w*$", cname):
-            add("component names must be identifiers (letters, digits, _)", "components", cname, where=cname)
+            ctx.add("component names must be identifiers (letters, digits, _)", "components", cname, where=cname)
             continue
         try:
-            fpath = locate_fmu(c.fmu, base)
+            fpath = locate_fmu(c.fmu, ctx.base)
             info = read_fmu(fpath)
         except FMUError as exc:
-            add(str(exc), "components", cname, "fmu", where=cname)
+            ctx.add(str(exc), "components", cname, "fmu", where=cname)
             continue
         comps[cname] = Component(cname, fpath, info)
+    return comps
 
-    # parameters (file values, then overrides)
-    param_items = [(cname, pname, value, ("components", cname, "parameters", pname))
-                   for cname, c in spec.components.items() for pname, value in c.parameters.items()]
-    for key, value in (overrides or {}).items():
-        cname, _, pname = key.partition(".")
-        param_items.append((cname, pname, value, ()))
+
+def _check_parameters(ctx: _Ctx, comps: dict[str, Component]) -> set[tuple[str, str]]:
+    """Parameter and fixed-input values, typed and converted; returns the fixed inputs."""
     fixed_inputs: set[tuple[str, str]] = set()
-    for cname, pname, value, loc in param_items:
+    for cname, c in ctx.spec.components.items():
         if cname not in comps:
-            if cname not in spec.components:
-                add(f"unknown component {cname!r}", *loc, where=f"{cname}.{pname}")
             continue
         comp = comps[cname]
-        try:
-            pvs = _param_values(comp.info, pname, value)
-        except ValueError as exc:
-            add(str(exc), *loc, where=f"{cname}.{pname}")
-            continue
-        for pv in pvs:
-            comp.params = [p for p in comp.params if p.var.name != pv.var.name] + [pv]
-            if pv.var.causality == "input":
-                fixed_inputs.add((cname, pv.var.name))
-
-    def port(ref: str, loc, want: str | None) -> Port | None:
-        cname, dot, vname = ref.partition(".")
-        if not dot or not vname:
-            add(f"expected component.variable, got {ref!r}", *loc, where=ref)
-            return None
-        if cname not in comps:
-            if cname not in spec.components:
-                add(f"unknown component {cname!r}", *loc, where=ref)
-            return None
-        pmap = spec.components[cname].ports
-        alias = None
-        if vname in pmap:
-            pm = pmap[vname]
-            pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
-            alias, vname = vname, pm.name
-        vi = comps[cname].info.variables.get(vname)
-        if vi is None:
-            near = _close(vname, comps[cname].info.variables)
-            add(f"unknown variable {vname!r} of FMU {comps[cname].fmu_path.name}" + (f" (did you mean {near}?)" if near else ""),
-                *loc, where=ref)
-            return None
-        if want == "output" and vi.causality != "output":
-            add(f"wrong causality: a connection must start at an output, {ref} is {vi.causality}", *loc, where=ref)
-            return None
-        if want == "input" and vi.causality != "input":
-            add(f"wrong causality: a connection must end at an input, {ref} is {vi.causality}", *loc, where=ref)
-            return None
-        if alias is None:
-            return Port(cname, vi)
-        our_unit = pm.unit or vi.unit
-        try:
-            g, o = unit_factor(vi.unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
-        except ValueError as exc:
-            add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {vname} [{vi.unit}]: {exc}", *loc,
-                where=ref)
-            return None
-        return Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
-
-    conns: list[Connection] = []
-    seen_dst: dict[str, int] = {}
-    attempted: set[str] = set()  # inputs named by any connection, valid or not (no cascade errors)
-    for i, c in enumerate(spec.connections):
-        loc = ("connections", i)
-        if isinstance(c, str):
-            m = _CONN_RE.match(c)
-            if not m:
-                add(f"connection must read 'component.output -> component.input', got {c!r}", *loc)
+        for pname, value in c.parameters.items():
+            try:
+                pvs = _param_values(comp.info, pname, value)
+            except ValueError as exc:
+                ctx.add(str(exc), "components", cname, "parameters", pname, where=f"{cname}.{pname}")
                 continue
-            src_ref, dst_ref, gain, offset, conv = f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0, True
-        else:
-            src_ref, dst_ref, gain, offset, conv = c.src, c.dst, c.gain, c.offset, c.convert_units
+            for pv in pvs:
+                comp.params = [p for p in comp.params if p.var.name != pv.var.name] + [pv]
+                if pv.var.causality == "input":
+                    fixed_inputs.add((cname, pv.var.name))
+    return fixed_inputs
+
+
+def _port(ctx: _Ctx, comps: dict[str, Component], ref: str, loc: tuple, want: str | None) -> Port | None:
+    """Resolve ``component.variable`` (through a port map) and check its causality."""
+    cname, dot, vname = ref.partition(".")
+    if not dot or not vname:
+        ctx.add(f"expected component.variable, got {ref!r}", *loc, where=ref)
+        return None
+    if cname not in comps:
+        if cname not in ctx.spec.components:
+            ctx.add(f"unknown component {cname!r}", *loc, where=ref)
+        return None
+    pmap = ctx.spec.components[cname].ports
+    alias = None
+    if vname in pmap:
+        pm = pmap[vname]
+        pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
+        alias, vname = vname, pm.name
+    vi = comps[cname].info.variables.get(vname)
+    if vi is None:
+        near = _close(vname, comps[cname].info.variables)
+        ctx.add(f"unknown variable {vname!r} of FMU {comps[cname].fmu_path.name}"
+                + (f" (did you mean {near}?)" if near else ""), *loc, where=ref)
+        return None
+    if want in ("output", "input") and vi.causality != want:
+        what = "start at an output" if want == "output" else "end at an input"
+        ctx.add(f"wrong causality: a connection must {what}, {ref} is {vi.causality}", *loc, where=ref)
+        return None
+    if alias is None:
+        return Port(cname, vi)
+    our_unit = pm.unit or vi.unit
+    try:
+        g, o = unit_factor(vi.unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
+    except ValueError as exc:
+        ctx.add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {vname} [{vi.unit}]: {exc}", *loc,
+                where=ref)
+        return None
+    return Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
+
+
+def _connection_refs(ctx: _Ctx, c, loc) -> tuple | None:
+    if isinstance(c, str):
+        m = _CONN_RE.match(c)
+        if not m:
+            ctx.add(f"connection must read 'component.output -> component.input', got {c!r}", *loc)
+            return None
+        return f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0, True
+    return c.src, c.dst, c.gain, c.offset, c.convert_units
+
+
+def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection], set[str]]:
+    """Connections: causality, types, unit conversion (folded into gain/offset), no double drive.
+
+    Returns the valid connections and every input named by a connection, valid or not
+    (so an unconnected-input check adds no cascade errors).
+    """
+    conns: list[Connection] = []
+    attempted: set[str] = set()
+    for i, c in enumerate(ctx.spec.connections):
+        loc = ("connections", i)
+        refs = _connection_refs(ctx, c, loc)
+        if refs is None:
+            continue
+        src_ref, dst_ref, gain, offset, conv = refs
         attempted.add(dst_ref.strip())
-        s = port(src_ref, loc, "output")
-        d = port(dst_ref, loc, "input")
+        s = _port(ctx, comps, src_ref, loc, "output")
+        d = _port(ctx, comps, dst_ref, loc, "input")
         if s is None or d is None:
             continue
         if s.var.type != d.var.type:
-            add(f"wrong type: {s.name} is {s.var.type} but {d.name} is {d.var.type}", *loc, where=d.name)
+            ctx.add(f"wrong type: {s.name} is {s.var.type} but {d.name} is {d.var.type}", *loc, where=d.name)
             continue
         if d.var.type == "Real":
             try:
                 ug, uo = unit_factor(s.our_unit, d.our_unit) if conv else (1.0, 0.0)
             except ValueError as exc:
-                add(f"mismatched units: {s.name} [{s.our_unit}] -> {d.name} [{d.our_unit}]: {exc}", *loc, where=d.name)
+                ctx.add(f"mismatched units: {s.name} [{s.our_unit}] -> {d.name} [{d.our_unit}]: {exc}", *loc,
+                        where=d.name)
                 continue
             # raw_src -> ours_src -> (unit, user gain/offset) -> ours_dst -> raw_dst
             a = gain * ug * s.scale
             b = gain * (ug * s.shift + uo) + offset
             gain, offset = a / d.scale, (b - d.shift) / d.scale
         elif (gain, offset) != (1.0, 0.0):
-            add(f"gain/offset need Real variables, {d.name} is {d.var.type}", *loc, where=d.name)
+            ctx.add(f"gain/offset need Real variables, {d.name} is {d.var.type}", *loc, where=d.name)
             continue
         if (d.component, d.var.name) in fixed_inputs:
-            add(f"input {d.name} is both connected and given a fixed value in parameters", *loc, where=d.name)
+            ctx.add(f"input {d.name} is both connected and given a fixed value in parameters", *loc, where=d.name)
             continue
-        seen_dst[d.name] = i
         conns.append(Connection(s, d, gain, offset))
+    return conns, attempted
 
+
+def _check_inputs(ctx: _Ctx, comps, attempted, fixed_inputs) -> None:
+    """Every input is connected or given a fixed value."""
     for cname, comp in comps.items():
+        aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in ctx.spec.components[cname].ports.items()}
         for vname, vi in comp.info.variables.items():
-            aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in spec.components[cname].ports.items()}
             if (vi.causality == "input" and f"{cname}.{vname}" not in attempted
                     and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs):
-                add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
-                    "components", cname, where=f"{cname}.{vname}")
+                ctx.add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
+                        "components", cname, where=f"{cname}.{vname}")
 
-    # experiment
-    e = spec.experiment
+
+def _check_experiment(ctx: _Ctx, comps) -> Experiment:
+    """Step, stop and start give a whole number of steps; an explicit order lists every component once.
+
+    ``n_steps`` is 0 when the times are invalid (later checks then skip what needs it);
+    the order is the declaration order here (Gauss-Seidel ordering comes last).
+    """
+    e = ctx.spec.experiment
     n_steps = 0
     if not (math.isfinite(e.step) and e.step > 0):
-        add(f"step must be > 0 s, got {e.step}", "experiment", "step", where="experiment.step")
+        ctx.add(f"step must be > 0 s, got {e.step}", "experiment", "step", where="experiment.step")
+    elif not (math.isfinite(e.start) and math.isfinite(e.stop)):
+        ctx.add(f"start and stop must be finite, got start={e.start}, stop={e.stop}", "experiment", "stop",
+                where="experiment.stop")
     elif not e.stop > e.start:
-        add(f"stop must be > start, got start={e.start}, stop={e.stop}", "experiment", "stop", where="experiment.stop")
+        ctx.add(f"stop must be > start, got start={e.start}, stop={e.stop}", "experiment", "stop",
+                where="experiment.stop")
     else:
         ratio = (e.stop - e.start) / e.step
         n_steps = int(round(ratio))
         if not math.isclose(ratio, n_steps, rel_tol=1e-9, abs_tol=1e-9) or n_steps < 1:
-            add(f"step {e.step} s does not divide the interval [{e.start}, {e.stop}] s into whole steps "
-                f"({ratio:.6g} steps)", "experiment", "step", where="experiment.step")
+            ctx.add(f"step {e.step} s does not divide the interval [{e.start}, {e.stop}] s into whole steps "
+                    f"({ratio:.6g} steps)", "experiment", "step", where="experiment.step")
+            n_steps = 0
     order = tuple(comps)
     if e.order is not None:
         missing = [c for c in comps if c not in e.order]
-        unknown = [c for c in e.order if c not in spec.components]
+        unknown = [c for c in e.order if c not in ctx.spec.components]
         if missing or unknown or len(set(e.order)) != len(e.order):
-            add(f"order must list every component once; missing {missing}, unknown {unknown}",
-                "experiment", "order", where="experiment.order")
+            ctx.add(f"order must list every component once; missing {missing}, unknown {unknown}",
+                    "experiment", "order", where="experiment.order")
         else:
             order = tuple(e.order)
+    return Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order)
 
-    # record
+
+def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port], int]:
+    """Recorded variables are Real outputs or locals; the interval is a whole number of steps."""
+    spec = ctx.spec
     rec: list[Port] = []
     record_every = 1
     rec_refs = spec.record.variables or [c.src.name for c in conns]
     for i, ref in enumerate(rec_refs):
-        p = port(ref, ("record", "variables", i) if spec.record.variables else ("record",), None)
+        p = _port(ctx, comps, ref, ("record", "variables", i) if spec.record.variables else ("record",), None)
         if p is None:
             continue
         if p.var.type != "Real":
-            add(f"only Real variables can be recorded, {p.name} is {p.var.type}", "record", "variables", i, where=p.name)
+            ctx.add(f"only Real variables can be recorded, {p.name} is {p.var.type}", "record", "variables", i,
+                    where=p.name)
             continue
         if p.var.causality in ("parameter", "calculatedParameter"):
-            add(f"{p.name} is a parameter; record outputs or locals", "record", "variables", i, where=p.name)
+            ctx.add(f"{p.name} is a parameter; record outputs or locals", "record", "variables", i, where=p.name)
             continue
         if p.name not in [r.name for r in rec]:
             rec.append(p)
-    if spec.record.interval is not None and n_steps:
-        r = spec.record.interval / e.step
+    if spec.record.interval is not None and exp.n_steps:
+        r = spec.record.interval / exp.step
         record_every = int(round(r))
         if record_every < 1 or not math.isclose(r, record_every, rel_tol=1e-9):
-            add(f"record interval {spec.record.interval} s must be a whole multiple of the step {e.step} s",
-                "record", "interval", where="record.interval")
+            ctx.add(f"record interval {spec.record.interval} s must be a whole multiple of the step {exp.step} s",
+                    "record", "interval", where="record.interval")
             record_every = 1
+    return rec, record_every
 
-    # metrics and expectations
+
+def _check_metric(ctx: _Ctx, mname: str, m: MetricSpec, rec_names: set, exp: Experiment, record_every: int) -> bool:
     from .metrics import KINDS
 
-    rec_names = {r.name for r in rec}
-    metrics: dict[str, Metric] = {}
-    for mname, m in spec.metrics.items():
-        loc = ("metrics", mname)
-        if m.kind not in KINDS:
-            add(f"unknown metric kind {m.kind!r}; known: {', '.join(sorted(KINDS))}", *loc, "kind", where=f"metrics.{mname}")
+    loc = ("metrics", mname)
+    where = f"metrics.{mname}"
+    if m.kind not in KINDS:
+        ctx.add(f"unknown metric kind {m.kind!r}; known: {', '.join(sorted(KINDS))}", *loc, "kind", where=where)
+        return False
+    ok = True
+    for role, ref in (("signal", m.signal), ("reference", m.reference)):
+        if ref is None:
+            if role == "reference" and KINDS[m.kind].needs_reference:
+                ctx.add(f"metric kind {m.kind} needs a reference signal", *loc, where=where)
+                ok = False
             continue
-        ok = True
-        for role, ref in (("signal", m.signal), ("reference", m.reference)):
-            if ref is None:
-                if role == "reference" and KINDS[m.kind].needs_reference:
-                    add(f"metric kind {m.kind} needs a reference signal", *loc, where=f"metrics.{mname}")
-                    ok = False
-                continue
-            if ref not in rec_names:
-                add(f"metric {role} {ref} is not recorded (add it to record.variables)", *loc, role,
-                    where=f"metrics.{mname}")
-                ok = False
-        dt_rec = e.step * record_every
-        if ok and m.lag_step is not None and n_steps:
-            r = m.lag_step / dt_rec
-            if round(r) < 1 or not math.isclose(r, round(r), rel_tol=1e-9):
-                add(f"lag_step {m.lag_step} s must be a whole multiple of the record interval {dt_rec} s", *loc,
-                    "lag_step", where=f"metrics.{mname}")
-                ok = False
-        if ok and KINDS[m.kind].needs_reference and m.kind.endswith("_comp") and n_steps and \
-                m.max_lag >= (e.stop - e.start):
-            add(f"max_lag {m.max_lag} s must be shorter than the run ({e.stop - e.start} s)", *loc, "max_lag",
-                where=f"metrics.{mname}")
+        if ref not in rec_names:
+            ctx.add(f"metric {role} {ref} is not recorded (add it to record.variables)", *loc, role, where=where)
             ok = False
-        if ok:
-            opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (e.step * record_every), "t_from": m.t_from,
+    dt_rec = exp.step * record_every
+    if ok and m.lag_step is not None and exp.n_steps:
+        r = m.lag_step / dt_rec
+        if round(r) < 1 or not math.isclose(r, round(r), rel_tol=1e-9):
+            ctx.add(f"lag_step {m.lag_step} s must be a whole multiple of the record interval {dt_rec} s", *loc,
+                    "lag_step", where=where)
+            ok = False
+    if ok and KINDS[m.kind].needs_reference and m.kind.endswith("_comp") and exp.n_steps and \
+            m.max_lag >= (exp.stop - exp.start):
+        ctx.add(f"max_lag {m.max_lag} s must be shorter than the run ({exp.stop - exp.start} s)", *loc, "max_lag",
+                where=where)
+        ok = False
+    return ok
+
+
+def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: int) -> dict[str, Metric]:
+    """Metric kinds are known, their signals recorded, lag settings consistent with the record."""
+    rec_names = {r.name for r in rec}
+    units = {r.name: r.our_unit or "1" for r in rec}
+    metrics: dict[str, Metric] = {}
+    for mname, m in ctx.spec.metrics.items():
+        if _check_metric(ctx, mname, m, rec_names, exp, record_every):
+            opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (exp.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}
-            metrics[mname] = Metric(mname, m.kind, m.signal, m.reference, opts)
+            metrics[mname] = Metric(mname, m.kind, m.signal, m.reference, opts, _metric_unit(m.kind, units[m.signal]))
+    return metrics
+
+
+def _metric_unit(kind: str, signal_unit: str) -> str:
+    from .metrics import metric_unit
+
+    return metric_unit(kind, signal_unit)
+
+
+def _check_expect(ctx: _Ctx) -> dict[str, Bound]:
+    """Expectations name defined metrics and give a non-empty interval."""
     expect: dict[str, Bound] = {}
-    for mname, b in spec.expect.items():
-        if mname not in spec.metrics:
-            add(f"expectation on undefined metric {mname!r}", "expect", mname, where=f"expect.{mname}")
-            continue
-        if b.min is None and b.max is None:
-            add("an expectation needs min and/or max", "expect", mname, where=f"expect.{mname}")
-            continue
-        if b.min is not None and b.max is not None and b.min > b.max:
-            add(f"min {b.min} > max {b.max}", "expect", mname, where=f"expect.{mname}")
-            continue
-        expect[mname] = Bound(b.min, b.max, lines.line("expect", mname), b.reason)
-
-    # algebraic loops: cycles through direct feedthrough that no ordering can break
-    cyc = _algebraic_loop(comps, conns)
-    if cyc:
-        add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc),
-            "connections", where=cyc[0])
-
-    if problems:
-        raise ScenarioError(problems)
-    if e.order is None:
-        order = gauss_seidel_order(comps, conns)
-    return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
-                    Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order), rec, record_every, metrics, expect)
+    for mname, b in ctx.spec.expect.items():
+        where = f"expect.{mname}"
+        if mname not in ctx.spec.metrics:
+            ctx.add(f"expectation on undefined metric {mname!r}", "expect", mname, where=where)
+        elif b.min is None and b.max is None:
+            ctx.add("an expectation needs min and/or max", "expect", mname, where=where)
+        elif b.min is not None and b.max is not None and b.min > b.max:
+            ctx.add(f"min {b.min} > max {b.max}", "expect", mname, where=where)
+        else:
+            expect[mname] = Bound(b.min, b.max, ctx.lines.line("expect", mname), b.reason)
+    return expect
 
 
 def _close(name: str, names) -> str | None:
@@ -593,14 +755,11 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
             return [ParamValue(vi, float(value))]
         if isinstance(value, str):
             try:
-                q = ureg().Quantity(value)
-            except Exception:
+                return [ParamValue(vi, convert_string(value, vi.unit))]
+            except UnitSyntaxError:
                 raise ValueError(f"{pname} is Real [{vi.unit or '1'}], cannot read {value!r} as a number with unit") from None
-            try:
-                mag = q.to(pint_unit(vi.unit)).magnitude if not isinstance(q, (int, float)) else float(q)
-            except Exception:
+            except ValueError:
                 raise ValueError(f"mismatched units: {pname} is in {vi.unit or '1'}, got {value!r}") from None
-            return [ParamValue(vi, float(mag))]
         raise ValueError(f"{pname} is Real, got {type(value).__name__} {value!r}")
     if t in ("Integer", "Enumeration"):
         if isinstance(value, bool) or not isinstance(value, int):

@@ -136,6 +136,74 @@ def load_sweep(path: str | Path) -> Sweep:
     return Sweep(spec.name or path.stem, path, base, dict(spec.experiment), cases, spec.metrics)
 
 
+def case_overrides(experiment: dict, params: dict) -> dict:
+    """The overrides of one case: the sweep's ``experiment:`` fields, then the case's parameters."""
+    return {**{f"experiment.{k}": v for k, v in experiment.items()}, **params}
+
+
+def check_cases(sweep: Sweep, indices=None) -> None:
+    """Validate every case (or those at ``indices``) like a scenario file, before anything runs.
+
+    Each case's overrides go through :func:`cosim.scenario.load_scenario`, so a typo
+    (``experiment.stp``), a bad value (``experiment.algorithm: rk4``, ``step: abc``)
+    or an unknown parameter is reported for all cases at once, located as
+    ``sweep case N``. Raises :class:`ScenarioError`.
+    """
+    from .scenario import load_scenario
+
+    problems: list[Problem] = []
+    seen: dict[str, list[Problem]] = {}
+    for i in (range(len(sweep.cases)) if indices is None else indices):
+        key = json.dumps(case_overrides(sweep.experiment, sweep.cases[i]), sort_keys=True, default=str)
+        if key in seen:
+            continue
+        try:
+            load_scenario(sweep.base, overrides=case_overrides(sweep.experiment, sweep.cases[i]),
+                          origin=f"{sweep.file} case {i}")
+            seen[key] = []
+        except ScenarioError as exc:
+            seen[key] = exc.problems
+            problems += exc.problems
+    if problems:
+        raise ScenarioError(problems)
+
+
+#: (FMU model, parameter) -> parameters of other FMUs whose fixed values were derived from it, with the reason
+DERIVED = {
+    ("ControllableDamper", "valve"): [("Controller", "tuning_valve",
+                                       "the valve model the PID gains were tuned for")],
+}
+
+
+def derived_warnings(sweep: Sweep) -> list[str]:
+    """Warnings for swept parameters that another component's fixed parameter was derived from.
+
+    Sweeping ``damper.valve`` leaves ``controller.tuning_valve`` (the valve the PID was
+    tuned for) at its base value unless the sweep sets it too.
+    """
+    from .scenario import load_scenario
+
+    swept = {k for c in sweep.cases for k in c if not k.startswith("experiment.")}
+    varied = {k for k in swept if len({json.dumps(c.get(k), default=str) for c in sweep.cases}) > 1}
+    try:
+        base = load_scenario(sweep.base)
+    except CosimError:
+        return []
+    models = {n: c.info.md.modelName for n, c in base.components.items()}
+    out = []
+    for key in sorted(varied):
+        cname, _, pname = key.partition(".")
+        for dmodel, dparam, why in DERIVED.get((models.get(cname), pname), []):
+            for other, model in models.items():
+                dkey = f"{other}.{dparam}"
+                if model == dmodel and dkey not in varied:
+                    fixed = next((p.value for p in base.components[other].params if p.var.name == dparam), None)
+                    val = sweep.cases[0].get(dkey, fixed)
+                    out.append(f"sweep {sweep.name}: {key} is swept but {dkey} ({why}) stays at "
+                               f"{val if val is not None else 'its default'!r}; sweep {dkey} with it to re-derive it")
+    return out
+
+
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     """Run one case (in a worker); never raises: failures come back as ``status: failed``."""
     from .errors import SimulationError
@@ -147,8 +215,7 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     row = {"status": "ok", "error": "", "metrics": {}, "wall_s": 0.0, "pid": os.getpid()}
     try:
-        overrides = {**{f"experiment.{k}": v for k, v in experiment.items()}, **params}
-        sc = load_scenario(base, overrides=overrides)
+        sc = load_scenario(base, overrides=case_overrides(experiment, params))
         res = simulate(sc)
         res.write_csv(out / "results.csv")
         res.write_summary(out / "summary.json")
@@ -167,9 +234,30 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     return row
 
 
+@dataclass(frozen=True)
+class Case:
+    """One sweep case as run: position, id, parameters, status (``ok``/``failed``), error, metrics, folder."""
+
+    index: int
+    id: str
+    params: dict
+    status: str
+    error: str
+    metrics: dict
+    folder: Path
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
 @dataclass
 class SweepResult:
-    """Rows in sweep order; ``ran`` and ``skipped`` count cases run now and resumed from disk."""
+    """Rows in sweep order; ``ran`` and ``skipped`` count cases run now and resumed from disk.
+
+    ``cases`` gives the rows as typed :class:`Case` records, ``to_pandas()`` as a table
+    (one row per case: parameters, status, error, metrics; metric units in ``attrs``).
+    """
 
     rows: list[dict]
     table: Path
@@ -177,6 +265,26 @@ class SweepResult:
     skipped: int
     wall_s: float
     plots: list[Path] = field(default_factory=list)
+    metric_units: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def cases(self) -> list[Case]:
+        out = []
+        for i, r in enumerate(self.rows):
+            cid = case_id(r["params"])
+            out.append(Case(i, cid, dict(r["params"]), r["status"], r.get("error", ""), dict(r.get("metrics", {})),
+                            self.table.parent / "cases" / cid))
+        return out
+
+    def to_pandas(self):
+        import pandas as pd
+
+        recs = [{"case": c.index, "id": c.id, **c.params, "status": c.status, "error": c.error, **c.metrics}
+                for c in self.cases]
+        df = pd.DataFrame.from_records(recs)
+        df.attrs["units"] = dict(self.metric_units)
+        return df
 
 
 def get_client(scheduler: str | None = None, n_workers: int | None = None):
@@ -194,7 +302,6 @@ def get_client(scheduler: str | None = None, n_workers: int | None = None):
 def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progress: bool = True) -> SweepResult:
     """Run every case not yet done (see module docstring); write ``table.csv`` and plots."""
     out = Path(out)
-    (out / "cases").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows: list[dict | None] = [None] * len(sweep.cases)
     todo = []
@@ -205,6 +312,8 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
             rows[i] = json.loads(done.read_text())
         else:
             todo.append((i, params, cid))
+    check_cases(sweep, [i for i, _, _ in todo])  # every case valid before the first one runs
+    (out / "cases").mkdir(parents=True, exist_ok=True)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -243,12 +352,22 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     if bar is not None:
         bar.close()
     table = write_table(sweep, rows, out)
-    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0)
+    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0,
+                      metric_units=_metric_units(sweep))
     try:
         res.plots = sweep_plots(sweep, rows, out)
     except Exception as exc:  # plots are a convenience; the table is the result
         print(f"cosim sweep: plots skipped: {exc}")
     return res
+
+
+def _metric_units(sweep: Sweep) -> dict:
+    from .scenario import load_scenario
+
+    try:
+        return {n: m.unit for n, m in load_scenario(sweep.base).metrics.items()}
+    except CosimError:
+        return {}
 
 
 def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
@@ -271,8 +390,58 @@ def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
     return path
 
 
+def _units(sweep: Sweep) -> tuple[dict, dict]:
+    """(parameter -> unit, metric -> unit) from the base scenario's FMUs and metric definitions."""
+    from .scenario import load_scenario
+
+    try:
+        base = load_scenario(sweep.base)
+    except CosimError:
+        return {}, {}
+    pu = {}
+    for n in sweep.param_names:
+        cname, _, pname = n.partition(".")
+        c = base.components.get(cname)
+        vi = c.info.variables.get(pname) if c is not None else None
+        if vi is None and cname == "experiment":
+            pu[n] = "s" if pname in ("start", "stop", "step") else "1"
+        elif vi is not None and vi.type == "Real":
+            pu[n] = vi.unit or "1"
+    return pu, {n: m.unit for n, m in base.metrics.items()}
+
+
+def _with_unit(name: str, unit: str | None) -> str:
+    return name if unit in (None, "", "1") else f"{name} [{unit}]"
+
+
+def _colour_groups(ok, factor):
+    """``[(label, colour, indices)]`` grouping the ok cases by ``factor`` (categorical or numeric)."""
+    import matplotlib
+
+    vals = [p.get(factor) for p, _ in ok]
+    if factor is None:
+        return [(None, "C0", list(range(len(ok))))]
+    uniq = list(dict.fromkeys(json.dumps(v, default=str) for v in vals))
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals)
+    if numeric and len(uniq) > 8:  # continuous (an LHS): one group, coloured by value
+        return [("cmap", None, list(range(len(ok))))]
+    cmap = matplotlib.colormaps["viridis" if numeric else "tab10"]
+    order = sorted(uniq, key=lambda u: json.loads(u)) if numeric else uniq
+    groups = []
+    for j, u in enumerate(order):
+        idx = [i for i, v in enumerate(vals) if json.dumps(v, default=str) == u]
+        col = cmap(j / max(1, len(order) - 1)) if numeric else cmap(j % 10)
+        groups.append((json.loads(u), col, idx))
+    return groups
+
+
 def sweep_plots(sweep: Sweep, rows: list[dict], out: Path) -> list[Path]:
-    """Each metric over the first numeric parameter, and the best cases of the first metric."""
+    """Each metric over each swept factor, coloured by the other factor; and the best cases of the first metric.
+
+    Axes carry units (parameters from the base scenario's FMUs, metrics from their
+    kinds); a categorical factor (``damper.valve``) is drawn as categories on x or as
+    colours with a legend; labels are kept whole (figures are cut to their content).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -280,30 +449,69 @@ def sweep_plots(sweep: Sweep, rows: list[dict], out: Path) -> list[Path]:
 
     ok = [(p, r) for p, r in zip(sweep.cases, rows) if r["status"] == "ok"]
     metric_names = sweep.metrics or sorted({m for _, r in ok for m in r["metrics"]})
-    nums = [n for n in sweep.param_names if all(isinstance(p.get(n), (int, float)) for p, _ in ok)]
+    factors = [n for n in sweep.param_names if len({json.dumps(p.get(n), default=str) for p, _ in ok}) > 1]
+    pu, mu = _units(sweep)
     paths = []
-    if ok and metric_names and nums:
-        x = nums[0]
-        fig, axes = plt.subplots(len(metric_names), 1, figsize=(7, 2.6 * len(metric_names)), squeeze=False)
-        for ax, m in zip(axes[:, 0], metric_names):
-            ax.plot([p[x] for p, _ in ok], [r["metrics"][m] for _, r in ok], "o")
-            ax.set_ylabel(m)
-            ax.grid(alpha=0.3)
-        axes[-1, 0].set_xlabel(x)
+    if ok and metric_names and factors:
+        fig, axes = plt.subplots(len(metric_names), len(factors), figsize=(5.2 * len(factors), 2.8 * len(metric_names)),
+                                 squeeze=False)
+        for j, x in enumerate(factors):
+            other = next((f for f in factors if f != x), None)
+            groups = _colour_groups(ok, other)
+            xs_all = [p.get(x) for p, _ in ok]
+            cat = not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs_all)
+            cats = list(dict.fromkeys(str(v) for v in xs_all))
+            for i, m in enumerate(metric_names):
+                ax = axes[i, j]
+                for label, col, idx in groups:
+                    xs = [cats.index(str(xs_all[k])) if cat else xs_all[k] for k in idx]
+                    ys = [ok[k][1]["metrics"].get(m, float("nan")) for k in idx]
+                    if label == "cmap":
+                        sc = ax.scatter(xs, ys, c=[ok[k][0][other] for k in idx], cmap="viridis", s=22)
+                        if i == 0:
+                            fig.colorbar(sc, ax=ax, label=_with_unit(other, pu.get(other)))
+                        continue
+                    srt = sorted(zip(xs, ys))
+                    ax.plot([a for a, _ in srt], [b for _, b in srt], "o-", color=col, ms=5, lw=1,
+                            label=None if label is None else f"{other} = {label}")
+                if cat:
+                    ax.set_xticks(range(len(cats)), cats)
+                ax.set_ylabel(_with_unit(m, mu.get(m)))
+                ax.grid(alpha=0.3)
+                if i == len(metric_names) - 1:
+                    ax.set_xlabel(_with_unit(x, pu.get(x)))
+            if groups[0][0] not in (None, "cmap"):
+                axes[0, j].legend(fontsize=7, title_fontsize=7)
+        fig.suptitle(f"sweep {sweep.name}: {len(ok)} of {len(rows)} cases ok")
         fig.tight_layout()
         paths.append(out / "metrics_over_parameters.png")
-        fig.savefig(paths[-1], dpi=100)
+        fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
         plt.close(fig)
     if ok and metric_names:
         m = metric_names[0]
         best = sorted(ok, key=lambda pr: pr[1]["metrics"][m])[:10]
-        fig, ax = plt.subplots(figsize=(7, 0.4 * len(best) + 1.2))
-        ax.barh([", ".join(f"{k}={v}" for k, v in p.items()) for p, _ in best][::-1],
-                [r["metrics"][m] for _, r in best][::-1])
-        ax.set_xlabel(m)
-        ax.set_title(f"best cases by {m}")
-        fig.tight_layout()
+        labels = [", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in p.items())
+                  for p, _ in best][::-1]
+        width = 4.5 + 0.075 * max(len(lb) for lb in labels)
+        fig, ax = plt.subplots(figsize=(width, 0.4 * len(best) + 1.4))
+        ax.barh(range(len(best)), [r["metrics"][m] for _, r in best][::-1])
+        ax.set_yticks(range(len(best)), labels, fontsize=8)
+        ax.set_xlabel(_with_unit(m, mu.get(m)))
+        ax.set_title(f"best cases by {m} (lowest first, at the top)")
+        ax.grid(alpha=0.3, axis="x")
         paths.append(out / "best_cases.png")
-        fig.savefig(paths[-1], dpi=100)
+        fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
         plt.close(fig)
     return paths
+
+
+class _CallableModule(__import__("types").ModuleType):
+    """Makes ``cosim.sweep(...)`` (:func:`cosim.api.sweep`) work although ``cosim.sweep`` is this module."""
+
+    def __call__(self, *args, **kwargs):
+        from .api import sweep
+
+        return sweep(*args, **kwargs)
+
+
+__import__("sys").modules[__name__].__class__ = _CallableModule

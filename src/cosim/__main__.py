@@ -1,0 +1,4 @@
+"""``python -m cosim``: the command line (see :mod:`cosim.cli`)."""
+from .cli import main
+
+main()

@@ -1,0 +1,239 @@
+"""The Python API: run scenarios and sweeps from a notebook or a script.
+
+::
+
+    import cosim
+
+    r = cosim.run("scenarios/hump_passive.yaml", set={"road.speed": "30 km/h"}, stop=2.0)
+    r.metrics["rms_a_d"]            # 1.23 (a float with .unit == "m/s2")
+    df = r.to_pandas()              # index time [s], one column per recorded variable, units in df.attrs
+    r.plot("time")                  # figures as PNG (into out=, or a temporary folder)
+
+Every route to a run (``set=``, ``stop=``, ``step=``, ``algorithm=``, the CLI's
+``--set``, sweep cases) applies its values to the scenario document and validates
+the whole document again before t=0 (:func:`cosim.scenario.apply_overrides`).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .results import RunResult
+
+
+class Value(float):
+    """A metric value: a float that carries its ``unit`` (FMI unit string, ``1`` if dimensionless)."""
+
+    unit: str
+
+    def __new__(cls, value: float, unit: str = "1"):
+        obj = super().__new__(cls, value)
+        obj.unit = unit or "1"
+        return obj
+
+    def __repr__(self) -> str:
+        return f"{float(self)!r}" + ("" if self.unit == "1" else f" {self.unit}")
+
+
+class Result:
+    """A run's result with its metadata: time, recorded signals with units, metrics with units.
+
+    Attributes: ``time`` (ndarray [s], shape (n,)), ``data`` (name -> ndarray),
+    ``units`` (name -> unit), ``metadata`` (scenario, FMU GUIDs, step, wall time, ...),
+    ``metrics`` (name -> :class:`Value`), ``checks`` (the ``expect:`` bounds checked,
+    :class:`cosim.expectations.Check`), ``folder`` (where it was written, or None).
+    """
+
+    def __init__(self, run: RunResult, scenario=None, folder: Path | None = None, checks=None):
+        self.run, self.scenario, self.folder = run, scenario, folder
+        self.checks = list(checks or [])
+
+    # ---------------------------------------------------------------- data
+    @property
+    def time(self):
+        return self.run.time
+
+    @property
+    def data(self) -> dict:
+        return self.run.data
+
+    @property
+    def units(self) -> dict:
+        return self.run.units
+
+    @property
+    def metadata(self) -> dict:
+        return self.run.metadata
+
+    @property
+    def ok(self) -> bool:
+        return self.run.ok and all(c.ok for c in self.checks)
+
+    @property
+    def metrics(self) -> dict[str, Value]:
+        units = self.run.metadata.get("metric_units", {})
+        return {k: Value(v, units.get(k, "1")) for k, v in self.run.metrics.items()}
+
+    def __getitem__(self, name: str):
+        return self.run[name]
+
+    def __repr__(self) -> str:
+        md = self.metadata
+        return (f"<cosim.Result {md.get('scenario')!r}: {len(self.time)} samples of {len(self.data)} signals, "
+                f"{len(self.run.metrics)} metrics, status {md.get('status')}>")
+
+    # ---------------------------------------------------------------- conversions
+    def to_pandas(self):
+        """DataFrame indexed by ``time`` [s], one column per signal; ``attrs``: units, metrics, metadata."""
+        import pandas as pd
+
+        df = pd.DataFrame(dict(self.data), index=pd.Index(self.time, name="time"))
+        df.attrs["units"] = {"time": "s", **self.units}
+        df.attrs["metrics"] = {k: {"value": float(v), "unit": v.unit} for k, v in self.metrics.items()}
+        df.attrs["metadata"] = dict(self.metadata)
+        return df
+
+    def to_xarray(self):
+        """xarray Dataset on coordinate ``time`` [s]; each variable's ``attrs["units"]``; metrics in ``attrs``."""
+        import xarray as xr
+
+        ds = xr.Dataset({n: ("time", x, {"units": self.units.get(n) or "1"}) for n, x in self.data.items()},
+                        coords={"time": ("time", self.time, {"units": "s"})})
+        ds.attrs["scenario"] = str(self.metadata.get("scenario"))
+        for k, v in self.metrics.items():
+            ds.attrs[f"metric {k} [{v.unit}]"] = float(v)
+        return ds
+
+    # ---------------------------------------------------------------- output
+    def write(self, folder, format="csv", precision: int | None = None) -> list[Path]:
+        """Write results (``format``: csv, parquet, mat, or a list) and ``summary.json`` into ``folder``."""
+        from .output import DEFAULT_PRECISION, write_run
+
+        formats = [format] if isinstance(format, str) else list(format)
+        paths = write_run(self.run, Path(folder), formats, precision or DEFAULT_PRECISION, self.checks)
+        self.folder = Path(folder)
+        return paths
+
+    def plot(self, *kinds: str, out=None, reference: "Result | None" = None) -> list[Path]:
+        """Draw the per-run plots (:data:`cosim.plots.KINDS`; default: all that apply) as PNG files.
+
+        ``out`` is the folder (default: the result's folder, else a new temporary one);
+        ``reference`` a passive run for the comfort PSD. Returns the paths written.
+        """
+        from .plots_run import run_plots
+
+        if out is None:
+            import tempfile
+
+            out = self.folder or Path(tempfile.mkdtemp(prefix="cosim-plots-"))
+        Path(out).mkdir(parents=True, exist_ok=True)
+        return run_plots(self.run, Path(out), kinds or None, reference=reference.run if reference else None)
+
+
+def load_scenario(scenario, set: dict | None = None):
+    """A validated :class:`~cosim.scenario.Scenario` from a YAML path, an SSP archive or Python objects.
+
+    ``scenario`` may be a path (``.yaml``, ``.ssp``), a mapping of the YAML schema
+    (components, connections, experiment, ...), or a Scenario (``set`` then re-validates
+    its document with the new values). ``set``: ``{"component.parameter": value,
+    "experiment.stop": value}``.
+    """
+    from .scenario import Scenario
+    from .scenario import load_scenario as _load
+
+    if isinstance(scenario, Scenario):
+        return scenario.with_overrides(set, origin="set=") if set else scenario
+    if isinstance(scenario, dict):
+        return _load(scenario, overrides=set, origin="set=")
+    path = Path(scenario)
+    if path.suffix == ".ssp":
+        from .ssp import import_ssp
+
+        exp = dict(set or {})
+        sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None))
+        return sc.with_overrides(exp, origin="set=") if exp and sc.source is not None else sc
+    return _load(path, overrides=set, origin="set=")
+
+
+def run(scenario, set: dict | None = None, stop: float | None = None, step: float | None = None,
+        algorithm: str | None = None, out=None, format="csv", precision: int | None = None,
+        plots: bool = False, progress: bool = False) -> Result:
+    """Run a scenario and return its :class:`Result`.
+
+    Parameters
+    ----------
+    scenario : path, dict or Scenario
+        See :func:`load_scenario`.
+    set : dict, optional
+        Parameter overrides ``{"damper.valve": "nominal", "road.speed": "30 km/h"}``
+        (units converted like in the file) and experiment fields.
+    stop, step : float, optional
+        Stop time and macro step [s]; ``algorithm``: ``gauss-seidel`` or ``jacobi``.
+    out : path, optional
+        Folder to write results, ``summary.json`` (and plots with ``plots=True``) into.
+    format : str or list
+        ``csv``, ``parquet``, ``mat`` (when ``out`` is given).
+
+    Raises
+    ------
+    ScenarioError
+        Before t=0, with every problem (overrides located as ``set=``).
+    SimulationError
+        A failed run; its ``result`` holds the partial result.
+    """
+    from .expectations import check_expectations
+    from .master import simulate
+
+    sets = dict(set or {})
+    for key, val in (("experiment.stop", stop), ("experiment.step", step), ("experiment.algorithm", algorithm)):
+        if val is not None:
+            sets[key] = val
+    sc = load_scenario(scenario, set=sets or None)
+    run_ = simulate(sc, progress=progress)
+    res = Result(run_, sc, checks=check_expectations(sc, run_))
+    if out is not None:
+        res.write(out, format=format, precision=precision)
+        if plots:
+            res.plot(out=out)
+    return res
+
+
+def read_results(folder) -> Result:
+    """Reload a run written by ``cosim run`` or :meth:`Result.write` (Parquet, MAT or CSV + summary.json)."""
+    from .expectations import Check
+    from .output import read_run
+
+    run_, summ = read_run(folder)
+    checks = [Check(**c) for c in summ.get("expectations", []) if isinstance(c, dict) and "metric" in c]
+    return Result(run_, None, Path(folder), checks)
+
+
+def sweep(sweep, out=None, serial: bool = False, workers: int | None = None, scheduler: str | None = None,
+          progress: bool = False):
+    """Run a sweep file (or a :class:`cosim.sweep.Sweep`) and return its :class:`~cosim.sweep.SweepResult`.
+
+    Every case is validated before the first runs. ``serial=True`` runs in this
+    process; otherwise on dask.distributed (``scheduler`` address or an embedded
+    LocalCluster of ``workers`` processes). Warnings about derived parameters are
+    issued with :func:`warnings.warn` and kept in ``result.warnings``.
+    """
+    import warnings
+
+    from . import sweep as sw_mod
+
+    sw = sweep if isinstance(sweep, sw_mod.Sweep) else sw_mod.load_sweep(sweep)
+    notes = sw_mod.derived_warnings(sw)
+    for w in notes:
+        warnings.warn(w, stacklevel=2)
+    out = Path(out or Path("results") / "sweeps" / sw.name)
+    client = None if serial else sw_mod.get_client(scheduler, workers)
+    try:
+        res = sw_mod.run_sweep(sw, out, client=client, serial=serial, progress=progress)
+    finally:
+        if client is not None:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    res.warnings = notes
+    return res
+

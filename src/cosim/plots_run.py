@@ -1,0 +1,349 @@
+"""Per-run plots a damper engineer reads (PNG, matplotlib Agg), drawn on request.
+
+``cosim run X.yaml --plots``, ``cosim plot DIR [kind ...]`` or ``Result.plot(...)``
+call :func:`run_plots`, which draws every kind in :data:`KINDS` that the recorded
+signals allow (a kind whose signals are missing is skipped):
+
+* ``time`` - every recorded signal over time. Records longer than
+  :data:`LONG_RECORD` seconds are drawn as a min/max envelope (one band per
+  :data:`ENVELOPE_BINS` bins, so peaks survive the downsampling) with a readable
+  :data:`WINDOW` second window beside it (``time_window.png``);
+* ``tracking`` - desired force (``*.F_d``) and realised force (``*.F`` in N) overlaid,
+  with the error trace ``F - F_d`` below; long records get an overview plus a window;
+* ``events`` - automatic zoom on the road events of brick and hump profiles (the
+  times ``t1``, ``t2`` the obstacles are reached, FMU defaults 1 s and 4.5 s), from
+  :data:`EVENT_BEFORE` before to :data:`EVENT_AFTER` after each: force tracking and
+  driver acceleration;
+* ``comfort_psd`` - PSD of the ISO 2631-1 Wk-weighted driver acceleration (``*.a_d``)
+  in (m/s^2)^2/Hz, with a passive reference run when one is given, and the a_w value
+  of each in the legend;
+* ``force_velocity`` - realised force against stroke velocity, with the passive
+  curve (``scale * F_passive(v)`` of :mod:`models.curves`, the curve the controller
+  imitates) drawn on top;
+* ``work_loop`` - force against stroke (force-displacement work diagram) over the
+  readable window, coloured by time.
+
+Sign conventions as everywhere: stroke and velocity positive in compression, force
+positive when resisting compression.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError
+
+LONG_RECORD = 10.0  # [s] records longer than this get envelope + window
+WINDOW = 2.0  # [s] readable window
+ENVELOPE_BINS = 1500
+EVENT_BEFORE, EVENT_AFTER = 0.25, 1.25  # [s] around each road event
+
+KINDS = ("time", "tracking", "events", "comfort_psd", "force_velocity", "work_loop")
+
+
+class PlotError(CosimError, ValueError):
+    """An unknown plot kind (names the kinds there are)."""
+
+    exit_code = 2
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return Path(path)
+
+
+# ---------------------------------------------------------------------- signals
+
+
+def _find(run, suffix: str, unit: str, exclude: tuple = ()) -> str | None:
+    for n in run.data:
+        if n.endswith(suffix) and (run.units.get(n) or "1") == unit and not any(n.startswith(e) for e in exclude):
+            return n
+    return None
+
+
+def _signals(run) -> dict:
+    """Names of the signals the plots use (None where not recorded)."""
+    F_d = _find(run, ".F_d", "N")
+    ctrl = F_d.split(".")[0] + "." if F_d else None
+    return {"F_d": F_d, "F": _find(run, ".F", "N", exclude=(ctrl,) if ctrl else ()), "v": _find(run, ".v", "m/s"),
+            "q": _find(run, ".q", "m"), "a_d": _find(run, ".a_d", "m/s2")}
+
+
+def _label(run, name: str) -> str:
+    return f"{name} [{run.units.get(name) or '1'}]"
+
+
+def _duration(run) -> float:
+    return float(run.time[-1] - run.time[0]) if len(run.time) > 1 else 0.0
+
+
+def _window(run, sig: dict) -> tuple[float, float]:
+    """A readable window of :data:`WINDOW` s around the largest desired (or realised) force."""
+    t = run.time
+    key = sig["F_d"] or sig["F"] or sig["a_d"] or next(iter(run.data), None)
+    if key is None or _duration(run) <= WINDOW:
+        return float(t[0]), float(t[-1])
+    c = float(t[int(np.argmax(np.abs(run.data[key])))])
+    lo = min(max(float(t[0]), c - WINDOW / 2), float(t[-1]) - WINDOW)
+    return lo, lo + WINDOW
+
+
+def _sel(run, win) -> np.ndarray:
+    return (run.time >= win[0] - 1e-12) & (run.time <= win[1] + 1e-12)
+
+
+def envelope(t: np.ndarray, x: np.ndarray, bins: int = ENVELOPE_BINS):
+    """``(t_mid, x_min, x_max)`` of ``x`` over ``bins`` equal bins (peaks kept); shapes (bins,)."""
+    n = len(x) // bins * bins
+    if n == 0 or len(x) <= 2 * bins:
+        return t, x, x
+    tb = t[:n].reshape(bins, -1)
+    xb = x[:n].reshape(bins, -1)
+    return tb.mean(axis=1), xb.min(axis=1), xb.max(axis=1)
+
+
+def _trace(ax, t, x, long: bool, **kw):
+    if long:
+        tm, lo, hi = envelope(t, x)
+        ax.fill_between(tm, lo, hi, lw=0, alpha=kw.pop("alpha", 0.6), color=kw.pop("color", None),
+                        label=kw.pop("label", None))
+    else:
+        ax.plot(t, x, lw=kw.pop("lw", 0.8), **kw)
+
+
+def _events(run) -> list[float]:
+    """Times the obstacles of brick/hump road profiles are reached (FMU defaults t1 = 1 s, t2 = 4.5 s)."""
+    out = []
+    for c in run.metadata.get("components", {}).values():
+        p = c.get("parameters", {})
+        if p.get("profile") in ("brick", "hump"):
+            out += [float(p.get("t1", 1.0)), float(p.get("t2", 4.5))]
+    t0, t1 = (float(run.time[0]), float(run.time[-1])) if len(run.time) else (0.0, 0.0)
+    return sorted({t for t in out if t0 <= t <= t1})
+
+
+def _title(run, what: str) -> str:
+    return f"{run.metadata.get('scenario', '')}: {what}"
+
+
+# ---------------------------------------------------------------------- kinds
+
+
+def plot_time(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    plt = _plt()
+    names = list(run.data)
+    long = _duration(run) > LONG_RECORD
+    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(10, 1.7 * len(names) + 0.9), squeeze=False)
+    for ax, n in zip(axes[:, 0], names):
+        _trace(ax, run.time, run[n], long, color="C0")
+        ax.set_ylabel(_label(run, n), fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    what = f"overview (min/max envelope in {ENVELOPE_BINS} bins)" if long else "time responses"
+    fig.suptitle(_title(run, what))
+    paths = [_save(fig, out / "time_responses.png")]
+    if long:
+        win = _window(run, sig)
+        s = _sel(run, win)
+        fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(10, 1.7 * len(names) + 0.9), squeeze=False)
+        for ax, n in zip(axes[:, 0], names):
+            ax.plot(run.time[s], run[n][s], lw=0.9)
+            ax.set_ylabel(_label(run, n), fontsize=8)
+            ax.grid(alpha=0.3)
+        axes[-1, 0].set_xlabel("time [s]")
+        fig.suptitle(_title(run, f"window {win[0]:.2f} .. {win[1]:.2f} s (around the largest force)"))
+        paths.append(_save(fig, out / "time_window.png"))
+    return paths
+
+
+def _tracking_axes(ax, ax_e, run, sig, sel, long):
+    t = run.time[sel]
+    F_d, F = run[sig["F_d"]][sel], run[sig["F"]][sel]
+    _trace(ax, t, F_d, long, color="k", lw=1.1, alpha=0.35, label=f"desired {sig['F_d']}")
+    _trace(ax, t, F, long, color="C1", lw=0.8, alpha=0.6, label=f"realised {sig['F']}")
+    ax.set_ylabel("force [N]\n(+: resisting compression)", fontsize=8)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    _trace(ax_e, t, F - F_d, long, color="C3", lw=0.7, alpha=0.6)
+    ax_e.axhline(0, color="k", lw=0.5)
+    ax_e.set_ylabel("error F - F_d [N]", fontsize=8)
+    ax_e.grid(alpha=0.3)
+
+
+def plot_tracking(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    if not (sig["F_d"] and sig["F"]):
+        return []
+    plt = _plt()
+    long = _duration(run) > LONG_RECORD
+    err = run[sig["F"]] - run[sig["F_d"]]
+    rms = float(np.sqrt(np.mean(err**2)))
+    if long:
+        win = _window(run, sig)
+        fig, axes = plt.subplots(2, 2, figsize=(13, 5.5), gridspec_kw={"height_ratios": [2, 1], "width_ratios": [3, 2]},
+                                 sharex="col")
+        _tracking_axes(axes[0, 0], axes[1, 0], run, sig, np.ones(len(run.time), bool), True)
+        _tracking_axes(axes[0, 1], axes[1, 1], run, sig, _sel(run, win), False)
+        axes[0, 0].set_title("whole record (min/max envelope)", fontsize=9)
+        axes[0, 1].set_title(f"window {win[0]:.2f} .. {win[1]:.2f} s", fontsize=9)
+        for ax in axes[1]:
+            ax.set_xlabel("time [s]")
+    else:
+        fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), gridspec_kw={"height_ratios": [2, 1]}, sharex=True)
+        _tracking_axes(axes[0], axes[1], run, sig, np.ones(len(run.time), bool), False)
+        axes[1].set_xlabel("time [s]")
+    fig.suptitle(_title(run, f"desired vs realised force (RMS error {rms:.0f} N)"))
+    return [_save(fig, out / "force_tracking.png")]
+
+
+def plot_events(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    ev = _events(run)
+    if not ev or not (sig["F"] or sig["a_d"]):
+        return []
+    plt = _plt()
+    rows = [r for r in ("force", "a_d") if (r == "force" and sig["F"]) or (r == "a_d" and sig["a_d"])]
+    fig, axes = plt.subplots(len(rows), len(ev), figsize=(5.5 * len(ev), 2.6 * len(rows) + 0.8), squeeze=False)
+    for j, te in enumerate(ev):
+        win = (te - EVENT_BEFORE, te + EVENT_AFTER)
+        s = _sel(run, win)
+        t = run.time[s]
+        for i, r in enumerate(rows):
+            ax = axes[i, j]
+            if r == "force":
+                if sig["F_d"]:
+                    ax.plot(t, run[sig["F_d"]][s], "k", lw=1.1, alpha=0.6, label="desired F_d")
+                ax.plot(t, run[sig["F"]][s], "C1", lw=0.9, label="realised F")
+                ax.set_ylabel("force [N]", fontsize=8)
+                ax.legend(fontsize=7)
+            else:
+                ax.plot(t, run[sig["a_d"]][s], "C0", lw=0.9)
+                ax.set_ylabel(_label(run, sig["a_d"]), fontsize=8)
+            ax.axvline(te, color="0.4", ls=":", lw=0.8)
+            ax.grid(alpha=0.3)
+        axes[0, j].set_title(f"obstacle reached at t = {te:g} s", fontsize=9)
+        axes[-1, j].set_xlabel("time [s]")
+    fig.suptitle(_title(run, "road events"))
+    return [_save(fig, out / "events.png")]
+
+
+def _wk_psd(run, name):
+    from scipy.signal import lfilter
+
+    from .metrics import iso2631_wk, psd, rms
+
+    dt = float(run.time[1] - run.time[0])
+    b, a = iso2631_wk(1.0 / dt)
+    aw = lfilter(b, a, np.asarray(run[name], float))
+    return psd(aw, dt), rms(aw)
+
+
+def plot_comfort_psd(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    if not sig["a_d"] or len(run.time) < 16 or 1.0 / float(run.time[1] - run.time[0]) <= 200.0:
+        return []
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    curves = [(run, run.metadata.get("scenario", "this run"), "C1", 1.2)]
+    if reference is not None:
+        ref_sig = _signals(reference)
+        if ref_sig["a_d"]:
+            curves.insert(0, (reference, f"{reference.metadata.get('scenario', 'reference')} (reference)", "k", 1.4))
+    for r, label, color, lw in curves:
+        s, aw = _wk_psd(r, _signals(r)["a_d"])
+        sel = (s.f > 0.2) & (s.f <= 50)
+        ax.loglog(s.f[sel], s.psd[sel], color=color, lw=lw, label=f"{label}: a_w = {aw:.3f} m/s^2")
+    ax.axvspan(4, 8, alpha=0.08, color="k", label="4-8 Hz (most sensitive, ISO 2631)")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("PSD of Wk-weighted a_d [(m/s^2)^2/Hz]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    title = "ISO 2631-1 Wk-weighted driver acceleration"
+    if reference is None:
+        title += " (no passive reference given)"
+    ax.set_title(_title(run, title), fontsize=10)
+    return [_save(fig, out / "comfort_psd.png")]
+
+
+def _passive_curve(run):
+    from models.curves import F_PASSIVE, V_GRID
+
+    scale = 1.0
+    for c in run.metadata.get("components", {}).values():
+        if "scale" in c.get("parameters", {}) and c.get("model") == "Controller":
+            scale = float(c["parameters"]["scale"])
+    return np.asarray(V_GRID), scale * np.asarray(F_PASSIVE), scale
+
+
+def plot_force_velocity(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    if not (sig["v"] and sig["F"]):
+        return []
+    plt = _plt()
+    v, F = run[sig["v"]], run[sig["F"]]
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    ax.plot(v, F, ".", ms=1.0, alpha=0.3, color="C1", label=f"realised {sig['F']}", zorder=1)
+    vg, Fg, scale = _passive_curve(run)
+    m = (vg >= v.min() - 0.05) & (vg <= v.max() + 0.05)
+    ax.plot(vg[m], Fg[m], "k-", lw=1.6, label="passive curve" + (f" x {scale:g}" if scale != 1 else ""), zorder=3)
+    ax.axhline(0, color="0.6", lw=0.5)
+    ax.axvline(0, color="0.6", lw=0.5)
+    ax.set_xlabel(_label(run, sig["v"]) + "  (+: compression)")
+    ax.set_ylabel("force [N]  (+: resisting compression)")
+    ax.grid(alpha=0.3)
+    ax.legend(markerscale=8, fontsize=8)
+    ax.set_title(_title(run, "force-velocity"), fontsize=10)
+    return [_save(fig, out / "force_velocity.png")]
+
+
+def plot_work_loop(run, out: Path, sig: dict, reference=None) -> list[Path]:
+    if not (sig["q"] and sig["F"]):
+        return []
+    plt = _plt()
+    win = _window(run, sig)
+    s = _sel(run, win)
+    q, F, t = run[sig["q"]][s], run[sig["F"]][s], run.time[s]
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    sc = ax.scatter(1000 * q, F, c=t, s=2, cmap="viridis")
+    ax.plot(1000 * q, F, color="0.5", lw=0.3)
+    fig.colorbar(sc, ax=ax, label="time [s]")
+    work = float(np.sum(F[:-1] * np.diff(q)))
+    ax.set_xlabel("stroke q [mm]  (+: compression)")
+    ax.set_ylabel("force [N]  (+: resisting compression)")
+    ax.grid(alpha=0.3)
+    ax.set_title(_title(run, f"work loop {win[0]:.2f} .. {win[1]:.2f} s, dissipated {work:.0f} J"), fontsize=10)
+    return [_save(fig, out / "work_loop.png")]
+
+
+_FUNCS = {"time": plot_time, "tracking": plot_tracking, "events": plot_events, "comfort_psd": plot_comfort_psd,
+          "force_velocity": plot_force_velocity, "work_loop": plot_work_loop}
+
+
+def run_plots(run, out: Path, kinds=None, reference=None) -> list[Path]:
+    """Draw ``kinds`` (default all of :data:`KINDS`) of a :class:`~cosim.results.RunResult` into ``out``.
+
+    ``reference`` is a passive run's RunResult for the comfort PSD. Kinds whose signals
+    were not recorded are skipped. Raises :class:`PlotError` for an unknown kind.
+    """
+    kinds = list(kinds or KINDS)
+    bad = [k for k in kinds if k not in _FUNCS]
+    if bad:
+        raise PlotError(f"plot kind: must be one of {', '.join(KINDS)}, got {', '.join(bad)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if len(run.time) < 2:
+        return []
+    sig = _signals(run)
+    paths: list[Path] = []
+    for k in kinds:
+        paths += _FUNCS[k](run, out, sig, reference)
+    return paths
