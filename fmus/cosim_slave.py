@@ -24,6 +24,7 @@ as a Python list attribute ``name``.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -65,6 +66,9 @@ class CosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._rget = {}
         self._rset = {}
+        self._rname = {}  # vr -> attribute name of a scalar Real variable (fast paths below)
+        self._gcache = {}  # tuple of vrs -> operator.attrgetter, or None (general path)
+        self._scache = {}  # tuple of vrs -> attribute names for __dict__.update, or None
         self._in_init = False
         self._ready = False
         self._start_time = 0.0
@@ -123,6 +127,8 @@ class CosimSlave(Fmi2Slave):
             if spec.type == "Real":
                 self._rget[var.value_reference] = getter
                 self._rset[var.value_reference] = setter
+                if idx is None:
+                    self._rname[var.value_reference] = spec.name
 
     @classmethod
     def interface(cls) -> dict:
@@ -137,21 +143,53 @@ class CosimSlave(Fmi2Slave):
         return out
 
     # -- fast real access --------------------------------------------------------
+    # The master asks for the same value references every step: per tuple of vrs,
+    # one operator.attrgetter (one C call for all values) or one __dict__.update
+    # replaces a Python call per variable. Array elements and class-level
+    # attributes (properties) take the general path.
+    def _getter_for(self, key):
+        names = [self._rname.get(vr) for vr in key]
+        if not names or None in names:
+            return None
+        get = operator.attrgetter(*names)
+        return (lambda obj: (get(obj),)) if len(names) == 1 else get
+
+    def _setter_for(self, key):
+        names = tuple(self._rname.get(vr) for vr in key)
+        if not names or None in names or any(hasattr(type(self), n) for n in names):
+            return None
+        return names
+
     def get_real(self, vrs):
         if self._in_init:
             self._init_outputs()
             if not self._ready:
                 return [math.nan] * len(vrs)
-        g = self._rget
+        key = tuple(vrs)
         try:
+            f = self._gcache[key]
+        except KeyError:
+            f = self._gcache[key] = self._getter_for(key)
+        try:
+            if f is not None:
+                return list(map(float, f(self)))
+            g = self._rget
             return [float(g[vr]()) for vr in vrs]
         except Exception as exc:
             self._fail(f"get_real: {type(exc).__name__}: {exc}")
             return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
-        s = self._rset
+        key = tuple(vrs)
         try:
+            names = self._scache[key]
+        except KeyError:
+            names = self._scache[key] = self._setter_for(key)
+        try:
+            if names is not None:
+                self.__dict__.update(zip(names, values))
+                return
+            s = self._rset
             for vr, val in zip(vrs, values):
                 s[vr](val)
         except Exception as exc:

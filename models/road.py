@@ -36,7 +36,6 @@ from bisect import bisect_right
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import lfilter
 
 ISO_CLASSES = "ABCDEFGH"
 N0_ISO = 0.1  # [cycles/m]
@@ -113,6 +112,18 @@ class Profile:
         return (self.integral(xb) - self.integral(xa)) / (xb - xa)
 
 
+def _ar1(w: list, g: float, e: float, last: float) -> list:
+    """``z[i] = g w[i] + e z[i-1]`` from ``z[-1] = last``: the same arithmetic as
+    ``scipy.signal.lfilter([g], [1, -e], w, zi=[e last])`` (bit for bit), without
+    importing scipy.signal (half a second of every FMU start-up)."""
+    out = []
+    z = last
+    for x in w:
+        z = g * x + e * z
+        out.append(z)
+    return out
+
+
 class StochasticProfile(Profile):
     """First-order filtered white-noise profile on a uniform grid, extended on demand.
 
@@ -135,7 +146,7 @@ class StochasticProfile(Profile):
     def _extend(self, x: float) -> bool:
         w = self._rng.standard_normal(CHUNK)
         e, g = self._e, self.sigma * math.sqrt(1 - self._e**2)
-        z, _ = lfilter([g], [1.0, -e], w, zi=[e * self._last])
+        z = np.array(_ar1(w.tolist(), g, e, self._last))
         self._last = float(z[-1])
         x_start = self.x[-1]
         xs = x_start + self.dx * np.arange(1, CHUNK + 1)

@@ -23,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 #: Second-order parameter sets of the study's table (tau [s], zeta [-], t_d [s]).
 SECOND_ORDER_PRESETS: dict[str, tuple[float, float, float]] = {
@@ -83,8 +82,32 @@ def _phi_gamma(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.n
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = A
     M[:n, n] = B
-    E = expm(M * h)
+    E = _expm(M * h)
     return E[:n, :n], E[:n, n]
+
+
+def _expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix: scaling and squaring with a Taylor series.
+
+    The series of ``M / 2^s`` (norm <= 1/2) is summed until its terms no longer
+    change the sum (at most 30 terms), then squared ``s`` times. For the valve's 2x2
+    to 3x3 matrices this agrees with ``scipy.linalg.expm`` to a few ulp and keeps
+    scipy.linalg (a quarter of a second) out of the FMU's start-up.
+    """
+    norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
+    s = max(0, int(np.ceil(np.log2(norm))) + 1) if norm > 0.5 else 0
+    A = M / (2.0**s)
+    E = np.eye(M.shape[0])
+    term = np.eye(M.shape[0])
+    for k in range(1, 31):
+        term = term @ A / k
+        new = E + term
+        if np.array_equal(new, E):
+            break
+        E = new
+    for _ in range(s):
+        E = E @ E
+    return E
 
 
 class Valve:

@@ -129,29 +129,29 @@ class Result:
         return run_plots(self.run, Path(out), kinds or None, reference=reference.run if reference else None)
 
 
-def load_scenario(scenario, set: dict | None = None):
+def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
     """A validated :class:`~cosim.scenario.Scenario` from a YAML path, an SSP archive or Python objects.
 
     ``scenario`` may be a path (``.yaml``, ``.ssp``), a mapping of the YAML schema
     (components, connections, experiment, ...), or a Scenario (``set`` then re-validates
     its document with the new values). ``set``: ``{"component.parameter": value,
-    "experiment.stop": value}``.
+    "experiment.stop": value}``; problems in it are located as ``origin``.
     """
     from .scenario import Scenario
     from .scenario import load_scenario as _load
 
     if isinstance(scenario, Scenario):
-        return scenario.with_overrides(set, origin="set=") if set else scenario
+        return scenario.with_overrides(set, origin=origin) if set else scenario
     if isinstance(scenario, dict):
-        return _load(scenario, overrides=set, origin="set=")
+        return _load(scenario, overrides=set, origin=origin)
     path = Path(scenario)
     if path.suffix == ".ssp":
         from .ssp import import_ssp
 
         exp = dict(set or {})
         sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None))
-        return sc.with_overrides(exp, origin="set=") if exp and sc.source is not None else sc
-    return _load(path, overrides=set, origin="set=")
+        return sc.with_overrides(exp, origin=origin) if exp and sc.source is not None else sc
+    return _load(path, overrides=set, origin=origin)
 
 
 def run(scenario, set: dict | None = None, stop: float | None = None, step: float | None = None,

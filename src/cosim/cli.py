@@ -72,7 +72,7 @@ def _run(args) -> int:
     if args.precision is not None and not 1 <= args.precision <= 17:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     precision = args.precision or DEFAULT_PRECISION
-    scenario = load_scenario(args.scenario, set=_overrides(args) or None)
+    scenario = load_scenario(args.scenario, set=_overrides(args) or None, origin="--set")
     out = Path(args.out or Path("results") / scenario.name)
     try:
         result = simulate(scenario, progress=_verbosity(args) >= 0)
@@ -457,6 +457,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("cosim: interrupted", file=sys.stderr)
         code = 130
+    except BrokenPipeError:  # output piped into head & co.: stop quietly
+        os._exit(0)
     sys.stdout.flush()
     sys.stderr.flush()
     # Leave without interpreter finalisation: pythonfmu binaries loaded in this

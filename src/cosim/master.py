@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import FMUError, SimulationError
 from .fmu import LogSink, instantiate, raw_functions
+from .kernel import compile_block
 from .results import RunResult
 from .scenario import Scenario
 
@@ -227,8 +228,8 @@ class Master:
         kept: list[np.ndarray] = []  # recorded rows, shape (m, len(rec_cols))
         kept_idx: list[np.ndarray] = []
         block = np.empty((BLOCK, len(self.cols) or 1))
-        vals, vals_np, insts = self.vals, self.vals_np, self.insts
-        jacobi = e.algorithm == "jacobi"
+        vals_np, insts = self.vals_np, self.insts
+        step_block = compile_block(insts, self.vals, e.algorithm == "jacobi")  # see cosim.kernel
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -246,52 +247,10 @@ class Master:
             kept_idx.append(np.array([0]))
             while k < N and error is None:
                 nb = min(BLOCK, N - k)
-                done = 0
-                try:
-                    for b in range(nb):
-                        t = t0 + k * h
-                        if jacobi:
-                            for it in insts:
-                                buf = it.in_buf
-                                for j, col in it.ident:
-                                    buf[j] = vals[col]
-                                for j, ss in it.linear:
-                                    buf[j] = sum(vals[col] * g + o for col, g, o in ss)
-                            for it in insts:
-                                if it.n_in:
-                                    st = it.set_real(it.c, it.in_vrs, it.n_in, it.in_buf)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2SetReal", st, k)
-                                st = it.do_step(it.c, t, h, 1)
-                                if st > 1:
-                                    raise _Fail(it.name, "fmi2DoStep", st, k)
-                            for it in insts:
-                                if it.n_out:
-                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2GetReal", st, k)
-                        else:
-                            for it in insts:
-                                if it.n_in:
-                                    buf = it.in_buf
-                                    for j, col in it.ident:
-                                        buf[j] = vals[col]
-                                    for j, ss in it.linear:
-                                        buf[j] = sum(vals[col] * g + o for col, g, o in ss)
-                                    st = it.set_real(it.c, it.in_vrs, it.n_in, buf)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2SetReal", st, k)
-                                st = it.do_step(it.c, t, h, 1)
-                                if st > 1:
-                                    raise _Fail(it.name, "fmi2DoStep", st, k)
-                                if it.n_out:
-                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2GetReal", st, k)
-                        block[b] = vals_np
-                        k += 1
-                        done += 1
-                except _Fail as f:
+                done, fail = step_block(k, nb, t0, h, block, vals_np)
+                k += done
+                if fail is not None:
+                    f = _Fail(*fail)
                     error = SimulationError(self._fail_reason(f), f.comp, t0 + f.k * h, f.k)
                 # rows block[:done] hold steps k-done+1 .. k
                 first = k - done + 1

@@ -239,13 +239,10 @@ def plot_events(run, out: Path, sig: dict, reference=None) -> list[Path]:
 
 
 def _wk_psd(run, name):
-    from scipy.signal import lfilter
-
-    from .metrics import iso2631_wk, psd, rms
+    from .metrics import psd, rms, wk_filter
 
     dt = float(run.time[1] - run.time[0])
-    b, a = iso2631_wk(1.0 / dt)
-    aw = lfilter(b, a, np.asarray(run[name], float))
+    aw = wk_filter(run[name], dt)
     return psd(aw, dt), rms(aw)
 
 

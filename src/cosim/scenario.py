@@ -385,6 +385,7 @@ class _Ctx:
         self.fname, self.lines, self.marks, self.base = fname, lines, marks, base
         self.problems: list[Problem] = []
         self.spec: ScenarioSpec | None = None
+        self.bad: set[str] = set()  # sections that failed the schema check (their checks are skipped)
 
     def add(self, msg: str, *loc, where: str | None = None) -> None:
         """Record a problem at document path ``loc`` (an overridden path names its origin)."""
@@ -429,23 +430,62 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
                     exp, rec, record_every, metrics, expect, source=data)
 
 
+def _schema_problems(ctx: _Ctx, exc: ValidationError, prefix: tuple = ()) -> None:
+    for err in exc.errors():
+        loc = prefix + tuple(err["loc"])
+        # drop pydantic's union-branch labels from the location
+        loc = tuple(x for x in loc if not (isinstance(x, str) and (x in ("str", "ConnectionSpec")
+                                                                      or x.startswith("function-"))))
+        where = ".".join(str(x) for x in loc) or None
+        ctx.add(f"{err['msg']}" + (f" (got {err['input']!r})" if err["type"] != "missing" and
+                                   not isinstance(err.get("input"), (dict, list)) else ""), *loc, where=where)
+
+
 def _check_schema(ctx: _Ctx, data: Any) -> ScenarioSpec:
-    """The document against :class:`ScenarioSpec` (types, required and unknown fields)."""
+    """The document against :class:`ScenarioSpec` (types, required and unknown fields).
+
+    Section by section: a section with problems is reported and left out
+    (``ctx.bad``), and the checks of the other sections still run, so that one
+    ``cosim run`` lists the problems of every section. Without valid components
+    nothing more can be checked.
+    """
     if not isinstance(data, dict):
         raise ScenarioError(ctx.problems + [Problem("a scenario must be a YAML mapping with components, connections "
                                                     "and experiment", ctx.fname, ctx.lines.line())])
     try:
         return ScenarioSpec.model_validate(data)
     except ValidationError as exc:
-        for err in exc.errors():
-            loc = tuple(err["loc"])
-            # drop pydantic's union-branch labels from the location
-            loc = tuple(x for x in loc if not (isinstance(x, str) and (x in ("str", "ConnectionSpec")
-                                                                          or x.startswith("function-"))))
-            where = ".".join(str(x) for x in loc) or None
-            ctx.add(f"{err['msg']}" + (f" (got {err['input']!r})" if err["type"] != "missing" and
-                                       not isinstance(err.get("input"), (dict, list)) else ""), *loc, where=where)
-        raise ScenarioError(ctx.problems) from None
+        full = exc
+    from pydantic import TypeAdapter
+
+    fields = ScenarioSpec.model_fields
+    parts: dict = {}
+    for key in data:
+        if key not in fields:
+            ctx.add("Extra inputs are not permitted", key, where=str(key))
+    for key, f in fields.items():
+        if key not in data:
+            if f.is_required():
+                ctx.add("Field required", key, where=key)
+                ctx.bad.add(key)
+            continue
+        try:
+            parts[key] = TypeAdapter(f.annotation).validate_python(data[key])
+        except ValidationError as exc:
+            _schema_problems(ctx, exc, (key,))
+            ctx.bad.add(key)
+    if not ctx.problems:  # an error the per-section pass does not see: report the whole model's
+        _schema_problems(ctx, full)
+    if "components" in ctx.bad:
+        raise ScenarioError(ctx.problems)
+    for key in ctx.bad:
+        parts.pop(key, None)
+    if "experiment" in ctx.bad:
+        parts["experiment"] = ExperimentSpec.model_construct(start=0.0, stop=0.0, step=0.0, algorithm="gauss-seidel",
+                                                             order=None)
+    return ScenarioSpec.model_construct(**{k: v for k, v in parts.items()},
+                                        **{k: f.get_default(call_default_factory=True) for k, f in fields.items()
+                                           if k not in parts and not f.is_required()})
 
 
 def _check_components(ctx: _Ctx) -> dict[str, Component]:
@@ -595,6 +635,8 @@ def _check_experiment(ctx: _Ctx, comps) -> Experiment:
     """
     e = ctx.spec.experiment
     n_steps = 0
+    if "experiment" in ctx.bad:
+        return Experiment(e.start, e.stop, e.step, 0, e.algorithm, tuple(comps))
     if not (math.isfinite(e.step) and e.step > 0):
         ctx.add(f"step must be > 0 s, got {e.step}", "experiment", "step", where="experiment.step")
     elif not (math.isfinite(e.start) and math.isfinite(e.stop)):
@@ -689,6 +731,8 @@ def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: in
     rec_names = {r.name for r in rec}
     units = {r.name: r.our_unit or "1" for r in rec}
     metrics: dict[str, Metric] = {}
+    if "record" in ctx.bad:  # no cascade of "not recorded" problems
+        return metrics
     for mname, m in ctx.spec.metrics.items():
         if _check_metric(ctx, mname, m, rec_names, exp, record_every):
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (exp.step * record_every), "t_from": m.t_from,
@@ -706,6 +750,8 @@ def _metric_unit(kind: str, signal_unit: str) -> str:
 def _check_expect(ctx: _Ctx) -> dict[str, Bound]:
     """Expectations name defined metrics and give a non-empty interval."""
     expect: dict[str, Bound] = {}
+    if "metrics" in ctx.bad:
+        return expect
     for mname, b in ctx.spec.expect.items():
         where = f"expect.{mname}"
         if mname not in ctx.spec.metrics:

@@ -1,0 +1,299 @@
+"""The Python API, one validated override pipeline, output formats, CLI options, units, the stepping kernel."""
+import json
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cosim
+from cosim.errors import ScenarioError
+
+HUMP = "scenarios/hump_passive.yaml"
+CLI = [sys.executable, "-m", "cosim"]
+
+
+@pytest.fixture(scope="module")
+def short(fmu_dir, tmp_path_factory):
+    """A 1.5 s hump run (the obstacle at 1 s), written as CSV, Parquet and MAT."""
+    out = tmp_path_factory.mktemp("run")
+    r = cosim.run(HUMP, set={"road.speed": "30 km/h", "road.t1": 0.5}, stop=1.5, out=out,
+                  format=["csv", "parquet", "mat"], precision=17)
+    return r, out
+
+
+def test_import_cosim_is_light():
+    code = "import sys, cosim; print(sorted(m for m in ('numpy', 'fmpy', 'pydantic', 'pint', 'matplotlib', 'yaml') if m in sys.modules))"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.stdout.strip() == "[]", p.stdout + p.stderr
+
+
+def test_run_applies_set_and_stop_and_carries_units(short):
+    r, out = short
+    assert r.metadata["n_steps"] == 1500 and r.metadata["stop"] == 1.5
+    assert r.metadata["components"]["road"]["parameters"]["speed"] == pytest.approx(30 / 3.6)
+    m = r.metrics
+    assert m["rms_F_d"].unit == "N" and m["rms_a_d"].unit == "m/s2" and m["aw_a_d"].unit == "m/s2"
+    assert m["vdv_a_d"].unit == "m/s1.75"
+    assert float(m["rms_F_d"]) == r.run.metrics["rms_F_d"] > 0
+    df = r.to_pandas()
+    assert df.index.name == "time" and list(df.columns) == list(r.data)
+    assert df.attrs["units"]["damper.F"] == "N" and df.attrs["metrics"]["rms_F_d"]["unit"] == "N"
+    ds = r.to_xarray()
+    assert ds["vehicle.a_d"].attrs["units"] == "m/s2" and ds["time"].attrs["units"] == "s"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["metrics"]["vdv_a_d"]["unit"] == "m/s1.75"
+    assert all("unit" in v for v in summary["metrics"].values())
+
+
+@pytest.mark.parametrize("fname", ["results.parquet", "results.mat", "results.csv"])
+def test_results_round_trip_exactly(short, tmp_path, fname):
+    r, out = short
+    d = tmp_path / "one"
+    d.mkdir()
+    (d / fname).write_bytes((out / fname).read_bytes())
+    (d / "summary.json").write_bytes((out / "summary.json").read_bytes())
+    back = cosim.read_results(d)
+    assert back.units == r.units and list(back.data) == list(r.data)
+    np.testing.assert_array_equal(back.time, r.time)
+    for n in r.data:  # 17 significant digits in the CSV: exact too
+        np.testing.assert_array_equal(back[n], r[n])
+    assert back.metrics["rms_F_d"].unit == "N" and float(back.metrics["rms_F_d"]) == float(r.metrics["rms_F_d"])
+
+
+def test_csv_precision_setting(short, tmp_path):
+    from cosim.output import write_csv
+
+    r, _ = short
+    p = write_csv(r.run, tmp_path / "r.csv", precision=4)
+    row = p.read_text().splitlines()[100].split(",")
+    assert all(len(re.sub(r"[-.]|e.*", "", x).lstrip("0")) <= 4 for x in row)
+    with pytest.raises(ValueError, match="precision: must be 1..17 significant digits, got 0"):
+        write_csv(r.run, tmp_path / "x.csv", precision=0)
+
+
+def test_read_results_of_a_folder_without_results(tmp_path):
+    from cosim.output import ResultsError
+
+    with pytest.raises(ResultsError, match=r"no results.parquet, results.mat or results.csv"):
+        cosim.read_results(tmp_path)
+
+
+def test_scenario_from_python_objects(fmu_dir):
+    data = {"components": {"road": {"fmu": "Road", "parameters": {"profile": "hump", "speed": "20 km/h"}},
+                           "vehicle": {"fmu": "QuarterTruck", "parameters": {"speed": "20 km/h"}},
+                           "damper": {"fmu": "PassiveDamper"}},
+            "connections": ["road.z -> vehicle.z_road", "damper.F -> vehicle.F_d", "vehicle.v -> damper.v",
+                            "vehicle.q -> damper.q"],
+            "experiment": {"stop": 0.2, "step": 0.001}}
+    s = cosim.load_scenario(data)
+    assert s.experiment.n_steps == 200 and s.experiment.order[0] == "road"
+    s2 = cosim.load_scenario(s, set={"experiment.stop": 0.1})
+    assert s2.experiment.n_steps == 100 and s.experiment.n_steps == 200
+
+
+@pytest.mark.parametrize("over, msg", [
+    ({"experiment.algorithm": "rk4"}, r"set=: experiment.algorithm: Input should be 'gauss-seidel' or 'jacobi' \(got 'rk4'\)"),
+    ({"experiment.stp": 3}, r"set=: experiment.stp: Extra inputs are not permitted"),
+    ({"experiment.step": "abc"}, r"set=: experiment.step: Input should be a valid number"),
+    ({"damper.valv": 1}, r"set=: damper.valv: unknown variable 'valv' of FMU PassiveDamper.fmu"),
+    ({"dampr.k": 1}, r"set=: dampr.k: unknown component 'dampr' \(did you mean damper\?\)"),
+    ({"road.speed": "30 kg"}, r"set=: road.speed: mismatched units: speed is in m/s, got '30 kg'"),
+])
+def test_api_overrides_are_validated_like_the_file(fmu_dir, over, msg):
+    with pytest.raises(ScenarioError, match=msg):
+        cosim.load_scenario(HUMP, set=over)
+
+
+def test_every_problem_of_every_section_at_once(fmu_dir):
+    with pytest.raises(ScenarioError) as ei:
+        cosim.load_scenario(HUMP, set={"experiment.algorithm": "rk4", "damper.valv": 1, "road.speed": "3 kg"})
+    assert len(ei.value.problems) == 3
+
+
+SWEEP = """
+name: bad
+base: {base}
+experiment: {{stop: 0.2, algorithm: rk4}}
+cases:
+  - {{damper.valve: nominal}}
+  - {{damper.valve: maximal, experiment.step: abc}}
+"""
+
+
+def test_sweep_cases_are_all_checked_before_any_runs(fmu_dir, tmp_path):
+    from cosim.sweep import load_sweep, run_sweep
+
+    f = tmp_path / "bad.yaml"
+    f.write_text(SWEEP.format(base=Path("scenarios/hump_nominal.yaml").resolve()))
+    with pytest.raises(ScenarioError) as ei:
+        run_sweep(load_sweep(f), tmp_path / "out", serial=True, progress=False)
+    text = str(ei.value)
+    assert "case 0: experiment.algorithm: Input should be 'gauss-seidel' or 'jacobi'" in text
+    assert "case 1: experiment.step: Input should be a valid number" in text
+    assert not (tmp_path / "out" / "cases").exists()  # nothing ran
+
+
+def test_sweep_warns_about_derived_parameters(fmu_dir, tmp_path):
+    from cosim.sweep import derived_warnings, load_sweep
+
+    f = tmp_path / "s.yaml"
+    f.write_text(f"base: {Path('scenarios/stochastic_nominal.yaml').resolve()}\n"
+                 "grid: {damper.valve: [minimal, maximal]}\n")
+    w = derived_warnings(load_sweep(f))
+    assert len(w) == 1 and "damper.valve is swept but controller.tuning_valve" in w[0] and "'nominal'" in w[0]
+    f.write_text(f"base: {Path('scenarios/stochastic_nominal.yaml').resolve()}\n"
+                 "cases: [{damper.valve: minimal, controller.tuning_valve: minimal},"
+                 " {damper.valve: maximal, controller.tuning_valve: maximal}]\n")
+    assert derived_warnings(load_sweep(f)) == []
+
+
+def test_api_sweep_returns_typed_cases(fmu_dir, tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text(f"base: {Path(HUMP).resolve()}\nexperiment: {{stop: 1.3}}\n"
+                 "grid: {damper.scale: [0.8, 1.2]}\nmetrics: [rms_F_d]\n")
+    res = cosim.sweep(f, out=tmp_path / "o", serial=True)
+    assert [c.params for c in res.cases] == [{"damper.scale": 0.8}, {"damper.scale": 1.2}]
+    assert all(c.ok for c in res.cases) and res.metric_units["rms_F_d"] == "N"
+    df = res.to_pandas()
+    assert list(df["damper.scale"]) == [0.8, 1.2] and df.attrs["units"]["rms_F_d"] == "N"
+    assert df["rms_F_d"][1] > df["rms_F_d"][0] > 0  # a stiffer passive damper gives more force
+
+
+def test_cli_set_stop_step_algorithm(fmu_dir, tmp_path):
+    p = subprocess.run(CLI + ["run", HUMP, "--set", "road.speed=30 km/h", "--set", "damper.scale=1.1", "--stop", "0.4",
+                              "--step", "5e-4", "--algorithm", "jacobi", "--out", str(tmp_path), "--format", "parquet"],
+                       capture_output=True, text=True)
+    assert p.returncode in (0, 1), p.stderr
+    assert "800 steps of 0.0005 s, jacobi" in p.stdout
+    assert (tmp_path / "results.parquet").is_file() and not (tmp_path / "results.csv").exists()
+    md = json.loads((tmp_path / "summary.json").read_text())["metadata"]
+    assert md["components"]["damper"]["parameters"]["scale"] == 1.1
+    p = subprocess.run(CLI + ["run", HUMP, "--set", "experiment.stp=1", "--set", "nonsense"], capture_output=True,
+                       text=True)
+    assert p.returncode == 2 and "--set expects component.parameter=value, got 'nonsense'" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_cli_rejects_options_a_command_cannot_honour():
+    p = subprocess.run(CLI + ["identify", "warming", "--damper", "controllable"], capture_output=True, text=True)
+    assert p.returncode == 2 and "identify warming: --damper does not apply (it takes --out)" in p.stderr
+    p = subprocess.run(CLI + ["identify", "step", "--damper", "whitebox"], capture_output=True, text=True)
+    assert p.returncode == 2 and "identify step: --damper does not apply" in p.stderr
+
+
+def test_cli_version_list_info(fmu_dir):
+    p = subprocess.run(CLI + ["--version"], capture_output=True, text=True)
+    assert p.stdout.strip() == f"cosim {cosim.__version__}"
+    p = subprocess.run(CLI + ["list"], capture_output=True, text=True)
+    line = next(ln for ln in p.stdout.splitlines() if "stochastic_passive.yaml" in ln)
+    assert "Passive DAF 95 damper, stochastic 'DAF Bricks' road" in line
+    assert "sweeps/passive_scale.yaml" in p.stdout
+    p = subprocess.run(CLI + ["info", "ControllableDamper"], capture_output=True, text=True)
+    lines = p.stdout.splitlines()
+    assert len(lines) < 60  # arrays on one line each (was ~130 lines)
+    hard = next(ln for ln in lines if ln.startswith("F_hard[1..31]"))
+    assert hard.count(",") == 30 and "Hard curve of one damper" in hard
+    assert any(ln.startswith("zeta ") and "start 0.6267" in ln for ln in lines)  # start values in full
+
+
+def test_identify_step_on_the_users_rig_csv(fmu_dir, tmp_path):
+    """A rig record of a simulated step (first-order valve) written as a native CSV gives back tau and t_d."""
+    from cosim.identify import rig_scenario
+    from cosim.master import simulate
+
+    r = simulate(rig_scenario("controllable", {"mode": "constant_velocity", "v0": -0.26, "ramp": 0.0, "q0": 0.2,
+                                               "u0": 0.5, "u1": 3.0, "t_step": 0.1}, 0.18,
+                              damper_params={"valve": "first_order"}))
+    csv = tmp_path / "rig.csv"
+    np.savetxt(csv, np.column_stack([r.time, r["rig.q"], r["rig.v"], r["rig.u"], r["damper.F"]]), delimiter=",",
+               header="time,displacement,velocity,voltage,force", comments="")
+    p = subprocess.run(CLI + ["identify", "step", "--data", str(csv), "--valve", "first_order", "--out",
+                              str(tmp_path / "o")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    fit = json.loads((tmp_path / "o" / "step_fit.json").read_text())["fit"]["values"]
+    assert fit["tau"] == pytest.approx(0.0065, rel=0.1)  # the first-order preset's tau_c = 6.5 ms
+    assert (tmp_path / "o" / "step_fit.png").is_file() and (tmp_path / "o" / "step.csv").is_file()
+
+
+def test_units_table_agrees_with_pint():
+    from cosim.units import _TABLE, convert_string, pint_unit, unit_factor, ureg
+
+    u = ureg()
+    for name, (factor, _) in _TABLE.items():
+        assert u.Quantity(1.0, name).to_base_units().magnitude == pytest.approx(factor, rel=1e-12), name
+    for a, b in [("km/h", "m/s"), ("mm", "m"), ("N.s/m", "kN.s/m"), ("m/s2", "mm/s2"), ("kN", "N"), ("1/m", "1/km")]:
+        g, o = unit_factor(a, b)
+        assert g == pytest.approx(u.Quantity(1.0, pint_unit(a)).to(pint_unit(b)).magnitude, rel=1e-12) and o == 0
+    assert convert_string("60 km/h", "m/s") == pytest.approx(60 / 3.6, rel=1e-15)
+    assert unit_factor("degC", "K") == pytest.approx((1.0, 273.15))  # offset units go to pint
+    with pytest.raises(ValueError, match="not compatible"):
+        unit_factor("m", "s")
+
+
+def test_kernel_steps_in_order_and_reports_failures():
+    """The generated block function: Gauss-Seidel and Jacobi call order, summed inputs, a failing status."""
+    import ctypes
+    from types import SimpleNamespace
+
+    from cosim.kernel import compile_block
+
+    log = []
+    vals = (ctypes.c_double * 3)(1.0, 2.0, 3.0)
+
+    def inst(name, n_in, ident, linear, fail_at=None):
+        def sr(c, vrs, n, buf):
+            log.append((name, "set", [buf[i] for i in range(n)]))
+            return 0
+
+        def ds(c, t, h, flag):
+            log.append((name, "do", round(t, 9)))
+            return 3 if fail_at is not None and t >= fail_at else 0
+
+        def gr(c, vrs, n, ptr):
+            log.append((name, "get"))
+            return 0
+
+        return SimpleNamespace(name=name, c=None, set_real=sr, do_step=ds, get_real=gr, in_vrs=None,
+                               in_buf=(ctypes.c_double * max(1, n_in))(), n_in=n_in, ident=ident, linear=linear,
+                               out_vrs=None, out_ptr=None, n_out=1)
+
+    a = inst("a", 0, [], [])
+    b = inst("b", 2, [(0, 0)], [(1, [(1, 2.0, 0.5), (2, 1.0, 0.0)])], fail_at=0.2)
+    rows = np.zeros((4, 3))
+    blk = compile_block([a, b], vals, jacobi=False)
+    done, fail = blk(0, 4, 0.0, 0.1, rows, np.frombuffer(vals))
+    assert log[:5] == [("a", "do", 0.0), ("a", "get"), ("b", "set", [1.0, 2.0 * 2.0 + 0.5 + 3.0]), ("b", "do", 0.0),
+                       ("b", "get")]
+    assert done == 2 and fail == ("b", "fmi2DoStep", 3, 2)
+    log.clear()
+    blk = compile_block([a, b], vals, jacobi=True)
+    blk(0, 1, 0.0, 0.1, rows, np.frombuffer(vals))
+    # Jacobi: every input buffer filled from the outputs at t_k first, then set/doStep each, then all gets
+    assert [e[:2] for e in log] == [("a", "do"), ("b", "set"), ("b", "do"), ("a", "get"), ("b", "get")]
+
+
+def test_run_plots_zoom_on_events_and_skip_what_is_missing(short, tmp_path):
+    from cosim.plots_run import _events, envelope
+
+    r, _ = short
+    assert _events(r.run) == [0.5]  # t1 = 0.5 s; t2 = 4.5 s (default) lies after the stop time
+    paths = r.plot(out=tmp_path)
+    names = {p.name for p in paths}
+    assert {"time_responses.png", "events.png", "comfort_psd.png", "force_velocity.png", "work_loop.png"} <= names
+    assert "force_tracking.png" not in names  # a passive run has no desired force
+    t = np.linspace(0, 1, 10_000)
+    x = np.sin(40 * t)
+    x[1234] = 5.0
+    _, lo, hi = envelope(t, x, bins=100)
+    assert hi.max() == 5.0 and lo.min() == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_readme_api_example_runs(fmu_dir, tmp_path, monkeypatch):
+    text = Path("README.md").read_text()
+    block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S)[1]
+    monkeypatch.chdir(Path.cwd())
+    exec(compile(textwrap.dedent(block).replace("results/hump", str(tmp_path / "hump")), "README.md", "exec"), {})
