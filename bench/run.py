@@ -13,7 +13,16 @@ Measured in one process, one run:
   Python) without physics or master logic;
 * ``ratio_loop_to_floor``: our stepping loop over the floor (target <= 2);
 * ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
-  inputs held at typical values.
+  inputs held at typical values;
+* ``whole_process``: the whole command ``cosim run scenarios/stochastic_first_order.yaml
+  -q`` as a fresh process (start-up, imports, validation, run, metrics, writing),
+  ``repeats`` times alternating with the floor loop, each a fresh process too; the
+  figures are the medians, the ratio ``whole / floor`` is taken per pair (the machine
+  is shared, so load average and every pair are recorded).
+
+``--only whole_process`` (comma-separated sections: scenario, whole_process, sweep,
+diagnose) runs a subset; the results are merged into the existing JSON file (keys of
+sections not run are kept).
 """
 from __future__ import annotations
 
@@ -172,10 +181,60 @@ def diagnose_bench() -> dict:
     return out
 
 
+_FLOOR_CHILD = """
+import sys, json
+sys.path.insert(0, {fmus!r}); sys.path.insert(0, {bench!r})
+from pythonfmu import FmuBuilder
+import run
+print(json.dumps(run.floor_loop(__import__('pathlib').Path({fmu!r}), {shapes!r}, {n}, {h})))
+import os; os._exit(0)
+"""
+
+
+def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) -> dict:
+    """Whole ``cosim run`` processes against the floor loop (each in a fresh process), alternating."""
+    import os
+    import statistics
+    import subprocess
+    import tempfile
+
+    cosim_exe = str(Path(sys.executable).parent / "cosim")
+    cmd = [cosim_exe, "run", "scenarios/stochastic_first_order.yaml", "-q"]
+    trivial = build_trivial(ROOT / "build" / "bench")
+    child = _FLOOR_CHILD.format(fmus=str(ROOT / "fmus"), bench=str(ROOT / "bench"), fmu=str(trivial), shapes=shapes,
+                                n=n_steps, h=h)
+    pairs = []
+    load = [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)  # warm the disk cache
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)
+            whole = time.perf_counter() - t0
+            p = subprocess.run([sys.executable, "-c", child], cwd=ROOT, capture_output=True, text=True, check=True)
+            pairs.append((whole, float(p.stdout.strip().splitlines()[-1])))
+            load.append(os.getloadavg()[0])
+    wholes, floors = [w for w, _ in pairs], [f for _, f in pairs]
+    ratios = [w / f for w, f in pairs]
+    sim = n_steps * h
+    return {
+        "command": " ".join(["cosim"] + cmd[1:]), "repeats": repeats,
+        "wall_s_median": statistics.median(wholes), "wall_s_min": min(wholes), "wall_s_all": wholes,
+        "real_time_factor_median": sim / statistics.median(wholes), "real_time_factor_best": sim / min(wholes),
+        "floor_s_median": statistics.median(floors), "floor_s_all": floors,
+        "ratio_whole_to_floor_median": statistics.median(ratios), "ratio_whole_to_floor_all": ratios,
+        "load_average_1min": load,
+        "targets": {"real_time_factor_min": 25.0, "wall_s_max": 2.4, "ratio_whole_to_floor_max": 1.8},
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, sweep, diagnose (default all)")
+    ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
     a = ap.parse_args(argv)
+    sections = set((a.only or "scenario,whole_process,sweep,diagnose").split(","))
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
@@ -200,24 +259,39 @@ def main(argv=None) -> int:
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
     costs = do_step_costs(sc)
     sim_time = e.stop - e.start
-    sweep = sweep_bench()
-    diag = diagnose_bench()
     res = {
-        "diagnose": diag,
-        "sweep": sweep,
         "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
-                    "platform": platform.platform()},
-        "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
-                     "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
-                     "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
-                     "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
-                     "recorded": len(result.data)},
-        "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
-        "ratio_loop_to_floor": loop / floor,
-        "ratio_total_to_floor": total / floor,
-        "do_step_us": costs,
-        "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
+                    "platform": platform.platform(), "load_average_1min": __import__("os").getloadavg()[0]},
     }
+    if "scenario" in sections:
+        res.update({
+            "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
+                         "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
+                         "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
+                         "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
+                         "recorded": len(result.data)},
+            "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
+            "ratio_loop_to_floor": loop / floor,
+            "ratio_total_to_floor": total / floor,
+            "do_step_us": costs,
+            "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
+        })
+    if "whole_process" in sections:
+        wp = whole_process_bench(shapes, e.n_steps, e.step, a.repeats)
+        wp["loop_s_in_process"] = loop
+        wp["ratio_loop_to_floor_in_process"] = loop / floor
+        res["whole_process"] = wp
+    if "sweep" in sections:
+        res["sweep"] = sweep_bench()
+    if "diagnose" in sections:
+        res["diagnose"] = diagnose_bench()
+    old = {}
+    if Path(a.out).is_file():
+        try:
+            old = json.loads(Path(a.out).read_text())
+        except ValueError:
+            old = {}
+    res = {**old, **res}  # merge: sections not run keep their last figures
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=2))
     print(json.dumps(res, indent=2))

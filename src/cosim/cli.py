@@ -11,6 +11,12 @@ import os
 import sys
 from pathlib import Path
 
+# The command line runs numpy's BLAS single-threaded unless told otherwise: our arrays
+# are small, FMUs step in this thread, and sweeps use one process per core. Threads
+# would only contend with them (set OPENBLAS_NUM_THREADS / OMP_NUM_THREADS to override).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 from .errors import CosimError, SimulationError
 from .fmu import REPO_ROOT, locate_fmu, read_fmu
 
@@ -393,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm")
     r.add_argument("--format", action="append", metavar="FMT",
                    help="results file format(s): csv (default), parquet, mat; repeat or comma-separate")
-    r.add_argument("--precision", type=int, help="significant digits in CSV (default 10; 17 = exact)")
+    r.add_argument("--precision", type=int, help="significant digits in CSV (default 8; time at least 12; 17 = exact)")
     r.add_argument("--plots", action="store_true", help="draw the per-run plots (PNG) into the output folder")
     r.add_argument("--reference", help="results folder of a passive run, drawn as reference in the plots")
     ex = cmd("export-ssp", "write a scenario as an SSP 1.0 archive", _export_ssp)

@@ -230,11 +230,7 @@ class Master:
         block = np.empty((BLOCK, len(self.cols) or 1))
         vals_np, insts = self.vals_np, self.insts
         step_block = compile_block(insts, self.vals, e.algorithm == "jacobi")  # see cosim.kernel
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=N, unit="step", delay=2.0, leave=False, desc=s.name)
+        bar = None  # a tqdm bar, created (and tqdm imported) only once a run has lasted 2 s
         error: SimulationError | None = None
         k = 0
         try:
@@ -262,6 +258,10 @@ class Master:
                 if sel.any():
                     kept.append(block[:done][sel][:, rec_cols].copy())
                     kept_idx.append(idx[sel])
+                if bar is None and self.progress and _time.perf_counter() - wall0 > 2.0:
+                    from tqdm import tqdm
+
+                    bar = tqdm(total=N, initial=k - done, unit="step", leave=False, desc=s.name)
                 if bar is not None:
                     bar.update(done)
         except SimulationError as exc:

@@ -224,7 +224,7 @@ def bilinear(num, den, fs: float) -> tuple[np.ndarray, np.ndarray]:
     return b / a[0], a / a[0]
 
 
-def iir_filter(b, a, x: np.ndarray, block: int = 256) -> np.ndarray:
+def iir_filter(b, a, x: np.ndarray, block: int = 64) -> np.ndarray:
     """``y = lfilter(b, a, x)`` from rest (direct form II transposed), without scipy.signal.
 
     Computed in blocks of ``block`` samples: with the filter in state-space form

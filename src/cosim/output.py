@@ -6,8 +6,8 @@ One folder per run::
     summary.json                                   # metadata, metrics with units, expectations, signal stats
 
 * **CSV**: header ``time [s],comp.var [unit],...``; values with ``precision``
-  significant digits (default :data:`DEFAULT_PRECISION`; 17 keeps every double
-  exactly).
+  significant digits (default :data:`DEFAULT_PRECISION`, relative 1e-8; 17 keeps every
+  double exactly); the time column with at least 12 (1 ms steps stay exact up to 1e9 s).
 * **Parquet**: float64 columns named ``time``, ``comp.var``; units in the schema's
   field metadata (``unit``) and the run's metadata as JSON under ``cosim`` (exact).
 * **MAT** (MATLAB 5, for users of the Modelica tools): variables named
@@ -28,7 +28,7 @@ from .errors import CosimError
 from .results import RunResult
 
 FORMATS = ("csv", "parquet", "mat")
-DEFAULT_PRECISION = 10
+DEFAULT_PRECISION = 8
 _HEADER = re.compile(r"^(.*) \[(.*)\]$")
 
 
@@ -47,7 +47,7 @@ def write_csv(result: RunResult, path: Path, precision: int = DEFAULT_PRECISION)
     header = ",".join(["time [s]"] + [f"{n} [{result.units.get(n) or '1'}]" for n in names]) + "\n"
     cols = np.column_stack([result.time] + [result.data[n] for n in names]) if len(result.time) else \
         np.zeros((0, 1 + len(names)))
-    row = ",".join([f"%.{int(precision)}g"] * cols.shape[1]) + "\n"
+    row = ",".join([f"%.{max(12, int(precision))}g"] + [f"%.{int(precision)}g"] * (cols.shape[1] - 1)) + "\n"
     # one C-level format over the whole table: ~2x faster than numpy.savetxt's per-row loop
     body = (row * len(cols)) % tuple(cols.ravel().tolist()) if len(cols) else ""
     with path.open("w") as fh:

@@ -112,7 +112,7 @@ def work_diagram(loops: dict, path: Path, title: str = "") -> Path:
 
 
 def restoring_force_surface(q, v, F, path: Path, title: str = "", bins: int = 30) -> Path:
-    """Mean force over a grid of the displacement-velocity plane (empty cells blank)."""
+    """Mean force over a grid of the displacement-velocity plane; colours centred at 0 N, empty cells grey."""
     import numpy as np
 
     qe = np.linspace(q.min(), q.max(), bins + 1)
@@ -122,26 +122,42 @@ def restoring_force_surface(q, v, F, path: Path, title: str = "", bins: int = 30
     with np.errstate(invalid="ignore", divide="ignore"):
         m = np.where(c > 0, s / c, np.nan)
     fig, ax = plt.subplots(figsize=(6.5, 5))
-    pc = ax.pcolormesh(1000 * qe, ve, m.T, shading="flat", cmap="coolwarm")
-    fig.colorbar(pc, ax=ax, label="mean force [N]")
+    lim = float(np.nanmax(np.abs(m))) if np.isfinite(m).any() else 1.0
+    # symmetric limits: white is 0 N, red resists compression, blue resists extension
+    pc = ax.pcolormesh(1000 * qe, ve, m.T, shading="flat", cmap="coolwarm", vmin=-lim, vmax=lim)
+    fig.colorbar(pc, ax=ax, label="mean force [N]  (0 N white; +: resisting compression)")
+    ax.set_facecolor("0.8")  # cells without samples: grey, not the white of 0 N
     ax.set_xlabel("stroke [mm]  (+: compression)")
     ax.set_ylabel("stroke velocity [m/s]  (+: compression)")
     ax.set_title(title)
     return _save(fig, path)
 
 
+def psd_unit(unit: str) -> str:
+    """Unit of a PSD of a signal in FMI unit ``unit``: ``N`` -> ``N^2/Hz``, ``m/s2`` -> ``(m/s^2)^2/Hz``."""
+    u = (unit or "1").replace("s2", "s^2")
+    if u == "1":
+        return "1/Hz"
+    return f"{u}^2/Hz" if u.isalnum() else f"({u})^2/Hz"
+
+
 def psd_comparison(signals: dict, dt: float, path: Path, unit: str, title: str = "", f_max: float = 50.0) -> Path:
-    """Welch PSDs of ``{label: signal}`` on log axes, with the ISO 2631 4-8 Hz band shaded."""
+    """Welch PSDs of ``{label: signal}`` on log axes, with the ISO 2631 4-8 Hz band shaded.
+
+    A signal whose label names the passive reference is drawn black, dashed and on top,
+    so the controlled curves (usually close to it) do not hide it.
+    """
     from .metrics import psd
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, x in signals.items():
         s = psd(x, dt)
         sel = (s.f > 0) & (s.f <= f_max)
-        ax.loglog(s.f[sel], s.psd[sel], lw=1, label=label)
+        style = dict(color="k", lw=1.6, ls="--", zorder=5) if "passive" in label else dict(lw=1, zorder=3)
+        ax.loglog(s.f[sel], s.psd[sel], label=label, **style)
     ax.axvspan(4, 8, alpha=0.1, color="k", label="4-8 Hz (ISO 2631)")
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel(f"PSD [({unit})^2/Hz]")
+    ax.set_ylabel(f"PSD [{psd_unit(unit)}]")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     ax.set_title(title)
