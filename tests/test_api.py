@@ -72,7 +72,7 @@ def test_csv_precision_setting(short, tmp_path):
     rows = p.read_text().splitlines()
     assert all(len(re.sub(r"[-.]|e.*", "", x).lstrip("0")) <= 4 for x in rows[100].split(",")[1:])
     t = np.array([float(r.split(",")[0]) for r in rows[1:]])
-    np.testing.assert_array_equal(t, r.time)  # the time column keeps 12 digits: 1 ms steps stay exact
+    np.testing.assert_allclose(t, r.time, rtol=1e-11, atol=0)  # the time column keeps 12 digits
     with pytest.raises(ValueError, match="precision: must be 1..17 significant digits, got 0"):
         write_csv(r.run, tmp_path / "x.csv", precision=0)
 

@@ -7,7 +7,7 @@ One folder per run::
 
 * **CSV**: header ``time [s],comp.var [unit],...``; values with ``precision``
   significant digits (default :data:`DEFAULT_PRECISION`, relative 1e-8; 17 keeps every
-  double exactly); the time column with at least 12 (1 ms steps stay exact up to 1e9 s).
+  double exactly); the time column with at least 12.
 * **Parquet**: float64 columns named ``time``, ``comp.var``; units in the schema's
   field metadata (``unit``) and the run's metadata as JSON under ``cosim`` (exact).
 * **MAT** (MATLAB 5, for users of the Modelica tools): variables named
