@@ -299,3 +299,21 @@ def test_readme_api_example_runs(fmu_dir, tmp_path, monkeypatch):
     block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S)[1]
     monkeypatch.chdir(Path.cwd())
     exec(compile(textwrap.dedent(block).replace("results/hump", str(tmp_path / "hump")), "README.md", "exec"), {})
+
+
+def test_identify_vda_on_the_users_rig_csv_matches_the_simulated_test(fmu_dir, tmp_path):
+    from cosim.identify import rig_scenario, vda_test
+    from cosim.identify_out import vda_from_data
+    from cosim.master import simulate
+
+    r = simulate(rig_scenario("whitebox", {"mode": "sine", "hub": 0.05, "rpm": 100, "q0": 0.2, "u0": 3.0}, 3.6))
+    csv = tmp_path / "sine.csv"
+    np.savetxt(csv, np.column_stack([r.time, r["rig.q"], r["rig.v"], r["rig.u"], r["damper.F"]]), delimiter=",",
+               header="time,displacement,velocity,voltage,force", comments="")
+    got = vda_from_data(csv).points[0]
+    ref = vda_test("whitebox", hubs=(0.05,), rpms=(100,)).points[0]
+    assert got.hub == pytest.approx(ref.hub, rel=1e-3) and got.rpm == pytest.approx(100, rel=1e-3)
+    assert got.v_peak == pytest.approx(ref.v_peak, rel=2e-3)
+    assert got.F_compression == pytest.approx(ref.F_compression, rel=0.02)
+    assert got.F_rebound == pytest.approx(ref.F_rebound, rel=0.02)
+    assert got.work == pytest.approx(ref.work, rel=0.03)

@@ -207,7 +207,9 @@ def derived_warnings(sweep: Sweep) -> list[str]:
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     """Run one case (in a worker); never raises: failures come back as ``status: failed``."""
     from .errors import SimulationError
+    from .expectations import check_expectations
     from .master import simulate
+    from .output import write_run
     from .scenario import load_scenario
 
     t0 = time.perf_counter()
@@ -217,14 +219,13 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     try:
         sc = load_scenario(base, overrides=case_overrides(experiment, params))
         res = simulate(sc)
-        res.write_csv(out / "results.csv")
-        res.write_summary(out / "summary.json")
+        write_run(res, out, ["csv"], checks=check_expectations(sc, res))
         row["metrics"] = dict(res.metrics)
         row["sim_wall_s"] = res.metadata["wall_time_s"]
     except SimulationError as exc:
         row.update(status="failed", error=str(exc))
         if exc.result is not None:
-            exc.result.write_csv(out / "results.csv")
+            write_run(exc.result, out, ["csv"])
     except CosimError as exc:
         row.update(status="failed", error=str(exc))
     except Exception as exc:  # a case must not stop the sweep; record what happened
