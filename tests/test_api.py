@@ -317,3 +317,12 @@ def test_identify_vda_on_the_users_rig_csv_matches_the_simulated_test(fmu_dir, t
     assert got.F_compression == pytest.approx(ref.F_compression, rel=0.02)
     assert got.F_rebound == pytest.approx(ref.F_rebound, rel=0.02)
     assert got.work == pytest.approx(ref.work, rel=0.03)
+
+
+def test_unwritable_results_folder_is_a_clear_error(short, tmp_path):
+    from cosim.output import ResultsError
+
+    r, _ = short
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ResultsError, match=r"file/run: cannot create the results folder"):
+        r.write(tmp_path / "file" / "run")

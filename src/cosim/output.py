@@ -19,6 +19,7 @@ One folder per run::
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -38,6 +39,23 @@ class ResultsError(CosimError, ValueError):
     exit_code = 2
 
 
+def _atomic(path: Path, write) -> Path:
+    """Write ``path`` through ``write(tmp_path)`` and an atomic rename: a reader never sees half a file.
+
+    Any OSError (disk full, no permission) becomes a :class:`ResultsError` naming the
+    file; the temporary file is removed.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ResultsError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+    return path
+
+
 def write_csv(result: RunResult, path: Path, precision: int = DEFAULT_PRECISION) -> Path:
     """CSV, one row per output time; ``precision`` significant digits (17: exact round trip)."""
     path = Path(path)
@@ -50,10 +68,13 @@ def write_csv(result: RunResult, path: Path, precision: int = DEFAULT_PRECISION)
     row = ",".join([f"%.{max(12, int(precision))}g"] + [f"%.{int(precision)}g"] * (cols.shape[1] - 1)) + "\n"
     # one C-level format over the whole table: ~2x faster than numpy.savetxt's per-row loop
     body = (row * len(cols)) % tuple(cols.ravel().tolist()) if len(cols) else ""
-    with path.open("w") as fh:
-        fh.write(header)
-        fh.write(body)
-    return path
+
+    def write(tmp):
+        with tmp.open("w") as fh:
+            fh.write(header)
+            fh.write(body)
+
+    return _atomic(path, write)
 
 
 def write_parquet(result: RunResult, path: Path) -> Path:
@@ -67,8 +88,7 @@ def write_parquet(result: RunResult, path: Path) -> Path:
         arrays.append(pa.array(np.asarray(x, float)))
     meta = {"cosim": json.dumps({"metadata": result.metadata, "metrics": result.metrics}, default=str)}
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
-    pq.write_table(table, str(path))
-    return Path(path)
+    return _atomic(path, lambda tmp: pq.write_table(table, str(tmp)))
 
 
 def _mat_name(name: str) -> str:
@@ -84,15 +104,21 @@ def write_mat(result: RunResult, path: Path) -> Path:
         mat[_mat_name(n)] = np.asarray(result.data[n], float)
     mat["names"] = np.array(["time"] + names, dtype=object)
     mat["units"] = np.array(["s"] + [result.units.get(n) or "1" for n in names], dtype=object)
-    savemat(str(path), mat, do_compression=False, oned_as="column")
-    return Path(path)
+    return _atomic(path, lambda tmp: savemat(str(tmp), mat, appendmat=False, do_compression=False, oned_as="column"))
 
 
 def write_run(result: RunResult, folder: Path, formats=("csv",), precision: int = DEFAULT_PRECISION,
               checks=None) -> list[Path]:
-    """Write ``result`` into ``folder`` in each of ``formats``, then ``summary.json``; returns the paths."""
+    """Write ``result`` into ``folder`` in each of ``formats``, then ``summary.json``; returns the paths.
+
+    Every file is written atomically (:func:`_atomic`); a folder or file that cannot be
+    written raises :class:`ResultsError` naming it.
+    """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsError(f"{folder}: cannot create the results folder ({exc.strerror or exc})") from None
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {', '.join(bad)}")
@@ -119,9 +145,8 @@ def summary(result: RunResult, checks=None) -> dict:
 
 
 def write_summary(result: RunResult, path: Path, checks=None) -> Path:
-    path = Path(path)
-    path.write_text(json.dumps(summary(result, checks), indent=2, default=str))
-    return path
+    text = json.dumps(summary(result, checks), indent=2, default=str)
+    return _atomic(path, lambda tmp: tmp.write_text(text))
 
 
 def _read_csv(path: Path) -> tuple[np.ndarray, dict, dict]:

@@ -19,7 +19,7 @@ signals allow (a kind whose signals are missing is skipped):
   of each in the legend;
 * ``force_velocity`` - realised force against stroke velocity, with the passive
   curve (``scale * F_passive(v)`` of :mod:`models.curves`, the curve the controller
-  imitates) drawn on top;
+  imitates; ``scale`` of the Controller or PassiveDamper) drawn on top;
 * ``work_loop`` - force against stroke (force-displacement work diagram) over the
   readable window, coloured by time.
 
@@ -277,7 +277,7 @@ def _passive_curve(run):
 
     scale = 1.0
     for c in run.metadata.get("components", {}).values():
-        if "scale" in c.get("parameters", {}) and c.get("model") == "Controller":
+        if "scale" in c.get("parameters", {}) and c.get("model") in ("Controller", "PassiveDamper"):
             scale = float(c["parameters"]["scale"])
     return np.asarray(V_GRID), scale * np.asarray(F_PASSIVE), scale
 
