@@ -186,7 +186,10 @@ import sys, json
 sys.path.insert(0, {fmus!r}); sys.path.insert(0, {bench!r})
 from pythonfmu import FmuBuilder
 import run
-print(json.dumps(run.floor_loop(__import__('pathlib').Path({fmu!r}), {shapes!r}, {n}, {h})))
+import time
+c0 = time.process_time()
+w = run.floor_loop(__import__('pathlib').Path({fmu!r}), {shapes!r}, {n}, {h})
+print(json.dumps([w, time.process_time() - c0]))
 import os; os._exit(0)
 """
 
@@ -194,6 +197,7 @@ import os; os._exit(0)
 def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) -> dict:
     """Whole ``cosim run`` processes against the floor loop (each in a fresh process), alternating."""
     import os
+    import resource
     import statistics
     import subprocess
     import tempfile
@@ -208,14 +212,18 @@ def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) 
     with tempfile.TemporaryDirectory() as d:
         subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)  # warm the disk cache
         for _ in range(repeats):
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)
             whole = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             p = subprocess.run([sys.executable, "-c", child], cwd=ROOT, capture_output=True, text=True, check=True)
-            pairs.append((whole, float(p.stdout.strip().splitlines()[-1])))
+            fw, fc = json.loads(p.stdout.strip().splitlines()[-1])
+            pairs.append((whole, fw, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), fc))
             load.append(os.getloadavg()[0])
-    wholes, floors = [w for w, _ in pairs], [f for _, f in pairs]
-    ratios = [w / f for w, f in pairs]
+    wholes, floors = [p[0] for p in pairs], [p[1] for p in pairs]
+    ratios = [p[0] / p[1] for p in pairs]
+    cpu_ratios = [p[2] / p[3] for p in pairs]
     sim = n_steps * h
     return {
         "command": " ".join(["cosim"] + cmd[1:]), "repeats": repeats,
@@ -223,6 +231,9 @@ def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) 
         "real_time_factor_median": sim / statistics.median(wholes), "real_time_factor_best": sim / min(wholes),
         "floor_s_median": statistics.median(floors), "floor_s_all": floors,
         "ratio_whole_to_floor_median": statistics.median(ratios), "ratio_whole_to_floor_all": ratios,
+        # CPU seconds (user + sys) of the whole command over those of the floor loop: less sensitive to load
+        "cpu_s_whole_all": [p[2] for p in pairs], "cpu_s_floor_all": [p[3] for p in pairs],
+        "ratio_whole_to_floor_cpu_median": statistics.median(cpu_ratios),
         "load_average_1min": load,
         "targets": {"real_time_factor_min": 25.0, "wall_s_max": 2.4, "ratio_whole_to_floor_max": 1.8},
     }

@@ -8,6 +8,7 @@ Python API (names load lazily, so ``import cosim`` stays fast)::
     cosim.read_results("results/hump_passive")
     cosim.load_scenario("scenarios/hump_passive.yaml")     # or a dict of the YAML schema
     cosim.sweep("sweeps/passive_scale.yaml", serial=True)
+    cosim.diagnose("rig.csv", "results/diagnose")             # cosim.diagnose.diagnose
 
 Layers - the engine: :mod:`cosim.scenario` (YAML -> typed records, validation before
 t=0), :mod:`cosim.fmu` (FMU access), :mod:`cosim.units`, :mod:`cosim.master` (the
@@ -23,7 +24,7 @@ _LAZY = {
     "run": "api", "read_results": "api", "load_scenario": "api", "Result": "api", "Value": "api",
     "Scenario": "scenario", "Check": "expectations", "SweepResult": "sweep", "Case": "sweep",
     "CosimError": "errors", "ScenarioError": "errors", "SimulationError": "errors", "FMUError": "errors",
-    "MetricError": "errors",
+    "MetricError": "errors", "diagnose": "diagnose",
 }
 __all__ = sorted(_LAZY) + ["sweep", "__version__"]
 
