@@ -185,6 +185,11 @@ def test_cli_rejects_options_a_command_cannot_honour():
     assert p.returncode == 2 and "identify warming: --damper does not apply (it takes --out)" in p.stderr
     p = subprocess.run(CLI + ["identify", "step", "--damper", "whitebox"], capture_output=True, text=True)
     assert p.returncode == 2 and "identify step: --damper does not apply" in p.stderr
+    p = subprocess.run(CLI + ["sweep", "sweeps/passive_scale.yaml", "--serial", "--workers", "3"], capture_output=True,
+                       text=True)
+    assert p.returncode == 2 and "--workers and --scheduler do not apply" in p.stderr
+    p = subprocess.run(CLI + ["run", HUMP, "--format", "parquet", "--precision", "6"], capture_output=True, text=True)
+    assert p.returncode == 2 and "run --precision sets the CSV digits" in p.stderr
 
 
 def test_cli_version_list_info(fmu_dir):

@@ -75,6 +75,10 @@ def _run(args) -> int:
     from .output import DEFAULT_PRECISION, write_run
 
     formats = _formats(args)
+    if args.reference and not args.plots:
+        raise UsageError("run --reference is the passive run drawn in the plots: add --plots")
+    if args.precision is not None and "csv" not in formats:
+        raise UsageError("run --precision sets the CSV digits: Parquet and MAT are exact (add --format csv)")
     if args.precision is not None and not 1 <= args.precision <= 17:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     precision = args.precision or DEFAULT_PRECISION
@@ -320,6 +324,8 @@ def _sweep(args) -> int:
 
     from .sweep import check_cases, derived_warnings
 
+    if args.serial and (args.workers is not None or args.scheduler is not None):
+        raise UsageError("sweep --serial runs in this process: --workers and --scheduler do not apply")
     sw = load_sweep(args.sweep)
     for w in derived_warnings(sw):
         print(f"cosim: warning: {w}", file=sys.stderr)

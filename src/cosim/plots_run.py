@@ -20,8 +20,9 @@ signals allow (a kind whose signals are missing is skipped):
 * ``force_velocity`` - realised force against stroke velocity, with the passive
   curve (``scale * F_passive(v)`` of :mod:`models.curves`, the curve the controller
   imitates; ``scale`` of the Controller or PassiveDamper) drawn on top;
-* ``work_loop`` - force against stroke (force-displacement work diagram) over the
-  readable window, coloured by time.
+* ``work_loop`` - force against stroke (force-displacement work diagram) over
+  :data:`WORK_WINDOW` seconds around the largest force, coloured by time, with the
+  work dissipated in it (``sum F dq``).
 
 Sign conventions as everywhere: stroke and velocity positive in compression, force
 positive when resisting compression.
@@ -36,6 +37,7 @@ from .errors import CosimError
 
 LONG_RECORD = 10.0  # [s] records longer than this get envelope + window
 WINDOW = 2.0  # [s] readable window
+WORK_WINDOW = 0.6  # [s] of the work loop: a few stroke cycles
 ENVELOPE_BINS = 1500
 EVENT_BEFORE, EVENT_AFTER = 0.25, 1.25  # [s] around each road event
 
@@ -90,15 +92,15 @@ def _duration(run) -> float:
     return float(run.time[-1] - run.time[0]) if len(run.time) > 1 else 0.0
 
 
-def _window(run, sig: dict) -> tuple[float, float]:
-    """A readable window of :data:`WINDOW` s around the largest desired (or realised) force."""
+def _window(run, sig: dict, width: float = WINDOW) -> tuple[float, float]:
+    """A readable window of ``width`` s around the largest desired (or realised) force."""
     t = run.time
     key = sig["F_d"] or sig["F"] or sig["a_d"] or next(iter(run.data), None)
-    if key is None or _duration(run) <= WINDOW:
+    if key is None or _duration(run) <= width:
         return float(t[0]), float(t[-1])
     c = float(t[int(np.argmax(np.abs(run.data[key])))])
-    lo = min(max(float(t[0]), c - WINDOW / 2), float(t[-1]) - WINDOW)
-    return lo, lo + WINDOW
+    lo = min(max(float(t[0]), c - width / 2), float(t[-1]) - width)
+    return lo, lo + width
 
 
 def _sel(run, win) -> np.ndarray:
@@ -306,7 +308,7 @@ def plot_work_loop(run, out: Path, sig: dict, reference=None) -> list[Path]:
     if not (sig["q"] and sig["F"]):
         return []
     plt = _plt()
-    win = _window(run, sig)
+    win = _window(run, sig, WORK_WINDOW)
     s = _sel(run, win)
     q, F, t = run[sig["q"]][s], run[sig["F"]][s], run.time[s]
     fig, ax = plt.subplots(figsize=(7, 5.5))
