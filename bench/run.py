@@ -296,15 +296,13 @@ def main(argv=None) -> int:
         res["sweep"] = sweep_bench()
     if "diagnose" in sections:
         res["diagnose"] = diagnose_bench()
-    old = {}
-    if Path(a.out).is_file():
-        try:
-            old = json.loads(Path(a.out).read_text())
-        except ValueError:
-            old = {}
-    res = {**old, **res}  # merge: sections not run keep their last figures
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2))
+    try:  # sections not run and other benchmarks (bench/reliability.py) keep their keys in the same file
+        merged = json.loads(Path(a.out).read_text())
+    except (OSError, ValueError):
+        merged = {}
+    merged.update(res)
+    Path(a.out).write_text(json.dumps(merged, indent=2))
     print(json.dumps(res, indent=2))
     sys.stdout.flush()
     import os

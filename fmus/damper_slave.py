@@ -21,37 +21,50 @@ class ControllableDamper(CosimSlave):
         Var("F", "output", "N", "Total damper force, positive when resisting compression", depends=("v", "q")),
         Var("f", "output", "1", "Internal setting f (0 soft, 1 hard)"),
         Var("v_sc", "output", "1", "Scaled voltage [40] after the fail-safe rule", depends=("u",)),
-        Var("damper_model", "parameter", "", "Damper model: table (interpolation [39] with valve dynamics) | besinger (linear, delayed)", "table", "String"),
-        Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom", "first_order", "String"),
-        Var("valve_order", "parameter", "", "custom valve: 1 (eq. [41]) or 2 (eq. [42])", 1, "Integer"),
-        Var("tau", "parameter", "s", "custom valve: time constant", 0.0065),
-        Var("zeta", "parameter", "1", "custom valve: damping ratio (order 2)", 0.6267),
-        Var("t_d", "parameter", "s", "custom valve: dead time", 0.0),
-        Var("n_parallel", "parameter", "1", "Number of identical dampers acting in parallel", 2.0),
+        Var("damper_model", "parameter", "", "Damper model: table (interpolation [39] with valve dynamics) | besinger (linear, delayed)", "table", "String",
+            choices=("table", "besinger")),
+        Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom", "first_order", "String",
+            choices=("first_order", "minimal", "nominal", "maximal", "custom")),
+        Var("valve_order", "parameter", "", "custom valve: 1 (eq. [41]) or 2 (eq. [42])", 1, "Integer", min=1, max=2),
+        Var("tau", "parameter", "s", "custom valve: time constant", 0.0065, min=0.0, min_exclusive=True),
+        Var("zeta", "parameter", "1", "custom valve: damping ratio (order 2)", 0.6267, min=0.0, min_exclusive=True),
+        Var("t_d", "parameter", "s", "custom valve: dead time", 0.0, min=0.0),
+        Var("n_parallel", "parameter", "1", "Number of identical dampers acting in parallel", 2.0,
+            min=0.0, min_exclusive=True),
         Var("u_lo", "parameter", "V", "Voltage of the soft end of the linear range [40]", 0.5),
         Var("u_hi", "parameter", "V", "Voltage of the hard end of the linear range [40]", 3.0),
         Var("u_failsafe", "parameter", "V", "Fail-safe threshold: below it the valve goes to f_failsafe", 0.5),
-        Var("gas_spring", "parameter", "", "effect gas_spring on (1) or off (0)", 0, "Integer"),
+        Var("gas_spring", "parameter", "", "effect gas_spring on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("F_g0", "parameter", "N", "gas_spring: static force at q = 0", 0.0),
         Var("L_g", "parameter", "m", "gas_spring: gas column length as stroke", 0.3),
-        Var("coulomb_friction", "parameter", "", "effect coulomb_friction on (1) or off (0)", 0, "Integer"),
+        Var("coulomb_friction", "parameter", "", "effect coulomb_friction on (1) or off (0)", 0, "Integer",
+            min=0, max=1),
         Var("F_c", "parameter", "N", "coulomb_friction: friction force", 0.0),
         Var("v_s", "parameter", "m/s", "coulomb_friction: smoothing velocity of tanh(v/v_s)", 0.01),
-        Var("oil_compressibility", "parameter", "", "effect oil_compressibility on (1) or off (0)", 0, "Integer"),
+        Var("oil_compressibility", "parameter", "", "effect oil_compressibility on (1) or off (0)", 0, "Integer",
+            min=0, max=1),
         Var("tau_c", "parameter", "s", "oil_compressibility: lag time constant of the hydraulic force", 0.002),
-        Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer"),
+        Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("F_h", "parameter", "N", "hysteresis: Dahl loop force", 0.0),
         Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
-        Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer"),
+        Var("F_h_hard", "parameter", "N", "hysteresis: loop force at the hard setting f = 1, linear in f between F_h "
+            "and it (field-dependent, e.g. MR); < 0: F_h at every setting", -1.0),
+        Var("fluid_inertia", "parameter", "", "effect fluid_inertia on (1) or off (0)", 0, "Integer", min=0, max=1),
+        Var("m_e", "parameter", "kg", "fluid_inertia: mass accelerated with the stroke (F = m_e dv/dt)", 0.0),
+        Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("k_fade", "parameter", "1/J", "thermal_fade: fade per dissipated energy", 0.0),
         Var("tau_th", "parameter", "s", "thermal_fade: cooling time constant", 20.0),
-        Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6),
+        Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6, min=0.0, max=1.0),
         Var("c_soft", "parameter", "N.s/m", "besinger: soft damping of one damper (<= 0: fit to F_soft)", 0.0),
         Var("c_hard", "parameter", "N.s/m", "besinger: hard damping of one damper (<= 0: fit to F_hard)", 0.0),
-        Var("t_delay", "parameter", "s", "besinger: delay on the voltage and velocity paths", 0.003),
+        Var("t_delay", "parameter", "s", "besinger: delay on the voltage and velocity paths", 0.003, min=0.0),
         Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
+        Var("mid_curve", "parameter", "", "1: interpolate soft - F_mid (f = 0.5) - hard piecewise linearly in f "
+            "(voltage-indexed family); 0: eq. [39]", 0, "Integer", min=0, max=1),
+        Var("F_mid", "parameter", "N", "Curve of one damper at the setting f = 0.5 (used when mid_curve = 1)",
+            tuple(0.5 * (a + b) for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
     )
 
     def setup(self, start_time):
@@ -70,12 +83,15 @@ class ControllableDamper(CosimSlave):
         else:
             vp = ValveParams.preset(self.valve)
         self.model = Model(DamperParams(tuple(self.v_table), tuple(self.F_hard), tuple(self.F_soft),
-                                        self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe))
-        on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade")
+                                        self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe,
+                                        tuple(self.F_mid) if int(self.mid_curve) else None))
+        on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade",
+                               "fluid_inertia")
                    if int(getattr(self, n)))
         if on:
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
-                                                          self.F_h, self.rho_h, self.k_fade, self.tau_th))
+                                                          self.F_h, self.rho_h, self.k_fade, self.tau_th,
+                                                          self.F_h_hard, self.m_e))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

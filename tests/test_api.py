@@ -325,9 +325,9 @@ def test_identify_vda_on_the_users_rig_csv_matches_the_simulated_test(fmu_dir, t
 
 
 def test_unwritable_results_folder_is_a_clear_error(short, tmp_path):
-    from cosim.output import ResultsError
+    from cosim.errors import OutputError
 
     r, _ = short
     (tmp_path / "file").write_text("x")
-    with pytest.raises(ResultsError, match=r"file/run: cannot create the results folder"):
+    with pytest.raises(OutputError, match=r"file/run: cannot create the results folder"):
         r.write(tmp_path / "file" / "run")

@@ -1,7 +1,9 @@
 """The ``cosim`` command line. Each subcommand is registered by a small function here.
 
 Exit codes: 0 success; 1 an expectation failed or a check found problems; 2 invalid
-input (scenario, FMU, data); 3 a run failed (partial results are still written).
+input (scenario, FMU, data, output folder); 3 a run failed, a metric failed after it or
+the results could not be written (partial results are still written where possible);
+130 / 143 interrupted by SIGINT / SIGTERM (partial results written).
 Errors are printed as messages, never as Python tracebacks.
 """
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from .errors import CosimError, SimulationError
+from .errors import CosimError, Interrupted, MetricError, OutputError, SimulationError  # noqa: E402
 from .fmu import REPO_ROOT, locate_fmu, read_fmu
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
@@ -69,10 +71,12 @@ def _formats(args) -> list[str]:
 
 
 def _run(args) -> int:
+    from . import interrupt
     from .api import Result, load_scenario
     from .expectations import check_expectations
     from .master import simulate
     from .output import DEFAULT_PRECISION, write_run
+    from .results import prepare_out_dir
 
     formats = _formats(args)
     if args.reference and not args.plots:
@@ -83,19 +87,21 @@ def _run(args) -> int:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     precision = args.precision or DEFAULT_PRECISION
     scenario = load_scenario(args.scenario, set=_overrides(args) or None, origin="--set")
-    out = Path(args.out or Path("results") / scenario.name)
+    out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
     try:
         result = simulate(scenario, progress=_verbosity(args) >= 0)
-    except SimulationError as exc:
-        if exc.result is not None:
-            write_run(exc.result, out, formats, precision)
-            t_last = exc.result.time[-1] if len(exc.result.time) else scenario.experiment.start
-            print(f"partial results (up to t={t_last:.6g} s) written to {out}", file=sys.stderr)
+    except (SimulationError, MetricError, Interrupted) as exc:
+        if getattr(exc, "result", None) is not None:
+            _keep(exc.result, out, formats, precision, "results" if isinstance(exc, MetricError) else "partial results")
         raise
     checks = check_expectations(scenario, result)
     paths = write_run(result, out, formats, precision, checks)
-    plots = Result(result, scenario, out).plot(out=out, reference=_reference(args)) if args.plots else []
+    try:
+        plots = Result(result, scenario, out).plot(out=out, reference=_reference(args)) if args.plots else []
+    except OSError as exc:
+        raise OutputError(f"plots in {out}: {exc.strerror or exc} (results and summary.json are written)") from None
     _report_run(args, scenario, result, checks, paths, plots)
+    interrupt.check()  # a signal that came as the run completed: everything is written, still say so
     return 1 if any(not c.ok for c in checks) else 0
 
 
@@ -138,6 +144,19 @@ def _plot(args) -> int:
     for p in paths:
         print(f"plot       {p}")
     return 0
+
+
+def _keep(result, out: Path, formats, precision, what: str) -> None:
+    """Write the (partial) result of a run that stopped; a write error is reported, not raised."""
+    from .output import write_run
+
+    try:
+        write_run(result, out, formats, precision)
+    except OutputError as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        return
+    t = f" (up to t={result.time[-1]:.6g} s)" if len(result.time) else ""
+    print(f"{what}{t} written to {out}", file=sys.stderr)
 
 
 def _export_ssp(args) -> int:
@@ -248,7 +267,9 @@ def _info(args) -> int:
 
 def _report(args) -> int:
     from .report import study_report
+    from .results import prepare_out_dir
 
+    prepare_out_dir(Path(args.out))
     path = study_report(Path(args.out), progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
     print(f"report     {path}")
     return 0
@@ -322,6 +343,7 @@ def _identify(args) -> int:
 def _sweep(args) -> int:
     from .sweep import get_client, load_sweep, run_sweep
 
+    from .results import prepare_out_dir
     from .sweep import check_cases, derived_warnings
 
     if args.serial and (args.workers is not None or args.scheduler is not None):
@@ -330,7 +352,7 @@ def _sweep(args) -> int:
     for w in derived_warnings(sw):
         print(f"cosim: warning: {w}", file=sys.stderr)
     check_cases(sw)  # every case valid before a cluster starts
-    out = Path(args.out or Path("results") / "sweeps" / sw.name)
+    out = prepare_out_dir(Path(args.out or Path("results") / "sweeps" / sw.name))
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:
         res = run_sweep(sw, out, client=client, serial=args.serial, progress=_verbosity(args) >= 0)
@@ -354,7 +376,9 @@ def _sweep(args) -> int:
 
 def _diagnose(args) -> int:
     from .diagnose import diagnose
+    from .results import prepare_out_dir
 
+    prepare_out_dir(Path(args.out))
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, workers=args.workers, progress=say)
     b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]
@@ -460,10 +484,16 @@ def _plot_kinds() -> list[str]:
 
 
 def main(argv=None) -> int:
+    from . import interrupt
+
     args = build_parser().parse_args(argv)
+    interrupt.install()  # SIGINT/SIGTERM: stop at a step boundary, keep partial results, exit 130/143
     try:
         code = args.fn(args)
     except CosimError as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        code = exc.exit_code
+    except Interrupted as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         code = exc.exit_code
     except KeyboardInterrupt:
