@@ -181,9 +181,11 @@ def test_failing_metric_keeps_the_results(fmu_dir, tmp_path):
     assert len(rows) == 501  # the whole run, t = 0 .. 0.5 s
     s = json.loads((out / "summary.json").read_text())
     assert s["metadata"]["status"] == "metric failed"
-    # the metric that could be evaluated is kept, and is the RMS of the written column
+    # the metric that could be evaluated is kept, with its unit, and is the RMS of the written column
+    # (the CSV holds 8 significant digits by default)
     F = rows[:, header.index("damper.F [N]")]
-    assert s["metrics"]["rms_F"] == pytest.approx(np.sqrt(np.mean(F ** 2)), rel=1e-12, abs=1e-300)
+    assert s["metrics"]["rms_F"]["unit"] == "N"
+    assert s["metrics"]["rms_F"]["value"] == pytest.approx(np.sqrt(np.mean(F ** 2)), rel=1e-7, abs=1e-300)
 
 
 def test_failing_metric_error_carries_the_result(fmu_dir, tmp_path):

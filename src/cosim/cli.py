@@ -351,7 +351,8 @@ def _sweep(args) -> int:
     sw = load_sweep(args.sweep)
     for w in derived_warnings(sw):
         print(f"cosim: warning: {w}", file=sys.stderr)
-    check_cases(sw)  # every case valid before a cluster starts
+    for i, probs in check_cases(sw).items():  # every case checked before a cluster starts
+        print(f"cosim: case {i} {sw.cases[i]} is invalid and will not run: {probs[0]}", file=sys.stderr)
     out = prepare_out_dir(Path(args.out or Path("results") / "sweeps" / sw.name))
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:

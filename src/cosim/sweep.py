@@ -145,31 +145,29 @@ def case_overrides(experiment: dict, params: dict) -> dict:
     return {**{f"experiment.{k}": v for k, v in experiment.items()}, **params}
 
 
-def check_cases(sweep: Sweep, indices=None) -> None:
+def check_cases(sweep: Sweep, indices=None) -> dict[int, list[Problem]]:
     """Validate every case (or those at ``indices``) like a scenario file, before anything runs.
 
     Each case's overrides go through :func:`cosim.scenario.load_scenario`, so a typo
-    (``experiment.stp``), a bad value (``experiment.algorithm: rk4``, ``step: abc``)
-    or an unknown parameter is reported for all cases at once, located as
-    ``sweep case N``. Raises :class:`ScenarioError`.
+    (``experiment.stp``), a bad value (``experiment.algorithm: rk4``, ``step: abc``,
+    ``damper.valve: bogus``) or an unknown parameter is found for all cases at once,
+    located as ``<sweep file> case N``. Returns ``{case index: problems}`` of the invalid
+    cases; raises :class:`ScenarioError` with all problems when no case is valid (a
+    sweep-level mistake), since then nothing could run.
     """
     from .scenario import load_scenario
 
-    problems: list[Problem] = []
-    seen: dict[str, list[Problem]] = {}
-    for i in (range(len(sweep.cases)) if indices is None else indices):
-        key = json.dumps(case_overrides(sweep.experiment, sweep.cases[i]), sort_keys=True, default=str)
-        if key in seen:
-            continue
+    idx = list(range(len(sweep.cases)) if indices is None else indices)
+    invalid: dict[int, list[Problem]] = {}
+    for i in idx:
         try:
             load_scenario(sweep.base, overrides=case_overrides(sweep.experiment, sweep.cases[i]),
                           origin=f"{sweep.file} case {i}")
-            seen[key] = []
         except ScenarioError as exc:
-            seen[key] = exc.problems
-            problems += exc.problems
-    if problems:
-        raise ScenarioError(problems)
+            invalid[i] = exc.problems
+    if idx and len(invalid) == len(idx):
+        raise ScenarioError([p for i in idx for p in invalid[i]])
+    return invalid
 
 
 #: (FMU model, parameter) -> parameters of other FMUs whose fixed values were derived from it, with the reason
@@ -206,6 +204,18 @@ def derived_warnings(sweep: Sweep) -> list[str]:
                     out.append(f"sweep {sweep.name}: {key} is swept but {dkey} ({why}) stays at "
                                f"{val if val is not None else 'its default'!r}; sweep {dkey} with it to re-derive it")
     return out
+
+
+def _record_invalid(out: Path, params: dict, problems: list[Problem]) -> dict:
+    """The row (and ``case.json``) of a case that failed validation: status failed, the located problems."""
+    row = {"status": "failed", "error": str(ScenarioError(problems)), "metrics": {}, "wall_s": 0.0}
+    text = json.dumps({"params": params, **row}, indent=2, default=str)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "case.json", lambda fh: fh.write(text))
+    except (OSError, CosimError) as exc:
+        row["error"] += f"; {exc}"
+    return row
 
 
 def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
@@ -378,8 +388,14 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
             rows[i] = row
         else:
             todo.append((i, params, cid))
-    check_cases(sweep, [i for i, _, _ in todo])  # every case valid before the first one runs
+    # every case checked before the first one runs: invalid ones are recorded as failed, not run
+    invalid = check_cases(sweep, [i for i, _, _ in todo])
     (out / "cases").mkdir(parents=True, exist_ok=True)
+    for i, params, cid in todo:
+        if i in invalid:
+            rows[i] = {"params": params, **_record_invalid(out / "cases" / cid, params, invalid[i])}
+    ran = len(todo)
+    todo = [t for t in todo if t[0] not in invalid]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -402,7 +418,7 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     if bar is not None:
         bar.close()
     table = write_table(sweep, rows, out)
-    res = SweepResult(rows, table, len(todo), len(sweep.cases) - len(todo), time.perf_counter() - t0,
+    res = SweepResult(rows, table, ran, len(sweep.cases) - ran, time.perf_counter() - t0,
                       metric_units=_metric_units(sweep))
     try:
         res.plots = sweep_plots(sweep, rows, out)
