@@ -44,6 +44,8 @@ class ControllableDamper(CosimSlave):
         Var("oil_compressibility", "parameter", "", "effect oil_compressibility on (1) or off (0)", 0, "Integer",
             min=0, max=1),
         Var("tau_c", "parameter", "s", "oil_compressibility: lag time constant of the hydraulic force", 0.002),
+        Var("k_oil", "parameter", "N/m", "oil_compressibility: oil column stiffness in series (> 0: time constant "
+            "= local damping slope / k_oil instead of tau_c)", 0.0, min=0.0),
         Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("F_h", "parameter", "N", "hysteresis: Dahl loop force", 0.0),
         Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
@@ -91,7 +93,7 @@ class ControllableDamper(CosimSlave):
         if on:
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
                                                           self.F_h, self.rho_h, self.k_fade, self.tau_th,
-                                                          self.F_h_hard, self.m_e))
+                                                          self.F_h_hard, self.m_e, self.k_oil))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

@@ -149,7 +149,8 @@ def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
         from .ssp import import_ssp
 
         exp = dict(set or {})
-        sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None))
+        sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None),
+                        algorithm=exp.pop("experiment.algorithm", None))
         return sc.with_overrides(exp, origin=origin) if exp and sc.source is not None else sc
     return _load(path, overrides=set, origin=origin)
 

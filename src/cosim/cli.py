@@ -71,12 +71,7 @@ def _formats(args) -> list[str]:
 
 
 def _run(args) -> int:
-    from . import interrupt
-    from .api import Result, load_scenario
-    from .expectations import check_expectations
-    from .master import simulate
-    from .output import DEFAULT_PRECISION, write_run
-    from .results import prepare_out_dir
+    from .fmu import forget_extracted
 
     formats = _formats(args)
     if args.reference and not args.plots:
@@ -85,8 +80,36 @@ def _run(args) -> int:
         raise UsageError("run --precision sets the CSV digits: Parquet and MAT are exact (add --format csv)")
     if args.precision is not None and not 1 <= args.precision <= 17:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
+    sets = _overrides(args)
+    try:
+        if str(args.scenario).endswith(".ssp"):
+            from .ssp import open_ssp
+
+            with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
+                          algorithm=args.algorithm) as scenario:  # extracted files removed afterwards
+                rest = {k: v for k, v in sets.items()
+                        if k not in ("experiment.step", "experiment.stop", "experiment.algorithm")}
+                if rest:
+                    scenario = scenario.with_overrides(rest, origin="--set")
+                return _run_scenario(args, scenario, formats)
+        from .api import load_scenario
+
+        return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin="--set"), formats)
+    finally:
+        forget_extracted()  # the FMUs' extraction folders (main() leaves with os._exit: no atexit handlers)
+
+
+def _run_scenario(args, scenario, formats) -> int:
+    from . import interrupt
+    from .api import Result
+    from .expectations import check_expectations
+    from .master import simulate
+    from .output import DEFAULT_PRECISION, write_run
+    from .results import prepare_out_dir
+
     precision = args.precision or DEFAULT_PRECISION
-    scenario = load_scenario(args.scenario, set=_overrides(args) or None, origin="--set")
+    for w in scenario.warnings:
+        print(f"cosim: warning: {w}", file=sys.stderr)
     out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
     try:
         result = simulate(scenario, progress=_verbosity(args) >= 0)
@@ -394,13 +417,17 @@ def _diagnose(args) -> int:
 
 
 def _validate(args) -> int:
-    from .validate import validate
+    from .validate import check
 
     path = locate_fmu(args.fmu, Path.cwd())
-    problems = validate(path)
+    rep = check(path)
+    problems = rep.problems
     for p in problems:
         print(f"{path.name}: {p}")
-    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''}")
+    for w in rep.warnings:
+        print(f"{path.name}: warning: {w}")
+    print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''} (FMI standard), "
+          f"{len(rep.warnings)} warning{'s' if len(rep.warnings) != 1 else ''} (advice)")
     return min(len(problems), 125)
 
 

@@ -206,6 +206,8 @@ class Scenario:
     record_every: int
     metrics: dict[str, Metric]
     expect: dict[str, Bound]
+    #: advice found while validating (the run goes ahead), e.g. a feedthrough cycle under Jacobi
+    warnings: list[Problem] = field(default_factory=list)
     #: the parsed document the scenario was built from (overrides applied), for re-building
     source: Any = field(default=None, repr=False, compare=False)
 
@@ -462,6 +464,8 @@ class _Ctx:
         self.problems: list[Problem] = []
         self.spec: ScenarioSpec | None = None
         self.bad: set[str] = set()  # sections that failed the schema check (their checks are skipped)
+        self.port_maps: dict[tuple[str, str], Port | None] = {}  # (component, alias) -> port, None if bad
+        self.warnings: list[Problem] = []  # advice: the run goes ahead
 
     def add(self, msg: str, *loc, where: str | None = None) -> None:
         """Record a problem at document path ``loc`` (an overridden path names its origin)."""
@@ -488,22 +492,36 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     ctx.spec = spec
     comps = _check_components(ctx)
     fixed_inputs = _check_parameters(ctx, comps)
+    _check_port_maps(ctx, comps)
     conns, attempted = _check_connections(ctx, comps, fixed_inputs)
     _check_inputs(ctx, comps, attempted, fixed_inputs)
     exp = _check_experiment(ctx, comps)
     rec, record_every = _check_record(ctx, comps, conns, exp)
     metrics = _check_metrics(ctx, rec, exp, record_every)
     expect = _check_expect(ctx)
-    cyc = _algebraic_loop(comps, conns)
-    if cyc:
-        ctx.add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc),
-                "connections", where=cyc[0])
+    _check_loops(ctx, comps, conns, exp)
     if ctx.problems:
         raise ScenarioError(ctx.problems)
     if spec.experiment.order is None:
         exp = Experiment(exp.start, exp.stop, exp.step, exp.n_steps, exp.algorithm, gauss_seidel_order(comps, conns))
     return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
-                    exp, rec, record_every, metrics, expect, source=data)
+                    exp, rec, record_every, metrics, expect, ctx.warnings, source=data)
+
+
+def _check_loops(ctx: _Ctx, comps, conns, exp: Experiment) -> None:
+    """Algebraic loops: cycles through direct feedthrough that no ordering can break.
+
+    Gauss-Seidel rejects them; Jacobi feeds every input the previous step's outputs, so
+    a feedthrough cycle is delayed by one step (as in libcosim's fixed-step algorithm):
+    it runs, with a warning, and that delay is part of the result.
+    """
+    cyc = _algebraic_loop(comps, conns)
+    if cyc and exp.algorithm == "jacobi":
+        ctx.warnings.append(Problem("algebraic loop through direct feedthrough, run with a one-step delay (Jacobi): "
+                                    + " -> ".join(cyc), ctx.fname, ctx.lines.line("connections"), cyc[0]))
+    elif cyc:
+        ctx.add("cycle that Gauss-Seidel cannot order (algebraic loop through direct feedthrough): " + " -> ".join(cyc)
+                + "; use algorithm: jacobi to run it with a one-step delay", "connections", where=cyc[0])
 
 
 def _schema_problems(ctx: _Ctx, exc: ValidationError, prefix: tuple = ()) -> None:
@@ -618,6 +636,8 @@ def _port(ctx: _Ctx, comps: dict[str, Component], ref: str, loc: tuple, want: st
         pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
         alias, vname = vname, pm.name
     vi = comps[cname].info.variables.get(vname)
+    if vi is None and alias is not None:
+        return None  # reported at the port-map entry
     if vi is None:
         near = _close(vname, comps[cname].info.variables)
         ctx.add(f"unknown variable {vname!r} of FMU {comps[cname].fmu_path.name}"
@@ -629,14 +649,35 @@ def _port(ctx: _Ctx, comps: dict[str, Component], ref: str, loc: tuple, want: st
         return None
     if alias is None:
         return Port(cname, vi)
-    our_unit = pm.unit or vi.unit
-    try:
-        g, o = unit_factor(vi.unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
-    except ValueError as exc:
-        ctx.add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {vname} [{vi.unit}]: {exc}", *loc,
-                where=ref)
-        return None
-    return Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
+    return ctx.port_maps.get((cname, alias))  # None: reported at the port-map entry
+
+
+def _check_port_maps(ctx: _Ctx, comps) -> None:
+    """Port maps: each entry checked once, at its own line; a bad entry makes its uses silent."""
+    for cname, c in ctx.spec.components.items():
+        if cname not in comps:
+            continue
+        for alias, pm in c.ports.items():
+            pm = PortMapSpec(name=pm) if isinstance(pm, str) else pm
+            ploc = ("components", cname, "ports", alias)
+            vi = comps[cname].info.variables.get(pm.name)
+            if vi is None:
+                near = _close(pm.name, comps[cname].info.variables)
+                ctx.add(f"port map: unknown variable {pm.name!r} of FMU {comps[cname].fmu_path.name}"
+                        + (f" (did you mean {near}?)" if near else ""), *ploc, where=f"{cname}.{alias}")
+                ctx.port_maps[(cname, alias)] = None
+                continue
+            # a variable that declares no unit takes the entry's unit (third-party FMUs without units)
+            their_unit = vi.unit if vi.unit is not None else pm.unit
+            our_unit = pm.unit or their_unit
+            try:
+                g, o = unit_factor(their_unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
+            except ValueError as exc:
+                ctx.add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {pm.name} [{their_unit}]: "
+                        f"{exc}", *ploc, where=f"{cname}.{alias}")
+                ctx.port_maps[(cname, alias)] = None
+                continue
+            ctx.port_maps[(cname, alias)] = Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
 
 
 def _connection_refs(ctx: _Ctx, c, loc) -> tuple | None:
@@ -947,8 +988,8 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
 def _feedthrough_graph(comps: dict[str, Component], conns: list[Connection]) -> dict[str, list[str]]:
     """Port graph: output -> connected inputs, input -> outputs of its FMU that depend on it."""
     g: dict[str, list[str]] = {}
-    for c in conns:
-        g.setdefault(c.src.name, []).append(c.dst.name)
+    for c in conns:  # the FMUs' own variable names (not port-map aliases), as for the dependencies below
+        g.setdefault(f"{c.src.component}.{c.src.var.name}", []).append(f"{c.dst.component}.{c.dst.var.name}")
     for cname, comp in comps.items():
         for out, deps in comp.info.depends.items():
             ins = deps if deps is not None else [n for n, v in comp.info.variables.items() if v.causality == "input"]
