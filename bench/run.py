@@ -13,7 +13,16 @@ Measured in one process, one run:
   Python) without physics or master logic;
 * ``ratio_loop_to_floor``: our stepping loop over the floor (target <= 2);
 * ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
-  inputs held at typical values.
+  inputs held at typical values;
+* ``whole_process``: the whole command ``cosim run scenarios/stochastic_first_order.yaml
+  -q`` as a fresh process (start-up, imports, validation, run, metrics, writing),
+  ``repeats`` times alternating with the floor loop, each a fresh process too; the
+  figures are the medians, the ratio ``whole / floor`` is taken per pair (the machine
+  is shared, so load average and every pair are recorded).
+
+``--only whole_process`` (comma-separated sections: scenario, whole_process, sweep,
+diagnose) runs a subset; the results are merged into the existing JSON file (keys of
+sections not run are kept).
 """
 from __future__ import annotations
 
@@ -40,7 +49,7 @@ def build_trivial(dest: Path) -> Path:
 
 def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: float) -> float:
     """Seconds for ``n_steps`` of raw set/doStep/get on trivial instances with the given (n_in, n_out)."""
-    from cosim.fmu import LogSink, instantiate, read_fmu
+    from cosim.fmu import LogSink, instantiate, raw_functions, read_fmu
 
     info = read_fmu(fmu_path)
     sink = LogSink.shared()
@@ -50,7 +59,7 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
         f.exitInitializationMode()
-        fn = f._functions
+        fn = raw_functions(f)
         in_vrs = (ctypes.c_uint * max(1, n_in))(*range(n_in))
         out_vrs = (ctypes.c_uint * max(1, n_out))(*range(4, 4 + n_out))
         insts.append((f.component, fn["fmi2SetReal"], fn["fmi2DoStep"], fn["fmi2GetReal"], in_vrs, n_in,
@@ -70,6 +79,7 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
 
 def do_step_costs(scenario, n: int = 20000) -> dict:
     """Mean fmi2DoStep time [us] of each component, alone, inputs held at their initial values."""
+    from cosim.fmu import raw_functions
     from cosim.master import Master
 
     m = Master(scenario)
@@ -78,7 +88,7 @@ def do_step_costs(scenario, n: int = 20000) -> dict:
     out = {}
     h = scenario.experiment.step
     for name, fmu in m.fmus.items():
-        ds, c = fmu._functions["fmi2DoStep"], fmu.component
+        ds, c = raw_functions(fmu)["fmi2DoStep"], fmu.component
         t0 = time.perf_counter()
         for k in range(n):
             ds(c, k * h, h, 1)
@@ -212,6 +222,64 @@ def diagnose_bench(score: bool = True, score_from: str | None = None) -> dict:
     return out
 
 
+_FLOOR_CHILD = """
+import sys, json
+sys.path.insert(0, {fmus!r}); sys.path.insert(0, {bench!r})
+from pythonfmu import FmuBuilder
+import run
+import time
+c0 = time.process_time()
+w = run.floor_loop(__import__('pathlib').Path({fmu!r}), {shapes!r}, {n}, {h})
+print(json.dumps([w, time.process_time() - c0]))
+import os; os._exit(0)
+"""
+
+
+def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) -> dict:
+    """Whole ``cosim run`` processes against the floor loop (each in a fresh process), alternating."""
+    import os
+    import resource
+    import statistics
+    import subprocess
+    import tempfile
+
+    cosim_exe = str(Path(sys.executable).parent / "cosim")
+    cmd = [cosim_exe, "run", "scenarios/stochastic_first_order.yaml", "-q"]
+    trivial = build_trivial(ROOT / "build" / "bench")
+    child = _FLOOR_CHILD.format(fmus=str(ROOT / "fmus"), bench=str(ROOT / "bench"), fmu=str(trivial), shapes=shapes,
+                                n=n_steps, h=h)
+    pairs = []
+    load = [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)  # warm the disk cache
+        for _ in range(repeats):
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run(cmd + ["--out", d], cwd=ROOT, capture_output=True, check=True)
+            whole = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            p = subprocess.run([sys.executable, "-c", child], cwd=ROOT, capture_output=True, text=True, check=True)
+            fw, fc = json.loads(p.stdout.strip().splitlines()[-1])
+            pairs.append((whole, fw, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), fc))
+            load.append(os.getloadavg()[0])
+    wholes, floors = [p[0] for p in pairs], [p[1] for p in pairs]
+    ratios = [p[0] / p[1] for p in pairs]
+    cpu_ratios = [p[2] / p[3] for p in pairs]
+    sim = n_steps * h
+    return {
+        "command": " ".join(["cosim"] + cmd[1:]), "repeats": repeats,
+        "wall_s_median": statistics.median(wholes), "wall_s_min": min(wholes), "wall_s_all": wholes,
+        "real_time_factor_median": sim / statistics.median(wholes), "real_time_factor_best": sim / min(wholes),
+        "floor_s_median": statistics.median(floors), "floor_s_all": floors,
+        "ratio_whole_to_floor_median": statistics.median(ratios), "ratio_whole_to_floor_all": ratios,
+        # CPU seconds (user + sys) of the whole command over those of the floor loop: less sensitive to load
+        "cpu_s_whole_all": [p[2] for p in pairs], "cpu_s_floor_all": [p[3] for p in pairs],
+        "ratio_whole_to_floor_cpu_median": statistics.median(cpu_ratios),
+        "load_average_1min": load,
+        "targets": {"real_time_factor_min": 25.0, "wall_s_max": 2.4, "ratio_whole_to_floor_max": 1.8},
+    }
+
+
 def teardown_master_runs(teardown, parallel: int, runs: int = 12) -> dict:
     """``runs`` plain scripts running a whole scenario (all its FMUs in one process) with our master, normal exit."""
     from concurrent.futures import ThreadPoolExecutor
@@ -266,24 +334,39 @@ def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> d
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
-    ap.add_argument("--only", choices=["teardown", "diagnose"], help="run one section and update it in --out")
-    ap.add_argument("--score-from", help="with --only diagnose: take the scored records from this "
-                    "bench/diagnose_score.py output instead of scoring again")
+    ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, sweep, diagnose, teardown "
+                                   "(default all); the others keep their figures in --out")
+    ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
+    ap.add_argument("--score-from", help="diagnose: take the scored records from this bench/diagnose_score.py "
+                    "output (same code) instead of scoring again")
     a = ap.parse_args(argv)
-    if a.only == "diagnose":
-        out = Path(a.out)
-        res = json.loads(out.read_text()) if out.is_file() else {}
+    sections = set((a.only or "scenario,whole_process,sweep,diagnose,teardown").split(","))
+    res = {"machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
+                       "platform": platform.platform(), "load_average_1min": __import__("os").getloadavg()[0]}}
+    if sections & {"scenario", "whole_process"}:
+        res.update(_scenario_sections(sections, a.repeats))
+    if "sweep" in sections:
+        res["sweep"] = sweep_bench()
+    if "diagnose" in sections:
         res["diagnose"] = diagnose_bench(score_from=a.score_from)
-        out.write_text(json.dumps(res, indent=2, default=str))
-        print(json.dumps(res["diagnose"].get("score", {}).get("summary"), indent=2))
-        return 0
-    if a.only == "teardown":
-        out = Path(a.out)
-        res = json.loads(out.read_text()) if out.is_file() else {}
+    if "teardown" in sections:
         res["teardown"] = teardown_bench()
-        out.write_text(json.dumps(res, indent=2))
-        print(json.dumps(res["teardown"], indent=2))
-        return 0
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    try:  # sections not run and other benchmarks (bench/reliability.py) keep their keys in the same file
+        merged = json.loads(Path(a.out).read_text())
+    except (OSError, ValueError):
+        merged = {}
+    merged.update(res)
+    Path(a.out).write_text(json.dumps(merged, indent=2, default=str))
+    print(json.dumps(res, indent=2, default=str))
+    sys.stdout.flush()
+    import os
+
+    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
+
+
+def _scenario_sections(sections: set, repeats: int) -> dict:
+    """``scenario`` (in-process loop, floor, doStep costs) and ``whole_process`` (fresh processes)."""
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
@@ -306,39 +389,27 @@ def main(argv=None) -> int:
     shapes = [(it.n_in, it.n_out) for it in m.insts]
     trivial = build_trivial(ROOT / "build" / "bench")
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
-    costs = do_step_costs(sc)
     sim_time = e.stop - e.start
-    sweep = sweep_bench()
-    diag = diagnose_bench()
-    res = {
-        "teardown": teardown_bench(),
-        "diagnose": diag,
-        "sweep": sweep,
-        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
-                    "platform": platform.platform()},
-        "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
-                     "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
-                     "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
-                     "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
-                     "recorded": len(result.data)},
-        "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
-        "ratio_loop_to_floor": loop / floor,
-        "ratio_total_to_floor": total / floor,
-        "do_step_us": costs,
-        "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
-    }
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    try:  # other benchmarks (bench/reliability.py) keep their keys in the same file
-        merged = json.loads(Path(a.out).read_text())
-    except (OSError, ValueError):
-        merged = {}
-    merged.update(res)
-    Path(a.out).write_text(json.dumps(merged, indent=2))
-    print(json.dumps(res, indent=2))
-    sys.stdout.flush()
-    import os
-
-    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
+    res = {}
+    if "scenario" in sections:
+        res.update({
+            "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
+                         "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
+                         "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
+                         "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
+                         "recorded": len(result.data)},
+            "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
+            "ratio_loop_to_floor": loop / floor,
+            "ratio_total_to_floor": total / floor,
+            "do_step_us": do_step_costs(sc),
+            "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
+        })
+    if "whole_process" in sections:
+        wp = whole_process_bench(shapes, e.n_steps, e.step, repeats)
+        wp["loop_s_in_process"] = loop
+        wp["ratio_loop_to_floor_in_process"] = loop / floor
+        res["whole_process"] = wp
+    return res
 
 
 if __name__ == "__main__":

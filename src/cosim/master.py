@@ -39,7 +39,8 @@ import numpy as np
 
 from . import interrupt
 from .errors import FMUError, Interrupted, SimulationError
-from .fmu import LogSink, instantiate
+from .fmu import LogSink, instantiate, raw_functions
+from .kernel import compile_block
 from .results import RunResult
 from .scenario import Scenario
 
@@ -189,7 +190,7 @@ class Master:
             outs = per[name]
             out_vrs = (ctypes.c_uint * max(1, len(outs)))(*[v.vr for v in outs])
             out_ptr = ctypes.cast(base + 8 * offset[name], dptr)
-            f = fmu._functions
+            f = raw_functions(fmu)
             self.insts.append(_Inst(name, fmu, fmu.component, f["fmi2SetReal"], f["fmi2DoStep"], f["fmi2GetReal"],
                                     in_vrs, in_buf, n_in, ident, linear, out_vrs, out_ptr, len(outs)))
 
@@ -229,13 +230,9 @@ class Master:
         kept: list[np.ndarray] = []  # recorded rows, shape (m, len(rec_cols))
         kept_idx: list[np.ndarray] = []
         block = np.empty((BLOCK, len(self.cols) or 1))
-        vals, vals_np, insts = self.vals, self.vals_np, self.insts
-        jacobi = e.algorithm == "jacobi"
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=N, unit="step", delay=2.0, leave=False, desc=s.name)
+        vals_np, insts = self.vals_np, self.insts
+        step_block = compile_block(insts, self.vals, e.algorithm == "jacobi")  # see cosim.kernel
+        bar = None  # a tqdm bar, created (and tqdm imported) only once a run has lasted 2 s
         error: SimulationError | None = None
         k = 0
         try:
@@ -251,52 +248,10 @@ class Master:
                     error = Interrupted(interrupt.take(), t0 + k * h, k)
                     break
                 nb = min(BLOCK, N - k)
-                done = 0
-                try:
-                    for b in range(nb):
-                        t = t0 + k * h
-                        if jacobi:
-                            for it in insts:
-                                buf = it.in_buf
-                                for j, col in it.ident:
-                                    buf[j] = vals[col]
-                                for j, ss in it.linear:
-                                    buf[j] = sum(vals[col] * g + o for col, g, o in ss)
-                            for it in insts:
-                                if it.n_in:
-                                    st = it.set_real(it.c, it.in_vrs, it.n_in, it.in_buf)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2SetReal", st, k)
-                                st = it.do_step(it.c, t, h, 1)
-                                if st > 1:
-                                    raise _Fail(it.name, "fmi2DoStep", st, k)
-                            for it in insts:
-                                if it.n_out:
-                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2GetReal", st, k)
-                        else:
-                            for it in insts:
-                                if it.n_in:
-                                    buf = it.in_buf
-                                    for j, col in it.ident:
-                                        buf[j] = vals[col]
-                                    for j, ss in it.linear:
-                                        buf[j] = sum(vals[col] * g + o for col, g, o in ss)
-                                    st = it.set_real(it.c, it.in_vrs, it.n_in, buf)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2SetReal", st, k)
-                                st = it.do_step(it.c, t, h, 1)
-                                if st > 1:
-                                    raise _Fail(it.name, "fmi2DoStep", st, k)
-                                if it.n_out:
-                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
-                                    if st > 1:
-                                        raise _Fail(it.name, "fmi2GetReal", st, k)
-                        block[b] = vals_np
-                        k += 1
-                        done += 1
-                except _Fail as f:
+                done, fail = step_block(k, nb, t0, h, block, vals_np)
+                k += done
+                if fail is not None:
+                    f = _Fail(*fail)
                     error = SimulationError(self._fail_reason(f), f.comp, t0 + f.k * h, f.k)
                 # rows block[:done] hold steps k-done+1 .. k
                 first = k - done + 1
@@ -308,6 +263,10 @@ class Master:
                 if sel.any():
                     kept.append(block[:done][sel][:, rec_cols].copy())
                     kept_idx.append(idx[sel])
+                if bar is None and self.progress and _time.perf_counter() - wall0 > 2.0:
+                    from tqdm import tqdm
+
+                    bar = tqdm(total=N, initial=k - done, unit="step", leave=False, desc=s.name)
                 if bar is not None:
                     bar.update(done)
         except SimulationError as exc:
@@ -383,6 +342,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
     from .errors import MetricError
 
     result = Master(scenario, progress=progress).run()
+    result.metadata["metric_units"] = {name: m.unit for name, m in scenario.metrics.items()}
     failed = []
     for name, m in scenario.metrics.items():
         try:
