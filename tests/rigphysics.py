@@ -22,7 +22,9 @@ Hidden effects, each in an independent form:
 * ``gas_spring`` - polytropic, ``p0 A (L/(L - q))^1.2`` (not isothermal);
 * ``oil_compressibility`` - a series compliance: the hydraulic force relaxes to the
   static force with a time constant ``c_local(v) / k_s`` that varies with the local
-  damping slope (not a constant lag);
+  damping slope (not a constant lag); ``k_s = beta A^2 / V`` of an oil column with
+  entrained air: ``beta`` 0.1-1 GPa, annulus ``A = 1.4e-3 m^2``, ``V = 0.2e-3 m^3`` give
+  1.5e6-1.5e7 N/m (drawn log-uniform in 1e6-1e7);
 * ``hysteresis`` - Bouc-Wen with n = 2 (not Dahl);
 * ``valve_dead_time`` - a continuous delay of the voltage;
 * ``valve_second_order`` - a continuous second-order valve;
@@ -255,7 +257,7 @@ def _table_record(spec: Spec, rng, t, q, v, u):
         F_hyd, frac = _fade(lambda g: _static(reb, com, v, f), v, h, tau_th, rng.uniform(0.15, 0.5))
         params.update(tau_th=tau_th, fade_at_end=frac)
     if "oil_compressibility" in E:
-        k_s = rng.uniform(2e5, 1e6)
+        k_s = float(np.exp(rng.uniform(np.log(1e6), np.log(1e7))))
         F_hyd = _compliant(F_hyd, _slope(reb, com, v, f), h, k_s)
         params["k_s"] = k_s
     F = F_hyd.copy()
@@ -338,7 +340,7 @@ def generate(spec: Spec, out_dir: str | Path) -> Truth:
         F = F0.copy()
         h = t[1] - t[0]
         if "oil_compressibility" in spec.effects:
-            k_s = rng.uniform(2e5, 1e6)
+            k_s = float(np.exp(rng.uniform(np.log(1e6), np.log(1e7))))
             F = _compliant(F0, np.full_like(F0, 3000.0), h, k_s)  # local damping slope taken as 3000 N s/m
             params["k_s"] = k_s
         if "coulomb_friction" in spec.effects:
