@@ -52,8 +52,8 @@ from .data import DataError, RigData, load_rig_data
 from .fmu import REPO_ROOT
 from .signatures import T_EVIDENCE, noise_floor, signatures
 
-#: samples analysed at most (after decimation): 120 s at 1 kHz; longer records are cut (the report says so)
-MAX_SAMPLES = 120_000
+#: samples analysed at most (after decimation): 60 s at 1 kHz; longer records are cut (the report says so)
+MAX_SAMPLES = 60_000
 #: alternative forms of one physical effect: at most one of each pair in a model
 VARIANTS = ({"hysteresis", "field_hysteresis"}, {"oil_compressibility", "oil_compliance"})
 FAMILY = {"field_hysteresis": "hysteresis", "oil_compliance": "oil_compressibility"}
