@@ -19,6 +19,28 @@ Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
 
    inputs are held constant over the step (zero-order hold). Connections apply
    ``dst = gain*src + offset`` (which includes unit conversions).
+
+   **Multi-rate** (``experiment.step_multiples: {name: m}``, libcosim's "decimation";
+   absent components have ``m = 1``). ``h`` is the base step; component ``i``
+   communicates every ``m_i`` base steps. At base step ``k`` the components with
+   ``k % m_i == 0`` are *due*; each due component does ``doStep(t_k, m_i*h)``:
+
+   * *sampled*: a due component's inputs are read when it steps, at ``t_k`` - in
+     Gauss-Seidel from the latest outputs (the new ones of components already
+     stepped at this base step, in the same order as single-rate), in Jacobi from the
+     outputs as they stood at the start of base step ``k``;
+   * *held by the consumer*: those inputs stay constant over its whole step
+     ``[t_k, t_k + m_i*h]`` (a 1 ms digital controller holds ``u`` for 1 ms);
+   * *held by the producer*: a component's outputs are read after each of its own
+     steps and held (zero-order) until its next step. A slow component is therefore
+     ahead: after stepping at ``t_k`` its outputs are those at ``t_k + m_i*h``, as in
+     libcosim's fixed-step algorithm;
+   * every component steps at ``t = start``; the run length must be a whole number of
+     each component's steps; recording happens at the base step (slow outputs show
+     as staircases).
+
+   With every ``m_i = 1`` this is exactly the single-rate loop (which runs on its own
+   code path, so single-rate speed is unchanged).
 4. Every step, all connected and recorded values are copied into a block buffer; at
    the end of each block they are checked for NaN/Inf and the recorded columns are
    kept at the output interval.
@@ -32,6 +54,7 @@ result up to the last good step.
 from __future__ import annotations
 
 import ctypes
+import math
 import time as _time
 from dataclasses import dataclass
 
@@ -229,6 +252,14 @@ class Master:
         block = np.empty((BLOCK, len(self.cols) or 1))
         vals, vals_np, insts = self.vals, self.vals_np, self.insts
         jacobi = e.algorithm == "jacobi"
+        mult = [int(e.step_multiples.get(it.name, 1)) for it in insts]
+        multirate = any(m > 1 for m in mult)
+        if multirate:
+            period = 1
+            for m in mult:
+                period = period * m // math.gcd(period, m)
+            # due components per residue of k modulo the common period, with their step sizes
+            sched = [[(it, m * h) for it, m in zip(insts, mult) if r % m == 0] for r in range(period)]
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -250,7 +281,40 @@ class Master:
                 try:
                     for b in range(nb):
                         t = t0 + k * h
-                        if jacobi:
+                        if multirate:
+                            due = sched[k % period]
+                            if jacobi:
+                                for it, _ in due:
+                                    buf = it.in_buf
+                                    for j, col in it.ident:
+                                        buf[j] = vals[col]
+                                    for j, ss in it.linear:
+                                        buf[j] = sum(vals[col] * g + o for col, g, o in ss)
+                            for it, H in due:
+                                if it.n_in:
+                                    buf = it.in_buf
+                                    if not jacobi:
+                                        for j, col in it.ident:
+                                            buf[j] = vals[col]
+                                        for j, ss in it.linear:
+                                            buf[j] = sum(vals[col] * g + o for col, g, o in ss)
+                                    st = it.set_real(it.c, it.in_vrs, it.n_in, buf)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2SetReal", st, k)
+                                st = it.do_step(it.c, t, H, 1)
+                                if st > 1:
+                                    raise _Fail(it.name, "fmi2DoStep", st, k)
+                                if it.n_out and not jacobi:
+                                    st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
+                                    if st > 1:
+                                        raise _Fail(it.name, "fmi2GetReal", st, k)
+                            if jacobi:
+                                for it, _ in due:
+                                    if it.n_out:
+                                        st = it.get_real(it.c, it.out_vrs, it.n_out, it.out_ptr)
+                                        if st > 1:
+                                            raise _Fail(it.name, "fmi2GetReal", st, k)
+                        elif jacobi:
                             for it in insts:
                                 buf = it.in_buf
                                 for j, col in it.ident:
@@ -363,7 +427,8 @@ class Master:
                            "parameters": {p.var.name: p.value for p in c.params}}
         return {
             "scenario": s.name, "file": str(s.file) if s.file else None, "description": s.description,
-            "algorithm": e.algorithm, "order": list(e.order), "start": e.start, "stop": e.stop, "step": e.step,
+            "algorithm": e.algorithm, "order": list(e.order),
+            "step_multiples": {n: int(e.step_multiples.get(n, 1)) for n in e.order}, "start": e.start, "stop": e.stop, "step": e.step,
             "n_steps": e.n_steps, "steps_done": last_step, "record_interval": e.step * s.record_every,
             "components": comps, "wall_time_s": wall, "cosim_version": __version__, "fmpy_version": fmpy.__version__,
             "status": "ok" if error is None else "failed", "error": str(error) if error else None,

@@ -10,6 +10,7 @@ A scenario YAML (see ``scenarios/`` for complete examples)::
     connections:                           # "src.output -> dst.input", or a mapping
       - road.z -> vehicle.z_road           #   {from: a.y, to: b.u, gain: 1.0, offset: 0.0}
     experiment: {start: 0, stop: 60, step: 0.001, algorithm: gauss-seidel}   # or jacobi
+                                           # multi-rate: step_multiples: {controller: 10}
     record: {variables: [vehicle.a_d], interval: 0.001}
     metrics:                               # name -> definition (see cosim.metrics.KINDS)
       rms_a_d: {kind: rms, signal: vehicle.a_d}
@@ -74,6 +75,7 @@ class ExperimentSpec(_Strict):
     step: float
     algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
     order: list[str] | None = None
+    step_multiples: dict[str, int] = Field(default_factory=dict)
 
 
 class RecordSpec(_Strict):
@@ -170,6 +172,8 @@ class Experiment:
     n_steps: int
     algorithm: str
     order: tuple[str, ...]
+    #: component -> communication step as a multiple of ``step`` (multi-rate; absent = 1)
+    step_multiples: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -468,6 +472,20 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
                 "experiment", "order", where="experiment.order")
         else:
             order = tuple(e.order)
+    multiples: dict[str, int] = {}
+    for cname, m in e.step_multiples.items():
+        if cname not in spec.components:
+            add(f"step_multiples: unknown component {cname!r}", "experiment", "step_multiples", cname,
+                where="experiment.step_multiples")
+        elif not (isinstance(m, int) and m >= 1):
+            add(f"step_multiples.{cname} must be a whole number >= 1, got {m!r}", "experiment", "step_multiples",
+                cname, where=f"experiment.step_multiples.{cname}")
+        elif n_steps and n_steps % m:
+            add(f"step_multiples.{cname} = {m}: the {n_steps} base steps are not a whole number of its "
+                f"{m * e.step:g} s steps", "experiment", "step_multiples", cname,
+                where=f"experiment.step_multiples.{cname}")
+        elif m > 1:
+            multiples[cname] = m
 
     # record
     rec: list[Port] = []
@@ -554,7 +572,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     if e.order is None:
         order = gauss_seidel_order(comps, conns)
     return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
-                    Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order), rec, record_every, metrics, expect)
+                    Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order, multiples), rec, record_every, metrics, expect)
 
 
 def _close(name: str, names) -> str | None:
