@@ -28,11 +28,16 @@ class Controller(CosimSlave):
         Var("F_d", "output", "N", "Desired force: passive characteristic at v", depends=("v",)),
         Var("f_d", "output", "1", "Desired setting [53] (regularised)", depends=("v",)),
         Var("e", "output", "1", "Normalised tracking error [54] (regularised)", depends=("v", "F")),
-        Var("tuning", "parameter", "", "PID tuning: optimised | ziegler_nichols | manual", "optimised", "String"),
+        Var("tuning", "parameter", "",
+            "PID tuning: optimised (scipy-optimised, cached) | ziegler_nichols | study_optimised (the study's "
+            "K_i = 0.35 T_0, K_d = 0.22 T_0) | manual", "optimised", "String"),
         Var("tuning_valve", "parameter", "",
-            "Valve model whose sampled loop gives g_0, T_0 for the named tunings: first_order | minimal | "
-            "nominal | maximal, or 'given' to use the g_0 and T_0 parameters", "nominal", "String"),
-        Var("tuning_step", "parameter", "s", "Sample period for which the ultimate point is computed", 0.001),
+            "Valve model the loop is tuned on (the study: nominal, for every valve): minimal | nominal | maximal, "
+            "or 'given' to use the g_0 and T_0 parameters", "nominal", "String"),
+        Var("tuning_step", "parameter", "s",
+            "Controller sample period the tuning is for (ultimate point; key of the optimised gains)", 0.001),
+        Var("feedforward", "parameter", "", "1: add the desired setting f_d [53] to the PID output (our option); "
+            "0: the study's PID on the error only", 0, "Integer"),
         Var("g_0", "parameter", "1", "Ultimate gain of the loop (tuning_valve = given)", G0_NOMINAL),
         Var("T_0", "parameter", "s", "Ultimate period of the loop (tuning_valve = given)", T0_NOMINAL),
         Var("K_p", "parameter", "1", "manual tuning: proportional gain", 1.0),
@@ -54,6 +59,16 @@ class Controller(CosimSlave):
     def setup(self, start_time):
         if self.tuning == "manual":
             K_p, K_i, K_d = self.K_p, self.K_i, self.K_d
+        elif self.tuning == "optimised":
+            from models.optimised_gains import GAINS
+
+            key = (self.tuning_valve, round(float(self.tuning_step), 9))
+            if key not in GAINS:
+                have = ", ".join(f"{v} at {h:g} s" for v, h in sorted(GAINS)) or "none"
+                raise ValueError(f"tuning = optimised: no optimised gains cached for valve {key[0]!r} at "
+                                 f"tuning_step {key[1]:g} s (cached: {have}); run scripts/optimise_gains.py "
+                                 "or use tuning = ziegler_nichols")
+            K_p, K_i, K_d = GAINS[key]
         else:
             g_0, T_0 = self.g_0, self.T_0
             if self.tuning_valve != "given":
@@ -63,7 +78,7 @@ class Controller(CosimSlave):
         self.model = Model(ControllerParams(
             tuple(self.v_table), tuple(self.F_passive), tuple(self.F_hard), tuple(self.F_soft),
             self.n_parallel, self.scale, K_p, K_i if K_i > 0 else math.inf, K_d, self.N_d, self.dF_eps,
-            self.f_0, self.u_min, self.u_max))
+            self.f_0, self.u_min, self.u_max, bool(int(self.feedforward))))
 
     def outputs(self):
         m = self.model

@@ -7,8 +7,16 @@ Per sample (period ``h`` = the communication step), with inputs stroke velocity 
     F_h  = n_parallel * F_hard(v),  F_s = n_parallel * F_soft(v),  D = F_h - F_s
     f_d  = ((F_d - F_s) D + f_0 eps^2) / (D^2 + eps^2)   [53], regularised
     e    = (F_d - F) D / (D^2 + eps^2)                   [54], regularised
-    f_c  = clip(f_d + PID(e), 0, 1)                      [55]
+    f_c  = clip(PID(e), 0, 1)                            [55], the study's controller
+    f_c  = clip(f_d + PID(e), 0, 1)                      with ``feedforward`` (our option)
     u    = clip(0.5 + 2.5 f_c, u_min, u_max)             inverse of [40], in volts
+
+**The study's controller is the PID on the error only** ([55] acts on [54]); [53] enters
+through ``e``, which equals ``f_d - f`` when ``F`` follows [39] with setting ``f``. The
+integral must therefore carry the setting from about 0.15 (rebound) to 0.85
+(compression) at every reversal (:mod:`models.curves`). ``feedforward = True`` adds
+``f_d`` to the PID output, which places the valve at its target directly and leaves the
+PID only the correction; it is our option, off by default.
 
 **Regularisation (our choice).** [53] and [54] divide by ``D = F_h - F_s``, which
 vanishes at ``v = 0`` where all curves meet. We use the Tikhonov form above with
@@ -32,7 +40,10 @@ the error drives it further into saturation.
 
 Tunings [55]: from the ultimate gain ``g_0`` and period ``T_0`` of the loop,
 Ziegler-Nichols ``K_p = 0.6 g_0, K_i = 0.5 T_0, K_d = 0.125 T_0`` and the study's
-optimised ``K_i = 0.35 T_0, K_d = 0.22 T_0`` (same ``K_p``).
+optimised ratios ``K_i = 0.35 T_0, K_d = 0.22 T_0`` (same ``K_p``), named
+``study_optimised``. ``optimised`` are gains found by ``scipy.optimize`` minimising
+RMS_comp on the stochastic road (``scripts/optimise_gains.py``, cached in
+:mod:`models.optimised_gains`).
 """
 from __future__ import annotations
 
@@ -44,14 +55,14 @@ from .damper import U_HARD, U_HARD_STUDY, U_SOFT
 
 TUNINGS = {
     "ziegler_nichols": (0.6, 0.5, 0.125),
-    "optimised": (0.6, 0.35, 0.22),
+    "study_optimised": (0.6, 0.35, 0.22),
 }
 
 
 def pid_gains(tuning: str, g_0: float, T_0: float) -> tuple[float, float, float]:
     """``(K_p, K_i [s], K_d [s])`` of a named tuning from ``g_0`` [-] and ``T_0`` [s]."""
     if tuning not in TUNINGS:
-        raise ValueError(f"tuning: must be one of {sorted(TUNINGS)} or 'manual', got {tuning!r}")
+        raise ValueError(f"tuning: must be one of {sorted(TUNINGS)}, 'optimised' or 'manual', got {tuning!r}")
     a, b, c = TUNINGS[tuning]
     return a * g_0, b * T_0, c * T_0
 
@@ -74,6 +85,7 @@ class ControllerParams:
     f_0: float = 0.4
     u_min: float = U_SOFT
     u_max: float = U_HARD_STUDY
+    feedforward: bool = False
 
     def __post_init__(self):
         if not self.K_i > 0:
@@ -101,7 +113,9 @@ class Controller:
         self.reset()
 
     def reset(self) -> None:
-        self.xi = 0.0  # integral part of the PID output [-]
+        # integral part of the PID output [-]; without feedforward it starts at the rest
+        # setting f_0 (the valve is there at t = 0), so the start is bumpless
+        self.xi = 0.0 if self.p.feedforward else self.p.f_0
         self.xD = 0.0  # derivative-filter state [-]
         self._first = True
         self.u = U_SOFT
@@ -127,7 +141,9 @@ class Controller:
             self.xD = e + (self.xD - e) * math.exp(-h / Tf)
         else:
             D_out = 0.0
-        raw = f_d + Kp * e + self.xi + D_out
+        raw = Kp * e + self.xi + D_out
+        if p.feedforward:
+            raw += f_d
         f_c = 1.0 if raw > 1.0 else (0.0 if raw < 0.0 else raw)
         if math.isfinite(p.K_i) and not ((raw > 1.0 and e > 0.0) or (raw < 0.0 and e < 0.0)):
             self.xi += Kp / p.K_i * e * h

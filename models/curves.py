@@ -18,17 +18,38 @@ Curves (force of **one** damper, sign convention of :mod:`models`):
 * ``passive_daf95``: rebound ``F_b = 2500 N`` at ``v_b = 0.1 m/s`` and ``F_r = 8000 N`` at
   ``v_r = 1.1 m/s`` (the study's blow-off design targets); compression is the same law
   with the pressure drop cut to 1/3 (study section 3), so 1/3 of the force.
-* ``ohlins_hard``: rebound ``F_b = 1900 N`` at 0.08 m/s, ``F_r = 5200 N`` at 1.1 m/s;
-  compression 0.5 of rebound.
-* ``ohlins_soft``: rebound ``F_b = 150 N`` at 0.1 m/s, ``F_r = 900 N`` at 1.1 m/s;
-  compression 0.3 of rebound.
+* ``ohlins_hard`` / ``ohlins_soft``: the passive law's shape (same ``v_b``, ``v_r``), with
+  forces chosen from the study's section 6.5 (derivation below).
 
-With two Öhlins dampers per wheel (the study doubles the Öhlins force) these satisfy
-``2*F_soft(v) <= F_passive(v) <= 2*F_hard(v)`` at every velocity, including the
-quadratic bleed zone (coefficients 30 000, 250 000 and 593 750 N s^2/m^2 in rebound).
+**Derivation of the Öhlins curves (§6.5 polarity).** The study (§6.5) reports that at a
+velocity sign change the damper is still in the setting of the previous direction: it
+gives too little force going into compression and too much going into rebound, and its
+overshoot compensator (§6.6) switches fully hard on entering compression (large positive
+acceleration) and fully soft on entering rebound. Both say that the desired setting
+[53] is low (near soft) in rebound and high (near hard) in compression, so the setting
+steps soft <-> hard at every reversal. Physically: the Öhlins damper is more asymmetric
+than the DAF damper (its compression is about 1/6 of its rebound, the DAF's 1/3), so it
+must be softened in rebound and stiffened in compression to look like the DAF.
+
+We give both Öhlins curves the passive law's shape, ``2 F_soft = a F_passive`` and
+``2 F_hard = b F_passive`` per direction (two dampers per wheel), so that
+``f_d = (1 - a)/(b - a)`` [53] is the same at every velocity of one direction. Design
+choices: ``f_d = 0.15`` in rebound with soft at ``a = 0.8`` (20 % below the passive
+force), ``f_d = 0.85`` in compression with hard at ``b = 1.1`` (10 % headroom), which
+fixes the other two: rebound ``b = a + (1 - a)/0.15 = 2.133``, compression
+``a = (1 - 0.85 b)/0.15 = 0.433``. Per damper, against the passive rebound law ``L``:
+
+* soft: rebound ``0.4 L`` (1000 N at 0.1 m/s, 3200 N at 1.1 m/s), compression
+  ``0.433/2/3 L = 0.0722 L`` (own compression/rebound ratio 0.18);
+* hard: rebound ``1.067 L`` (2667 N, 8533 N), compression ``0.55/3 L = 0.183 L`` (ratio 0.17).
+
+So ``2*F_soft(v) <= F_passive(v) <= 2*F_hard(v)`` at every velocity, with margins
+20 %/113 % in rebound and 57 %/10 % in compression, including the quadratic bleed zone.
 What does not fit: at ``v = 0`` all three meet, so the controllable damper has no
 authority there (see the regularisation in :mod:`models.controller`); beyond the table
-(|v| > 3 m/s) curves are extrapolated linearly from the last segment.
+(|v| > 3 m/s) curves are extrapolated linearly from the last segment. The measured
+Öhlins curves are not in the study; this reconstruction reproduces the polarity and
+the size of the setting step, not the measured shape.
 
 Tables are sampled on :data:`V_GRID` (31 points, dense near zero). Because the three
 tables share one grid, the inequality above also holds for their piecewise-linear
@@ -94,8 +115,28 @@ class DamperLaw:
 
 
 PASSIVE_DAF95 = DamperLaw(BranchLaw(2500.0, 0.1, 8000.0, 1.1), 1.0 / 3.0)
-OHLINS_HARD = DamperLaw(BranchLaw(1900.0, 0.08, 5200.0, 1.1), 0.5)
-OHLINS_SOFT = DamperLaw(BranchLaw(150.0, 0.1, 900.0, 1.1), 0.3)
+#: Design choices of the Öhlins reconstruction (see the module docstring): desired
+#: setting [53] per direction, and the bracket fraction fixed in each direction.
+F_D_REBOUND = 0.15
+F_D_COMPRESSION = 0.85
+SOFT_REBOUND_FRACTION = 0.8  # 2 F_soft / F_passive in rebound
+HARD_COMPRESSION_FRACTION = 1.1  # 2 F_hard / F_passive in compression
+
+
+def _ohlins(which: str) -> DamperLaw:
+    a_r = SOFT_REBOUND_FRACTION
+    b_r = a_r + (1.0 - a_r) / F_D_REBOUND
+    b_c = HARD_COMPRESSION_FRACTION
+    a_c = (1.0 - F_D_COMPRESSION * b_c) / (1.0 - F_D_COMPRESSION)
+    reb, comp = (a_r, a_c) if which == "soft" else (b_r, b_c)
+    law = PASSIVE_DAF95.rebound
+    k = reb / 2.0  # per damper
+    return DamperLaw(BranchLaw(k * law.F_b, law.v_b, k * law.F_r, law.v_r),
+                     PASSIVE_DAF95.compression_ratio * comp / reb)
+
+
+OHLINS_HARD = _ohlins("hard")
+OHLINS_SOFT = _ohlins("soft")
 
 F_PASSIVE: tuple[float, ...] = PASSIVE_DAF95.table()
 F_HARD: tuple[float, ...] = OHLINS_HARD.table()

@@ -1,4 +1,8 @@
 # Controlled Öhlins damper imitating the DAF 95 damper on the hump road (second-order valve [42], maximal (slow) set).
+# The study's loop (continuous, SIMULINK): vehicle, damper and controller exchange every 0.1 ms
+# (the road, a smooth input after the footprint filter, every 1 ms); the study's PID [55] on the
+# error only, with the one tuning the study used for every valve: gains optimised on the nominal
+# valve (scripts/optimise_gains.py). The 1 ms digital-controller (ECU) case: ecu_stochastic_nominal.yaml.
 name: hump_maximal
 description: PID-controlled Öhlins damper (second-order valve [42], maximal (slow) set) imitating the passive DAF 95 damper, two traffic humps (0.1 m, 0.6 m ramps, 1.4 m plateau) at 20 km/h, reached at t=1 s and t=4.5 s.
 components:
@@ -10,7 +14,7 @@ components:
     parameters: {speed: 20 km/h}
   controller:
     fmu: Controller
-    parameters: {tuning: optimised, tuning_valve: maximal}
+    parameters: {tuning: optimised, tuning_valve: nominal, tuning_step: 0.0001}
   damper:
     fmu: ControllableDamper
     parameters: {valve: maximal}
@@ -22,7 +26,7 @@ connections:
   - controller.u -> damper.u
   - vehicle.v -> damper.v
   - vehicle.q -> damper.q
-experiment: {start: 0.0, stop: 8, step: 0.001, algorithm: gauss-seidel}
+experiment: {start: 0.0, stop: 8, step: 0.0001, algorithm: gauss-seidel, step_multiples: {road: 10}}
 record:
   variables: [controller.F_d, damper.F, vehicle.v, vehicle.q, vehicle.a_d, damper.f, controller.u]
   interval: 0.001

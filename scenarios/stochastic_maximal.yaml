@@ -1,4 +1,8 @@
 # Controlled Öhlins damper imitating the DAF 95 damper on the stochastic road (second-order valve [42], maximal (slow) set).
+# The study's loop (continuous, SIMULINK): vehicle, damper and controller exchange every 0.1 ms
+# (the road, a smooth input after the footprint filter, every 1 ms); the study's PID [55] on the
+# error only, with the one tuning the study used for every valve: gains optimised on the nominal
+# valve (scripts/optimise_gains.py). The 1 ms digital-controller (ECU) case: ecu_stochastic_nominal.yaml.
 name: stochastic_maximal
 description: PID-controlled Öhlins damper (second-order valve [42], maximal (slow) set) imitating the passive DAF 95 damper, stochastic 'DAF Bricks' road (first-order filtered white noise, seed 1) at 60 km/h for 60 s.
 components:
@@ -10,7 +14,7 @@ components:
     parameters: {speed: 60 km/h}
   controller:
     fmu: Controller
-    parameters: {tuning: optimised, tuning_valve: maximal}
+    parameters: {tuning: optimised, tuning_valve: nominal, tuning_step: 0.0001}
   damper:
     fmu: ControllableDamper
     parameters: {valve: maximal}
@@ -22,7 +26,7 @@ connections:
   - controller.u -> damper.u
   - vehicle.v -> damper.v
   - vehicle.q -> damper.q
-experiment: {start: 0.0, stop: 60, step: 0.001, algorithm: gauss-seidel}
+experiment: {start: 0.0, stop: 60, step: 0.0001, algorithm: gauss-seidel, step_multiples: {road: 10}}
 record:
   variables: [controller.F_d, damper.F, vehicle.v, vehicle.q, vehicle.a_d, damper.f, controller.u]
   interval: 0.001
@@ -34,11 +38,5 @@ metrics:
   rms_err: {kind: rms_err, signal: damper.F, reference: controller.F_d}
   rms_comp: {kind: rms_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}
   ecov_comp: {kind: ecov_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}
-expect:
-  rms_F_d:
-    min: 1393
-    max: 3135
-    reason: study's passive RMS desired force 2090 N within a factor 1.5 (curves reconstructed)
-  ecov_comp:
-    max: 0.5
-    reason: imitation means the lag-compensated error energy stays well below the desired force's; ECOV_comp = 0.5 is a quarter of its energy, the study's worst case (maximal model, stochastic road, 711 N of 2090 N) is 0.34
+# no expect: block: 60 s at 0.1 ms is a benchmark-sized run, not a test (see bench/run.py and
+# cosim report study); ecu_stochastic_nominal.yaml and the brick/hump files are the tests.

@@ -1,0 +1,40 @@
+# The realistic ECU case: a digital controller sampling v and F every 1 ms and holding u for 1 ms,
+# on the plant (vehicle and damper) exchanging every 0.1 ms; nominal valve [42]; gains optimised
+# for the 1 ms sampled loop (scripts/optimise_gains.py --step 0.001). See cosim.master for what
+# the multi-rate master samples and holds.
+name: ecu_stochastic_nominal
+description: 1 ms digital controller (ECU) - PID-controlled Öhlins damper (second-order valve [42], nominal set) imitating the passive DAF 95 damper, stochastic 'DAF Bricks' road (first-order filtered white noise, seed 1) at 60 km/h for 60 s.
+components:
+  road:
+    fmu: Road
+    parameters: {profile: stochastic, speed: 60 km/h, seed: 1}
+  vehicle:
+    fmu: QuarterTruck
+    parameters: {speed: 60 km/h}
+  controller:
+    fmu: Controller
+    parameters: {tuning: optimised, tuning_valve: nominal, tuning_step: 0.001}
+  damper:
+    fmu: ControllableDamper
+    parameters: {valve: nominal}
+connections:
+  - road.z -> vehicle.z_road
+  - damper.F -> vehicle.F_d
+  - vehicle.v -> controller.v
+  - damper.F -> controller.F
+  - controller.u -> damper.u
+  - vehicle.v -> damper.v
+  - vehicle.q -> damper.q
+experiment: {start: 0.0, stop: 60, step: 0.0001, algorithm: gauss-seidel, step_multiples: {road: 10, controller: 10}}
+record:
+  variables: [controller.F_d, damper.F, vehicle.v, vehicle.q, vehicle.a_d, damper.f, controller.u]
+  interval: 0.001
+metrics:
+  rms_F_d: {kind: rms, signal: controller.F_d}
+  rms_F: {kind: rms, signal: damper.F}
+  rms_a_d: {kind: rms, signal: vehicle.a_d}
+  aw_a_d: {kind: comfort_wk, signal: vehicle.a_d}
+  rms_err: {kind: rms_err, signal: damper.F, reference: controller.F_d}
+  rms_comp: {kind: rms_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}
+  ecov_comp: {kind: ecov_comp, signal: damper.F, reference: controller.F_d, max_lag: 0.02, lag_step: 0.001}
+# no expect: block (60 s of a 0.1 ms plant is benchmark-sized); tests/test_fidelity.py runs a short span.
