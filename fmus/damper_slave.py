@@ -49,6 +49,9 @@ class ControllableDamper(CosimSlave):
         Var("c_soft", "parameter", "N.s/m", "besinger: soft damping of one damper (<= 0: fit to F_soft)", 0.0),
         Var("c_hard", "parameter", "N.s/m", "besinger: hard damping of one damper (<= 0: fit to F_hard)", 0.0),
         Var("t_delay", "parameter", "s", "besinger: delay on the voltage and velocity paths", 0.003),
+        Var("besinger_valve", "parameter", "",
+            "besinger: valve dynamics before the delay: none (as published) | first_order | minimal | nominal | "
+            "maximal", "none", "String"),
         Var("v_table", "parameter", "m/s", "Velocity grid of the curves", V_GRID, size=N_TABLE),
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
@@ -57,7 +60,8 @@ class ControllableDamper(CosimSlave):
     def setup(self, start_time):
         if self.damper_model == "besinger":
             self.model = BesingerDamper(self.c_soft if self.c_soft > 0 else None, self.c_hard if self.c_hard > 0 else None,
-                                        self.t_delay, self.n_parallel, self.f_failsafe)
+                                        self.t_delay, self.n_parallel, self.f_failsafe,
+                                        None if self.besinger_valve == "none" else ValveParams.preset(self.besinger_valve))
             self.model.reset(self.u, self.v, self.q)
             return
         if self.damper_model != "table":

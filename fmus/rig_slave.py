@@ -14,7 +14,7 @@ class Rig(CosimSlave):
         Var("v", "output", "m/s", "Imposed stroke velocity, positive in compression"),
         Var("u", "output", "V", "Control voltage"),
         Var("mode", "parameter", "", "sine | constant_velocity | csv", "sine", "String"),
-        Var("hub", "parameter", "m", "VDA stroke (peak to peak) of the sine mode", 0.05),
+        Var("hub", "parameter", "m", "VDA hub of the sine mode: the stroke amplitude (appendix C)", 0.05),
         Var("rpm", "parameter", "1", "Eccentric speed of the sine mode [rev/min]", 100.0),
         Var("v0", "parameter", "m/s", "Velocity of the constant-velocity mode", 0.1),
         Var("ramp", "parameter", "s", "Ramp time to v0 (constant-velocity mode)", 0.02),

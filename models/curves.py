@@ -123,20 +123,33 @@ SOFT_REBOUND_FRACTION = 0.8  # 2 F_soft / F_passive in rebound
 HARD_COMPRESSION_FRACTION = 1.1  # 2 F_hard / F_passive in compression
 
 
-def _ohlins(which: str) -> DamperLaw:
-    a_r = SOFT_REBOUND_FRACTION
-    b_r = a_r + (1.0 - a_r) / F_D_REBOUND
-    b_c = HARD_COMPRESSION_FRACTION
-    a_c = (1.0 - F_D_COMPRESSION * b_c) / (1.0 - F_D_COMPRESSION)
-    reb, comp = (a_r, a_c) if which == "soft" else (b_r, b_c)
-    law = PASSIVE_DAF95.rebound
-    k = reb / 2.0  # per damper
-    return DamperLaw(BranchLaw(k * law.F_b, law.v_b, k * law.F_r, law.v_r),
-                     PASSIVE_DAF95.compression_ratio * comp / reb)
+def ohlins_laws(soft_rebound: float = SOFT_REBOUND_FRACTION, hard_compression: float = HARD_COMPRESSION_FRACTION,
+                f_d_rebound: float = F_D_REBOUND, f_d_compression: float = F_D_COMPRESSION,
+                passive: DamperLaw | None = None) -> tuple[DamperLaw, DamperLaw]:
+    """``(hard, soft)`` single-damper laws with the given desired settings and bracket fractions.
+
+    ``soft_rebound = 2 F_soft / F_passive`` in rebound and ``hard_compression = 2 F_hard /
+    F_passive`` in compression; the other two fractions follow from ``f_d`` [53] (module
+    docstring). A wider hard-soft spread at the same ``f_d``: lower ``soft_rebound``,
+    higher ``hard_compression``.
+    """
+    passive = passive or PASSIVE_DAF95
+    a_r, b_c = soft_rebound, hard_compression
+    b_r = a_r + (1.0 - a_r) / f_d_rebound
+    a_c = (1.0 - f_d_compression * b_c) / (1.0 - f_d_compression)
+    if not (0.0 <= a_r < 1.0 and b_c > 1.0 and 0.0 <= a_c < 1.0):
+        raise ValueError(f"ohlins_laws: fractions must bracket the passive curve, got soft rebound {a_r}, "
+                         f"hard compression {b_c}, soft compression {a_c:.3g}")
+    law = passive.rebound
+
+    def make(reb, comp):
+        k = reb / 2.0  # per damper
+        return DamperLaw(BranchLaw(k * law.F_b, law.v_b, k * law.F_r, law.v_r), passive.compression_ratio * comp / reb)
+
+    return make(b_r, b_c), make(a_r, a_c)
 
 
-OHLINS_HARD = _ohlins("hard")
-OHLINS_SOFT = _ohlins("soft")
+OHLINS_HARD, OHLINS_SOFT = ohlins_laws()
 
 F_PASSIVE: tuple[float, ...] = PASSIVE_DAF95.table()
 F_HARD: tuple[float, ...] = OHLINS_HARD.table()

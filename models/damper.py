@@ -170,10 +170,16 @@ class BesingerDamper:
     ``c_soft``/``c_hard``: least-squares slopes of the Öhlins soft/hard tables over
     ``|v| <= 1 m/s``. Delays that are not whole steps interpolate linearly between
     held samples.
+
+    **Valve dynamics (option).** As published the model has delays but no valve
+    dynamics. ``valve`` (a :class:`~models.valve.ValveParams`, default ``None``) puts
+    the valve model [41]/[42] between the scaled voltage and the delay line, so the
+    comparison with the table model can be made with the same valve.
     """
 
     def __init__(self, c_soft: float | None = None, c_hard: float | None = None, t_delay: float = 0.003,
-                 n_parallel: float = 2.0, f_failsafe: float = 0.6):
+                 n_parallel: float = 2.0, f_failsafe: float = 0.6, valve: ValveParams | None = None):
+        self.valve = Valve(valve) if valve is not None else None
         self.c_soft = _slope_through_origin(F_SOFT) if c_soft is None else c_soft
         self.c_hard = _slope_through_origin(F_HARD) if c_hard is None else c_hard
         if not t_delay >= 0:
@@ -184,6 +190,8 @@ class BesingerDamper:
 
     def reset(self, u0: float, v0: float = 0.0, q0: float = 0.0) -> None:
         s = scaled_voltage(u0, self.f_failsafe)
+        if self.valve is not None:
+            self.valve.reset(s)
         self._hist = [(s, v0)] * 2
         self._h = None
         self.f = s
@@ -197,6 +205,8 @@ class BesingerDamper:
             self._hist = deque(list(self._hist)[-1:] * m, maxlen=m)
             self._h = h
         s_now = scaled_voltage(u, self.f_failsafe)
+        if self.valve is not None:
+            s_now = self.valve.step(s_now, h)
         self._hist.append((s_now, v))
         x = self.t_delay / h
         k = int(x + 1e-9)

@@ -3,7 +3,9 @@
 Stroke modes (``q`` positive in compression, about a mid position ``q0``):
 
 * ``sine`` (VDA test, eccentric drive): ``q = q0 + A sin(w t)``, ``v = A w cos(w t)``,
-  ``w = 2 pi rpm / 60``; the VDA "hub" is the total stroke, ``A = hub / 2``;
+  ``w = 2 pi rpm / 60``; amplitude ``A = hub``, as in the study's appendix C (its
+  warming energy ``E = 333 pi^2 rpm hub^2`` is ``pi c w A^2`` with ``A = hub``), so at
+  hub 0.1 m and 25 rpm the peak velocity is 0.26 m/s;
 * ``constant_velocity``: ``v = v0`` after a smooth ramp of ``ramp`` seconds (cosine
   blend), ``q = q0 + int v dt``;
 * ``csv``: replay of a file with columns ``time, displacement, velocity, voltage`` (s,
@@ -63,7 +65,7 @@ class Rig:
             return self._interp("displacement", t), self._interp("velocity", t), self._interp("voltage", t)
         u = self.u1 if 0.0 <= self.t_step <= t else self.u0
         if self.mode == "sine":
-            A, w = self.hub / 2.0, 2 * math.pi * self.rpm / 60.0
+            A, w = self.hub, 2 * math.pi * self.rpm / 60.0
             return self.q0 + A * math.sin(w * t), A * w * math.cos(w * t), u
         T = self.ramp
         if T > 0 and t < T:

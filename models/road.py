@@ -15,8 +15,10 @@ Profiles:
   deviation ``sigma`` [m]. Its displacement PSD is
   ``G(n) = 4 a sigma^2 / (a^2 + (2 pi n)^2)``, ``a = 2 pi n_c``, i.e. the ISO 8608
   ``n^-2`` slope above the corner. The study gives neither filter nor level; the
-  default ``sigma = 0.0135 m`` was chosen so that the passive damper's RMS force on this
-  road matches the study's 2090 N (see ``scenarios/stochastic_passive.yaml``);
+  default ``sigma = 0.0052 m`` (:data:`SIGMA_DAF_BRICKS`, also the Road FMU's default)
+  was chosen so that the passive damper's RMS force on this road matches the study's
+  2090 N (``scenarios/stochastic_passive.yaml``; 0.0135 m, an earlier value, gives
+  about 4400 N);
 * ``iso8608``: ISO 8608 class A-H, ``G_d(n) = G_d(n0) (n / n0)^-2``, ``n0 = 0.1
   cycles/m``, ``G_d(n0) = 16e-6 * 4**k m^3`` (geometric mean of class k = 0..7), made
   stationary by the same first-order filter with corner ``n_c = 0.01 cycles/m``
@@ -206,7 +208,11 @@ def from_csv(path: str | Path) -> Profile:
     return Profile(xs, zs)
 
 
-def make_profile(kind: str, speed: float, t1: float = 1.0, t2: float = 4.5, sigma: float = 0.0135,
+#: Level of the stochastic road calibrated to the study's passive RMS force of 2090 N [m].
+SIGMA_DAF_BRICKS = 0.0052
+
+
+def make_profile(kind: str, speed: float, t1: float = 1.0, t2: float = 4.5, sigma: float = SIGMA_DAF_BRICKS,
                  n_c: float = 0.1, iso_class: str = "C", seed: int = 1, csv_file: str = "") -> Profile:
     """Build a profile by name; ``t1``, ``t2`` [s] are the obstacle arrival times at ``speed`` [m/s]."""
     if not speed > 0:

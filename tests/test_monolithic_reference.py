@@ -1,15 +1,21 @@
 """Independent reference: the whole loop (quarter truck + controllable damper + PID controller on
 the stochastic road) solved monolithically with scipy's solve_ivp, against our co-simulation.
 
-The reference writes the equations again in continuous time (continuous PID with the same
-derivative filter, first-order valve [41], point road height), so the only differences
-are the co-simulation's: zero-order-hold coupling with one macro step of delay around the
-loops, the sampled controller, and step-averaged road input. These are O(h).
+The reference writes the equations again in continuous time (the study's PID [55] on the
+error only, with the same derivative filter, first-order valve [41], point road height), so
+the only differences are the co-simulation's: zero-order-hold coupling with one macro step
+of delay around the loops, the sampled controller, and step-averaged road input. These are
+O(h).
 
 Tolerance (numerics): with an O(h) method the Richardson estimate of the error at h is
 ``2 |y_h - y_{h/2}|``; we require the measured error at h = 1 ms to be within 1.5 times
 that estimate (so the error really is the coupling error, first order) and to shrink
 when h is halved.
+
+Multi-rate: with the road and the controller every 2 base steps (``step_multiples``), the
+error must still be first order in the base step, for Gauss-Seidel and Jacobi: each
+halving of the base step divides it by about 2; we require at most 0.7 per halving (0.5
+plus room for the O(h^2) terms) over three base steps 0.5, 0.25, 0.125 ms.
 """
 import sys
 from pathlib import Path
@@ -21,7 +27,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.scenario import load_scenario
 from models.controller import ControllerParams, pid_gains
 from models.curves import F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table
 from models.road import make_profile
@@ -33,9 +39,7 @@ V = 60 / 3.6
 
 def reference(t_eval):
     p = VehicleParams(speed=V)
-    from fmus_constants import G0, T0
-
-    Kp, Ki, Kd = pid_gains("optimised", G0, T0)
+    Kp, Ki, Kd = GAINS
     cp = ControllerParams(K_p=Kp, K_i=Ki, K_d=Kd)
     Tf = Kd / cp.N_d
     tau = 0.0065
@@ -52,7 +56,7 @@ def reference(t_eval):
         D = 2 * hard(v) - F_s
         f_d = ((F_d - F_s) * D + cp.f_0 * eps2) / (D * D + eps2)
         e = (F_d - F) * D / (D * D + eps2)
-        raw = f_d + Kp * e + xi + Kp * Kd * (e - xD) / Tf
+        raw = Kp * e + xi + Kp * Kd * (e - xD) / Tf  # [55] on the error only (no feedforward)
         return F_d, e, raw
 
     def rhs(t, y):
@@ -69,7 +73,7 @@ def reference(t_eval):
                 (road.height(V * t) - z_f) / tau_fp, (f_c - f) / tau, 0.0 if hold else Kp / Ki * e, (e - xD) / Tf]
 
     z0 = road.height(0.0)
-    y0 = [z0, 0, z0, 0, z0, 0, z0, cp.f_0, 0.0, 0.0]
+    y0 = [z0, 0, z0, 0, z0, 0, z0, cp.f_0, cp.f_0, 0.0]  # integrator starts at the rest setting f_0
     sol = solve_ivp(rhs, (0, T_END), y0, method="LSODA", t_eval=t_eval, rtol=1e-8, atol=1e-10, max_step=2e-4)
     assert sol.success, sol.message
     y = sol.y
@@ -79,10 +83,21 @@ def reference(t_eval):
     return {"damper.F": F, "vehicle.a_d": a_d}
 
 
-def cosim(h):
-    text = open("scenarios/stochastic_first_order.yaml").read().replace("stop: 60", f"stop: {T_END}")
-    text = text.replace("step: 0.001, algorithm", f"step: {h}, algorithm")
-    return simulate(parse_scenario_text(text))
+def _gains():
+    from fmus_constants import G0, T0
+
+    return pid_gains("study_optimised", G0, T0)
+
+
+GAINS = _gains()
+
+
+def cosim(h, multiples=None, algorithm="gauss-seidel"):
+    Kp, Ki, Kd = GAINS
+    return simulate(load_scenario("scenarios/stochastic_first_order.yaml", overrides={
+        "experiment.stop": T_END, "experiment.step": h, "experiment.step_multiples": multiples or {},
+        "experiment.algorithm": algorithm, "controller.tuning": "manual", "controller.K_p": Kp,
+        "controller.K_i": Ki, "controller.K_d": Kd}))
 
 
 @pytest.fixture(scope="module")
@@ -104,3 +119,16 @@ def test_cosimulation_agrees_with_monolithic_solve(runs, signal):
     assert e1 <= 1.5 * richardson, (e1, richardson)
     assert e1 / scale < 0.10, e1 / scale  # stated: within 10 % RMS at 1 ms
     print(f"{signal}: rms error {e1:.4g} at 1 ms ({100 * e1 / scale:.2f} % of rms {scale:.4g}), {e2:.4g} at 0.5 ms")
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_multirate_converges_to_the_monolithic_solve(runs, algorithm):
+    """Road and controller every 2 base steps; the base step shrinks 0.5 -> 0.25 -> 0.125 ms."""
+    ref = runs[2]["damper.F"]
+    errs = []
+    for h in (5e-4, 2.5e-4, 1.25e-4):
+        r = cosim(h, {"road": 2, "controller": 2}, algorithm)
+        assert r.metadata["step_multiples"]["controller"] == 2
+        errs.append(float(np.sqrt(np.mean((r["damper.F"] - ref) ** 2))))
+    print(algorithm, "rms error of F at base steps 0.5, 0.25, 0.125 ms:", errs)
+    assert errs[1] <= 0.7 * errs[0] and errs[2] <= 0.7 * errs[1], errs

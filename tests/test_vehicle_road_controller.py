@@ -163,7 +163,7 @@ def test_controller_output_clamped_and_anti_windup():
 
 def test_tunings():
     assert pid_gains("ziegler_nichols", 2.0, 0.02) == pytest.approx((1.2, 0.01, 0.0025))
-    assert pid_gains("optimised", 2.0, 0.02) == pytest.approx((1.2, 0.007, 0.0044))
+    assert pid_gains("study_optimised", 2.0, 0.02) == pytest.approx((1.2, 0.007, 0.0044))
     with pytest.raises(ValueError, match="tuning: must be one of"):
         pid_gains("fast", 1, 1)
 

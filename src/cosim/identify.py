@@ -59,7 +59,7 @@ def run_rig(damper: str, rig: dict, stop: float, step: float = 1e-3, damper_para
 
 @dataclass(frozen=True)
 class VDAPoint:
-    """One VDA measurement: hub [m] (peak to peak), rpm, peak velocity [m/s], peak forces [N]."""
+    """One VDA measurement: hub [m] (the amplitude, appendix C), rpm, peak velocity [m/s], peak forces [N]."""
 
     hub: float
     rpm: float
@@ -91,7 +91,7 @@ def vda_test(damper: str = "whitebox", hubs=(0.025, 0.05, 0.075, 0.1), rpms=(25,
             last = r.time >= stop - T - 1e-12
             F, v, q = r["damper.F"][last], r["rig.v"][last], r["rig.q"][last]
             work = float(np.sum(F[:-1] * v[:-1]) * step)
-            A, w = hub / 2, 2 * math.pi * rpm / 60
+            A, w = hub, 2 * math.pi * rpm / 60  # amplitude = hub (models.rig)
             out.points.append(VDAPoint(hub, rpm, A * w, float(F.max()), float(F.min()), work))
             out.loops[(hub, rpm)] = (q, F)
     return out
@@ -263,4 +263,4 @@ def ziegler_nichols(valve: str = "nominal", step: float = 1e-3) -> Tuning:
 
     up = ultimate_point(ValveParams.preset(valve), step)
     return Tuning(valve, step, up.g_0, up.T_0, pid_gains("ziegler_nichols", up.g_0, up.T_0),
-                  pid_gains("optimised", up.g_0, up.T_0))
+                  pid_gains("study_optimised", up.g_0, up.T_0))

@@ -10,6 +10,8 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .fmu import REPO_ROOT
 
 ROADS = ("brick", "hump", "stochastic")
@@ -39,75 +41,238 @@ def _table(head, rows):
     return "\n".join(out)
 
 
-def study_report(out: Path, scenario_dir: Path | None = None, progress=print) -> Path:
-    """Run the study scenarios and identification tests; write ``out/report.md`` and figures."""
+SPREAD = 1.5  # widening of the hard-soft spread (same f_d) for the curve sensitivity run
+
+
+def _ring_share(err, dt, f_u):
+    """Share of the error's power within 0.7-1.4 times the loop's ultimate frequency ``f_u`` [Hz]."""
+    from .metrics import psd
+
+    sp = psd(np.asarray(err), dt, segment=1.0)
+    band = (sp.f >= 0.7 * f_u) & (sp.f <= 1.4 * f_u)
+    return float(sp.psd[band].sum() / sp.psd.sum())
+
+
+def _cell(ours, study):
+    return {"ours": None if ours is None else float(ours), "study": study}
+
+
+def _reversal_share(v, err, dt, window=0.02):
+    """Share of the squared error within ``window`` s after a sign change of ``v``."""
+    v = np.asarray(v)
+    idx = np.nonzero(np.signbit(v[1:]) != np.signbit(v[:-1]))[0] + 1
+    mask = np.zeros(len(v), bool)
+    w = int(round(window / dt))
+    for i in idx:
+        mask[i:i + w] = True
+    e2 = np.asarray(err) ** 2
+    return float(e2[mask].sum() / e2.sum()) if e2.sum() > 0 else float("nan")
+
+
+def _overshoot(v, F, F_d, dt, window=0.01, v_min=0.02):
+    """Mean force error in the direction of motion, ``sign(v) (F - F_d)`` [N], over ``window`` s
+    after upward (into compression) and downward (into rebound) sign changes of ``v``.
+
+    Only reversals that reach ``|v| >= v_min`` within the window count (no chatter near 0).
+    Negative: too little force for the new direction; positive: too much.
+    """
+    v, F, F_d = (np.asarray(x) for x in (v, F, F_d))
+    w = int(round(window / dt))
+    up, down = [], []
+    for i in np.nonzero(np.signbit(v[1:]) != np.signbit(v[:-1]))[0] + 1:
+        seg = slice(i, min(i + w, len(v)))
+        if np.max(np.abs(v[seg])) < v_min:
+            continue
+        e = np.sign(v[seg]) * (F[seg] - F_d[seg])
+        (up if v[i] > 0 else down).append(float(np.mean(e)))
+    return (float(np.mean(up)) if up else float("nan"), float(np.mean(down)) if down else float("nan"),
+            len(up), len(down))
+
+
+def _low_velocity(v, F, F_d, v_low=0.1):
+    """Relative RMS error ``RMS(F - F_d) / RMS(F_d)`` below and above ``|v| = v_low``, and the time share below."""
+    v, F, F_d = (np.asarray(x) for x in (v, F, F_d))
+    lo = np.abs(v) < v_low
+    rel = [float(np.sqrt(np.mean((F[m] - F_d[m]) ** 2) / np.mean(F_d[m] ** 2))) for m in (lo, ~lo)]
+    return rel[0], rel[1], float(lo.mean())
+
+
+def vehicle_modes():
+    """Undamped natural frequencies [Hz] of the linearised quarter truck with driver (ride height)."""
+    from models.vehicle import VehicleParams
+
+    p = VehicleParams()
+    M = np.diag([p.m_s, p.m_u, p.m_d])
+    k_a, k_t, k_s = p.k_air0, p.k_t, p.k_seat
+    K = np.array([[k_a + k_s, -k_a, -k_s], [-k_a, k_a + k_t, 0.0], [-k_s, 0.0, k_s]])
+    w2 = np.sort(np.linalg.eigvals(np.linalg.solve(M, K)).real)
+    return tuple(float(np.sqrt(x) / (2 * np.pi)) for x in w2)
+
+
+def study_report(out: Path, scenario_dir: Path | None = None, progress=print, quick: bool = False) -> Path:
+    """Run the study scenarios and identification tests; write ``out/report.md``, ``out/report.json``, figures.
+
+    ``quick`` shortens every controlled run to 2 s (for the test suite; the numbers are
+    then not the study's comparison).
+    """
     from . import plots
     from .identify import fit_valve, vda_test, voltage_step_test, warming_table, ziegler_nichols
     from .master import simulate
-    from .metrics import rms
+    from .metrics import lag_compensated, rms
     from .scenario import load_scenario
-    from models.curves import F_PASSIVE, V_GRID
-    from models.valve import SECOND_ORDER_PRESETS
+    from models.curves import (F_D_COMPRESSION, F_D_REBOUND, F_PASSIVE, HARD_COMPRESSION_FRACTION,
+                               SOFT_REBOUND_FRACTION, V_GRID, ohlins_laws)
+    from models.optimised_gains import GAINS, INFO
+    from models.tuning import ultimate_point
+    from models.valve import SECOND_ORDER_PRESETS, ValveParams
+    from models.whitebox import A_ANN, WhiteboxParams
 
     t_start = time.perf_counter()
     out = Path(out)
     fig = out / "figures"
     fig.mkdir(parents=True, exist_ok=True)
     sdir = Path(scenario_dir or REPO_ROOT / "scenarios")
+    short = {"experiment.stop": 2.0} if quick else {}
+
+    def run(name, **over):
+        progress(f"running {name}" + (f" {over}" if over else ""))
+        return simulate(load_scenario(sdir / f"{name}.yaml", overrides={**short, **over} if name[-7:] != "passive"
+                                      else dict(over)))
+
     res = {}
     for road in ROADS:
         for m in ("passive",) + MODELS:
-            name = f"{road}_{m}"
-            progress(f"running {name}")
-            res[name] = simulate(load_scenario(sdir / f"{name}.yaml"))
-    zn = {}
-    for m in MODELS:
-        progress(f"running stochastic_{m} with Ziegler-Nichols tuning")
-        zn[m] = simulate(load_scenario(sdir / f"stochastic_{m}.yaml", overrides={"controller.tuning": "ziegler_nichols"}))
+            res[f"{road}_{m}"] = run(f"{road}_{m}")
+    zn = {m: run(f"stochastic_{m}", **{"controller.tuning": "ziegler_nichols"}) for m in MODELS}
+    ecu = run("ecu_stochastic_nominal")
+    ff = run("stochastic_first_order", **{"controller.feedforward": 1})
+    # measured sensitivities for the causes: loop timing (1 ms controller) and the hard-soft spread
+    ecu_brick = run("brick_nominal", **{"experiment.step_multiples": {"road": 10, "controller": 10},
+                                        "controller.tuning_step": 0.001})
+    hard_w, soft_w = ohlins_laws(1.0 - SPREAD * (1.0 - SOFT_REBOUND_FRACTION),
+                                 1.0 + SPREAD * (HARD_COMPRESSION_FRACTION - 1.0))
+    wide = {f"{c}.{k}": list(law.table()) for c in ("damper", "controller")
+            for k, law in (("F_hard", hard_w), ("F_soft", soft_w))}
+    wide_brick = run("brick_nominal", **wide)
+
+    rc = {road: {m: res[f"{road}_{m}"].metrics["rms_comp"] for m in MODELS} for road in ROADS}
+    study_rc = {road: {m: STUDY["rms_comp"][m][i] for m in MODELS} for i, road in enumerate(ROADS)}
+
+    # passive, hump over 0-6 s (the study's hump values are 6-s values)
+    passive = {}
+    for road in ROADS:
+        r = res[f"{road}_passive"]
+        sel = r.time <= 6.0 + 1e-9 if road == "hump" else slice(None)
+        passive[road] = {"F": rms(r["damper.F"][sel]), "a": rms(r["vehicle.a_d"][sel]),
+                         "window": "0-6 s" if road == "hump" else f"0-{r.time[-1]:.0f} s"}
+    K_opt = GAINS.get(("nominal", 1e-4))
+    dt = float(res["stochastic_nominal"].time[1] - res["stochastic_nominal"].time[0])
 
     L = ["# Design study reproduction report", "",
          "Generated by `cosim report study` (do not edit). Study: K.P. van Gend, TU Eindhoven WFW 97.076 (1997);",
          "equation numbers in brackets. Our curves, air spring and road filter are reconstructions (see below), so",
-         "numbers are compared, not expected to match.", ""]
+         "numbers are compared, not expected to match." + (" **Quick mode: 2-s runs, not a comparison.**" if quick
+                                                           else ""), "",
+         "Setup as the study has it: the study's continuous SIMULINK loop is reproduced by vehicle, damper and "
+         "controller exchanging every 0.1 ms (road every 1 ms; multi-rate master, `cosim.master`); the PID [55] on "
+         "the error only; one tuning, made on the nominal valve, for all four valve models; Öhlins curves with the "
+         f"study's §6.5 polarity (desired setting {F_D_REBOUND} in rebound, {F_D_COMPRESSION} in compression, "
+         "`models/curves.py`)." + (f" Optimised gains (`models/optimised_gains.py`): K_p = {K_opt[0]:.4g}, "
+                                    f"K_i = {1000 * K_opt[1]:.4g} ms, K_d = {1000 * K_opt[2]:.4g} ms." if K_opt else ""),
+         ""]
 
-    # --- passive
     L += ["## Passive reference (section 5.4)", ""]
-    rows = []
-    for road in ROADS:
-        r = res[f"{road}_passive"]
-        rows.append([road, r.metrics["rms_a_d"], STUDY["rms_a_d_passive"][road], r.metrics["aw_a_d"],
-                     r.metrics["rms_F_d"], STUDY["rms_F_d_passive"][road]])
-    L += [_table(["road", "RMS driver accel, ours (m/s^2)", "study", "ISO 2631 a_w, ours (m/s^2)",
+    rows = [[road, passive[road]["window"], passive[road]["a"], STUDY["rms_a_d_passive"][road],
+             res[f"{road}_passive"].metrics["aw_a_d"], passive[road]["F"], STUDY["rms_F_d_passive"][road]]
+            for road in ROADS]
+    L += [_table(["road", "window", "RMS driver accel, ours (m/s^2)", "study", "ISO 2631 a_w, ours (m/s^2)",
                   "RMS F_d, ours (N)", "study"], rows), ""]
 
-    # --- controlled
+    # causes measured per run
+    share = {road: {m: _reversal_share(res[f"{road}_{m}"]["vehicle.v"],
+                                       res[f"{road}_{m}"]["damper.F"] - res[f"{road}_{m}"]["controller.F_d"], dt)
+                    for m in MODELS} for road in ROADS}
+    ups = {m: ultimate_point(ValveParams.preset(m), 1e-4) for m in ("minimal", "nominal", "maximal")}
+    gm = {m: ups[m].g_0 / K_opt[0] if K_opt else float("nan") for m in ups}
+    gm_max = gm["maximal"]
+    ring = {road: {m: _ring_share(res[f"{road}_{m}"]["damper.F"] - res[f"{road}_{m}"]["controller.F_d"], dt,
+                                  1.0 / ups[m].T_0) for m in ups} for road in ROADS}
+    ecu_ratio = ecu.metrics["rms_comp"] / rc["stochastic"]["nominal"]
+    ecu_b = ecu_brick.metrics["rms_comp"] / rc["brick"]["nominal"]
+    wide_b = wide_brick.metrics["rms_comp"] / rc["brick"]["nominal"]
+
+    def cause(road, m):
+        o, s_ = rc[road][m], study_rc[road][m]
+        if abs(o / s_ - 1) <= 0.30:
+            return "within +-30 %"
+        parts = []
+        if share[road][m] >= 0.5:
+            parts.append(f"reversal steps: {100 * share[road][m]:.0f} % of our error energy lies within 20 ms after "
+                         f"a velocity reversal, where the setting steps {F_D_REBOUND} <-> {F_D_COMPRESSION} between "
+                         "the reconstructed Öhlins curves, so the hard-soft spread (not in the study) scales the "
+                         f"error: {SPREAD} times the spread gives {wide_b:.2f} times the error (brick, nominal, "
+                         "measured)")
+        if m in ring[road] and ring[road][m] >= 0.3:
+            parts.append(f"ringing: {100 * ring[road][m]:.0f} % of the error power lies near the loop's ultimate "
+                         f"frequency {1 / ups[m].T_0:.0f} Hz; the optimised K_p leaves a P-loop gain margin of "
+                         f"{gm[m]:.2f} on this valve, so long compression strokes (hump) ring")
+        if o < s_:
+            parts.append(f"loop timing: a 1 ms sampled controller gives {ecu_b:.2f} times our brick/nominal error and "
+                         f"{ecu_ratio:.2f} times the stochastic one (measured); the study's loop timing is not stated "
+                         "beyond its 1 ms step")
+        return "; ".join(parts) or "cause not established"
+
     L += ["## Tracking error RMS_comp(F - F_d) [51], PID with the optimised tuning (section 6.4)", ""]
     rows = []
     for m in MODELS:
         row = [m]
-        for i, road in enumerate(ROADS):
-            row += [res[f"{road}_{m}"].metrics["rms_comp"], STUDY["rms_comp"][m][i]]
+        for road in ROADS:
+            row += [rc[road][m], study_rc[road][m], f"{100 * (rc[road][m] / study_rc[road][m] - 1):+.0f} %"]
         rows.append(row)
-    L += [_table(["valve model", "brick ours (N)", "study", "hump ours (N)", "study", "stochastic ours (N)", "study"],
-                 rows), ""]
+    L += [_table(["valve model", "brick ours (N)", "study", "diff", "hump ours (N)", "study", "diff",
+                  "stochastic ours (N)", "study", "diff"], rows), ""]
+    L += ["Cells outside +-30 % of the study's, with the measured cause:", ""]
+    L += [f"- {road} / {m}: ours {rc[road][m]:.0f} N, study {study_rc[road][m]} N: {cause(road, m)}."
+          for road in ROADS for m in MODELS if abs(rc[road][m] / study_rc[road][m] - 1) > 0.30] or ["- none"]
+    L += ["", f"Loop timing, measured: the 1 ms digital controller (ECU case, `ecu_stochastic_nominal.yaml`, gains "
+          f"for the 1 ms loop) gives {ecu.metrics['rms_comp']:.0f} N on the stochastic road with the nominal valve, "
+          f"{ecu_ratio:.2f} times the continuous-like loop's {rc['stochastic']['nominal']:.0f} N. Feed-forward "
+          f"(our option `controller.feedforward`, not the study's): first-order valve, stochastic road "
+          f"{ff.metrics['rms_comp']:.0f} N against {rc['stochastic']['first_order']:.0f} N without.", ""]
     L += ["## Ziegler-Nichols tuning only, stochastic road", ""]
-    L += [_table(["valve model", "RMS_comp ours (N)", "study (N)"],
-                 [[m, zn[m].metrics["rms_comp"], STUDY["zn_stochastic"][m]] for m in MODELS]), ""]
+    L += [_table(["valve model", "RMS_comp ZN ours (N)", "study (N)", "optimised ours (N)", "study (N)"],
+                 [[m, zn[m].metrics["rms_comp"], STUDY["zn_stochastic"][m], rc["stochastic"][m],
+                   study_rc["stochastic"][m]] for m in MODELS]), ""]
 
-    # --- driver RMS_comp vs lag
+    # --- driver view (sections 5.4.1-5.4.2): RMS(a_c(t) - a_p(t - lag))
     a_p = res["stochastic_passive"]["vehicle.a_d"]
-    lag_rows = []
-    for k in range(6):
-        row = [f"{k} ms"]
-        for m in ("minimal", "maximal"):
-            a_c = res[f"stochastic_{m}"]["vehicle.a_d"]
-            row.append(rms(a_c[k:] - a_p[: len(a_p) - k]))
-        row.append(STUDY["driver_fast"][k])
-        lag_rows.append(row)
-    L += ["## Driver acceleration, controlled against passive, stochastic road: RMS(a_c(t) - a_p(t - lag))", "",
-          _table(["lag", "fast (minimal) ours (m/s^2)", "slow (maximal) ours", "study fast"], lag_rows),
-          f"\nStudy, slow damper: {STUDY['driver_slow'][0]} to {STUDY['driver_slow'][1]} m/s^2.", ""]
+    n_lag = int(round(0.001 / dt))
+    drv = {}
+    for m, label in (("minimal", "fast"), ("maximal", "slow")):
+        a_c = res[f"stochastic_{m}"]["vehicle.a_d"]
+        n = min(len(a_c), len(a_p))
+        drv[label] = [rms(a_c[k * n_lag:n] - a_p[: n - k * n_lag]) for k in range(6)]
+    lag_rows = [[f"{k} ms", drv["fast"][k], STUDY["driver_fast"][k], drv["slow"][k]] for k in range(6)]
+    L += ["## Driver view: fast against slow damper (sections 5.4.1-5.4.2)", "",
+          "Driver acceleration of the controlled truck against the passive one, stochastic road: "
+          "RMS(a_c(t) - a_p(t - lag)); fast = minimal valve, slow = maximal valve.", "",
+          _table(["lag", "fast ours (m/s^2)", "fast study", "slow ours (m/s^2)"], lag_rows),
+          f"\nStudy, slow damper: {STUDY['driver_slow'][0]} to {STUDY['driver_slow'][1]} m/s^2; ours "
+          f"{min(drv['slow']):.4f} to {max(drv['slow']):.4f} m/s^2.", ""]
+    # slope of the lag table at large lags ~ RMS driver jerk
+    slope_ours = (drv["fast"][5] - drv["fast"][2]) / 0.003
+    slope_study = (STUDY["driver_fast"][5] - STUDY["driver_fast"][2]) / 0.003
+    jerk = np.diff(a_p) / dt
+    from .metrics import psd as _psd
 
+    sp = _psd(jerk, dt)
+    hi = float(np.sum(sp.psd[sp.f > 10.0]) / np.sum(sp.psd))
+    L += [f"Slope of the fast table from 2 to 5 ms: ours {slope_ours:.1f} m/s^3, study {slope_study:.1f} m/s^3 "
+          f"({slope_ours / slope_study:.2f} times). For lags longer than the error's own lag the slope approaches "
+          f"the RMS jerk of the driver acceleration; the passive truck's is {rms(jerk):.1f} m/s^3 here, "
+          f"{100 * hi:.0f} % of its power above 10 Hz, which the (reconstructed) road filter and the seat damper's "
+          "high-frequency path set. **Cause not established**: the study gives neither its road filter nor its "
+          "seat model's high-frequency behaviour, so we cannot tell which of the two makes its driver smoother.", ""]
     # --- figures
     L += ["## Figures", ""]
     for road in ROADS:
@@ -181,33 +346,124 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print) ->
           _table(["valve", "g_0", "T_0 (ms)", "K_p", "K_i ZN (ms)", "K_d ZN (ms)", "K_i opt (ms)", "K_d opt (ms)"],
                  zrows), ""]
 
-    # --- explanations
-    rc = {m: res[f"stochastic_{m}"].metrics["rms_comp"] for m in MODELS}
+    # --- conclusions, one row each
+    ranks = {road: rc[road]["minimal"] < rc[road]["nominal"] < rc[road]["maximal"] for road in ROADS}
+    fo = {road: min(rc[road]["minimal"], rc[road]["nominal"]) <= rc[road]["first_order"]
+          <= max(rc[road]["minimal"], rc[road]["nominal"]) for road in ROADS}
+    gain = {m: 1 - rc["stochastic"][m] / zn[m].metrics["rms_comp"] for m in MODELS}
+    gain_study = {m: 1 - study_rc["stochastic"][m] / STUDY["zn_stochastic"][m] for m in MODELS}
+    g_mean = float(np.mean(list(gain.values())))
+    lags = {f"{road}_{m}": lag_compensated(res[f"{road}_{m}"]["damper.F"], res[f"{road}_{m}"]["controller.F_d"],
+                                           dt, 0.02, 0.001).lag for road in ROADS for m in MODELS}
+    lag_in = sum(0.0 <= x <= 0.003 + 1e-12 for x in lags.values())
+    rn = res["stochastic_nominal"]
+    o_up, o_down, n_up, n_down = _overshoot(rn["vehicle.v"], rn["damper.F"], rn["controller.F_d"], dt)
+    lo, hi_v, frac_lo = _low_velocity(rn["vehicle.v"], rn["damper.F"], rn["controller.F_d"])
+    fast_lt_slow = all(f < s_ for f, s_ in zip(drv["fast"], drv["slow"]))
+    within = sum(abs(rc[r][m] / study_rc[r][m] - 1) <= 0.30 for r in ROADS for m in MODELS)
+
+    def yn(ok_all, ok_some=False):
+        return "yes" if ok_all else ("partly" if ok_some else "no")
+
+    conclusions = [
+        {"id": "minimal_best_maximal_worst",
+         "study": "minimal < nominal < maximal on every road (stochastic 177 < 266 < 711 N); maximal nearly unstable",
+         "ours": "; ".join(f"{r}: {rc[r]['minimal']:.0f} / {rc[r]['nominal']:.0f} / {rc[r]['maximal']:.0f} N"
+                           for r in ROADS) + f"; maximal loop gain margin {gm_max:.2f} under the nominal tuning",
+         "reproduced": yn(all(ranks.values()), any(ranks.values())),
+         "reason": ("ordering holds on " + ", ".join(r for r in ROADS if ranks[r]) if any(ranks.values())
+                    else "ordering does not hold") + f"; P-loop gain margin of the maximal valve under the one "
+                   f"(nominal) tuning {gm_max:.2f}: " + ("near instability, as the study's"
+                                                         if gm_max < 1.2 else "not near instability")},
+        {"id": "first_order_vs_second_order",
+         "study": "first-order model between minimal and nominal on every road (e.g. stochastic 177 < 234 < 266 N)",
+         "ours": "; ".join(f"{r}: {rc[r]['first_order']:.0f} N (minimal {rc[r]['minimal']:.0f}, nominal "
+                           f"{rc[r]['nominal']:.0f})" for r in ROADS),
+         "reproduced": yn(all(fo.values()), any(fo.values())),
+         "reason": ("as the study" if all(fo.values()) else
+                    "ours: the first-order valve [41] (no dead time) beats the minimal set (1 ms dead time) where it "
+                    "is below it; both models are as the study states them, so the cause is not established - "
+                    "the study's first-order runs may have had a dead time or tuning it does not report")},
+        {"id": "optimised_20pct_better_than_zn",
+         "study": "optimised about 20 % better than Ziegler-Nichols on the stochastic road ("
+                  + ", ".join(f"{m} {100 * gain_study[m]:+.0f} %" for m in MODELS) + ")",
+         "ours": ", ".join(f"{m} {100 * gain[m]:+.0f} %" for m in MODELS) + f" (mean {100 * g_mean:+.0f} %)",
+         "reproduced": yn(0.10 <= g_mean <= 0.30, g_mean > 0),
+         "reason": "ours: scipy Nelder-Mead on RMS_comp, nominal valve, stochastic road seed 2 (not the seed "
+                   "evaluated here), the gains then used for all four valves"},
+        {"id": "lag_compensation_0_3ms",
+         "study": "lag compensation [50]-[52] finds optimal lags of 0-3 ms",
+         "ours": f"{lag_in} of {len(lags)} runs in 0-3 ms; lags "
+                 + ", ".join(f"{k} {1000 * v:.0f} ms" for k, v in lags.items()),
+         "reproduced": yn(lag_in == len(lags), lag_in > 0),
+         "reason": "lag searched 0-20 ms in 1 ms steps as the study; a lag outside 0-3 ms means the realised force "
+                   "trails the desired one by more than the valve dead time"},
+        {"id": "fast_vs_slow_driver",
+         "study": f"driver feels the fast damper less: fast 0.0258-0.0760, slow {STUDY['driver_slow'][0]}-"
+                  f"{STUDY['driver_slow'][1]} m/s^2 (lags 0-5 ms)",
+         "ours": f"fast {min(drv['fast']):.4f}-{max(drv['fast']):.4f}, slow {min(drv['slow']):.4f}-"
+                 f"{max(drv['slow']):.4f} m/s^2",
+         "reproduced": yn(fast_lt_slow and 0.5 < min(drv["fast"]) / 0.0258 < 2.0, fast_lt_slow),
+         "reason": "ordering fast < slow at every lag: " + ("yes" if fast_lt_slow else "no")
+                   + f"; the table's slope is {slope_ours / slope_study:.2f} times the study's (cause not "
+                   "established, see the driver section)"},
+        {"id": "overshoot_at_sign_change",
+         "study": "at a velocity sign change the damper is still in the previous setting: too little force going "
+                  "positive (into compression), too much going negative",
+         "ours": f"mean sign(v) (F - F_d) over 10 ms after the reversal: {o_up:+.0f} N going positive "
+                 f"({n_up} reversals), {o_down:+.0f} N going negative ({n_down}); stochastic road, nominal valve",
+         "reproduced": yn(o_up < 0 < o_down, (o_up < 0) or (o_down > 0)),
+         "reason": "sign fixed by the curves' polarity (soft-ish in rebound, hard-ish in compression) and the "
+                   "valve's lag"},
+        {"id": "low_velocity",
+         "study": "unclear whether the controller suffices, especially at low relative velocity",
+         "ours": f"relative RMS error {100 * lo:.0f} % below |v| = 0.1 m/s ({100 * frac_lo:.0f} % of the time) "
+                 f"against {100 * hi_v:.0f} % above; stochastic road, nominal valve",
+         "reproduced": yn(lo > hi_v),
+         "reason": "near v = 0 hard and soft meet, so the damper has no authority (regularised [53]/[54]) and every "
+                   "reversal asks for a full setting step"},
+        {"id": "rms_comp_within_30pct",
+         "study": "RMS_comp table, section 6.4",
+         "ours": f"{within} of 12 cells within +-30 %",
+         "reproduced": yn(within == 12, within > 0),
+         "reason": "cells outside: see the causes listed under the RMS_comp table"},
+    ]
+    L += ["## The study's conclusions, one row each", "",
+          _table(["conclusion", "study", "ours", "reproduced", "reason"],
+                 [[c["id"], c["study"], c["ours"], c["reproduced"], c["reason"]] for c in conclusions]), ""]
+
+    # --- explanations (every number computed)
+    modes = vehicle_modes()
+    wb = WhiteboxParams()
     L += ["## Why our numbers differ", "",
           "- **Curves.** The measured Öhlins hard/soft curves and the DAF 95 curve are not in the study; ours are "
-          "bleed/blow-off/restriction laws through the study's blow-off targets (`models/curves.py`). Two Öhlins "
-          "bracket the passive curve at every velocity, so the controller always has authority except at v = 0.",
-          "- **Air spring.** Figure 41 is missing; our polytropic air spring gives 0.98 Hz / 8.8 Hz modes. Its "
-          "stiffness sets how much of the road reaches the damper, hence the RMS forces on the brick and hump.",
+          "bleed/blow-off/restriction laws through the study's blow-off targets, the Öhlins curves derived from the "
+          "§6.5 polarity (`models/curves.py`).",
+          f"- **Air spring.** Figure 41 is missing; our polytropic air spring gives {modes[0]:.2f} Hz / "
+          f"{modes[1]:.1f} Hz chassis/axle modes (driver {modes[2]:.1f} Hz, linearised). Its stiffness sets how much of "
+          "the road reaches the damper, hence the RMS forces on the brick and hump.",
           "- **Stochastic road.** Neither filter nor level is given; the level was calibrated so the passive RMS "
-          f"force is the study's 2090 N. The passive driver acceleration ({res['stochastic_passive'].metrics['rms_a_d']:.3f} "
-          "m/s^2 against 0.540) is then an independent check.",
-          "- **Tuning.** Each second-order valve model is tuned from its own sampled loop's ultimate point; the "
-          "first-order valve alone has no finite ultimate gain, so its runs use the nominal tuning. The derivative "
-          "filter is N = 2 (its time constant must exceed the 1 ms sample; see `models/controller.py`).",
-          f"- **Ordering.** Ours: minimal {rc['minimal']:.0f} N < nominal {rc['nominal']:.0f} N < maximal "
-          f"{rc['maximal']:.0f} N on the stochastic road, as in the study (177 < 266 < 711). Our maximal model is "
-          "not unstable because its own tuning is used; the study applied one tuning to all models.",
-          f"- **First-order valve.** Ours {rc['first_order']:.0f} N against 234 N: our first-order valve has no "
-          "dead time and the feedforward [53] already places the valve near its target.",
-          "- **White-box blow-off.** With the study's p_b and p_r on the piston annulus the white-box damper's "
-          "blow-off forces are 1564 N and 5223 N, not the 2500/8000 N targets (`models/whitebox.py`).",
+          f"force is the study's 2090 N (ours {passive['stochastic']['F']:.0f} N). The passive driver acceleration "
+          f"({passive['stochastic']['a']:.3f} m/s^2 against 0.540) is then an independent check.",
+          f"- **Hump window.** The study's hump values are over 0-6 s; ours over the same window: "
+          f"{passive['hump']['a']:.2f} m/s^2 and {passive['hump']['F']:.0f} N.",
+          "- **Tuning.** One tuning for every valve, as the study: gains optimised on the nominal valve "
+          f"({INFO.get(('nominal', 1e-4), {}).get('evaluations', '?')} evaluations; objective in "
+          "`models/optimised_gains.py`). Per-valve tuning is an option (`controller.tuning_valve`).",
+          f"- **White-box blow-off.** With the study's p_b and p_r on the piston annulus the white-box damper's "
+          f"blow-off forces are {A_ANN * wb.p_b:.0f} N and {A_ANN * wb.p_r:.0f} N, not the 2500/8000 N targets "
+          "(`models/whitebox.py`).",
           "", f"Report generated in {time.perf_counter() - t_start:.0f} s."]
     path = out / "report.md"
     path.write_text("\n".join(L) + "\n")
-    summary = {"rms_comp": {f"{road}_{m}": res[f"{road}_{m}"].metrics["rms_comp"] for road in ROADS for m in MODELS},
-               "zn_rms_comp": {m: zn[m].metrics["rms_comp"] for m in MODELS},
-               "passive": {road: res[f"{road}_passive"].metrics for road in ROADS},
-               "warming_c_oil": w.c_oil}
-    (out / "report.json").write_text(json.dumps(summary, indent=2))
+    tables = {
+        "rms_comp": {road: {m: _cell(rc[road][m], study_rc[road][m]) for m in MODELS} for road in ROADS},
+        "rms_force": {road: _cell(passive[road]["F"], STUDY["rms_F_d_passive"][road]) for road in ROADS},
+        "rms_driver": {road: _cell(passive[road]["a"], STUDY["rms_a_d_passive"][road]) for road in ROADS},
+        "zn_only": {"stochastic": {m: _cell(zn[m].metrics["rms_comp"], STUDY["zn_stochastic"][m]) for m in MODELS}},
+        "driver_lag": {label: [_cell(drv[label][k], STUDY["driver_fast"][k] if label == "fast" else None)
+                               for k in range(6)] for label in ("fast", "slow")},
+    }
+    (out / "report.json").write_text(json.dumps({"tables": tables, "conclusions": conclusions,
+                                                 "quick": quick}, indent=2))
     return path
