@@ -13,7 +13,18 @@ Measured in one process, one run:
   Python) without physics or master logic;
 * ``ratio_loop_to_floor``: our stepping loop over the floor (target <= 2);
 * ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
-  inputs held at typical values.
+  inputs held at typical values;
+* ``faithful`` (and ``ecu``): the whole ``cosim run`` command (a fresh process: imports,
+  FMU loading, 60 s of simulation, CSV, summary and plots) for the study's loop at 0.1 ms
+  (``scenarios/stochastic_nominal.yaml``: vehicle, damper, controller every 0.1 ms, road
+  every 1 ms) and for the ECU case (``scenarios/ecu_stochastic_nominal.yaml``: controller
+  every 1 ms), each against a floor of the same multi-rate call pattern on trivial FMUs,
+  with the machine's load average at the time (the machine is shared).
+
+``scenario`` keeps measuring the single-rate 1 ms loop (``stochastic_first_order.yaml``
+with ``experiment.step = 1 ms``, no multiples, the controller tuned for 1 ms), so it
+stays comparable with earlier results. ``--parts`` selects what to run; results are
+merged into an existing ``--out`` file (other keys are kept).
 """
 from __future__ import annotations
 
@@ -109,8 +120,8 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
     from cosim.sweep import Sweep, get_client, run_sweep
 
     base = ROOT / "scenarios" / "stochastic_first_order.yaml"
-    cases = [{"controller.scale": round(0.6 + 0.05 * i, 3)} for i in range(n_cases)]
-    sw = Sweep("bench", ROOT / "bench", base, {"stop": stop}, cases)
+    cases = [{"controller.scale": round(0.6 + 0.05 * i, 3), "controller.tuning_step": 0.001} for i in range(n_cases)]
+    sw = Sweep("bench", ROOT / "bench", base, {"stop": stop, "step": 0.001, "step_multiples": {}}, cases)
     _warm_worker(str(base))
     client = get_client(n_workers=workers)
     pairs = []
@@ -171,14 +182,91 @@ def diagnose_bench() -> dict:
     return out
 
 
+#: the single-rate 1 ms loop, as measured before the study scenarios moved to 0.1 ms
+ONE_MS = {"experiment.step": 0.001, "experiment.step_multiples": {}, "controller.tuning_step": 0.001}
+
+
+def whole_command(scenario: str, trivial: Path) -> dict:
+    """Wall time of ``cosim run <scenario>`` in a fresh process, and the floor of its call pattern."""
+    import os
+    import subprocess
+    import tempfile
+
+    from cosim.master import Master
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / scenario)
+    e = sc.experiment
+    m = Master(sc)
+    m._instantiate()
+    m._initialise()
+    m._bind()
+    mult = {it.name: int(e.step_multiples.get(it.name, 1)) for it in m.insts}
+    shapes = {it.name: (it.n_in, it.n_out) for it in m.insts}
+    for fmu in m.fmus.values():
+        fmu.fmi2FreeInstance(fmu.component)
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        p = subprocess.run([str(ROOT / ".venv" / "bin" / "cosim"), "run", str(ROOT / scenario), "--out", d, "--quiet"],
+                           capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        summ = json.loads((Path(d) / "summary.json").read_text()) if p.returncode in (0, 1) else {}
+    load1 = os.getloadavg()
+    floor = 0.0
+    for k in sorted(set(mult.values())):
+        group = [shapes[n] for n in mult if mult[n] == k]
+        floor += floor_loop(trivial, group, e.n_steps // k, e.step * k)
+    sim = e.stop - e.start
+    loop = summ.get("metadata", summ).get("wall_time_s") if summ else None
+    return {"file": scenario, "exit_code": p.returncode, "base_step_s": e.step, "step_multiples": mult,
+            "simulated_s": sim, "wall_command_s": wall, "real_time_factor_command": sim / wall,
+            "wall_master_s": loop, "floor_s": floor, "ratio_command_to_floor": wall / floor,
+            "ratio_master_to_floor": (loop / floor) if loop else None,
+            "load_average_before_after": [round(load0[0], 2), round(load1[0], 2)],
+            "targets": {"wall_command_s_max": 12.0} if "ecu" not in scenario else {}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    ap.add_argument("--parts", default="scenario,faithful,sweep,diagnose",
+                    help="comma-separated: scenario (1 ms loop, floor, doStep costs), faithful (0.1 ms and ECU "
+                         "whole commands), sweep, diagnose")
     a = ap.parse_args(argv)
+    parts = set(a.parts.split(","))
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml")
+    out_path = Path(a.out)
+    res = json.loads(out_path.read_text()) if out_path.is_file() else {}
+    res["machine"] = {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
+                      "platform": platform.platform()}
+    trivial = build_trivial(ROOT / "build" / "bench")
+    if "faithful" in parts:
+        res["faithful"] = whole_command("scenarios/stochastic_nominal.yaml", trivial)
+        res["ecu"] = whole_command("scenarios/ecu_stochastic_nominal.yaml", trivial)
+    if "sweep" in parts:
+        res["sweep"] = sweep_bench()
+    if "diagnose" in parts:
+        res["diagnose"] = diagnose_bench()
+    if "scenario" in parts:
+        res.update(scenario_bench(trivial))
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(res, indent=2))
+    print(json.dumps(res, indent=2))
+    sys.stdout.flush()
+    import os
+
+    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
+
+
+def scenario_bench(trivial: Path) -> dict:
+    """The single-rate 1 ms loop against its floor, and the per-FMU doStep costs."""
+    from cosim.master import Master, simulate
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml", overrides=ONE_MS)
     e = sc.experiment
     simulate(sc)  # warm-up: FMU extraction, imports inside the FMUs
     t0 = time.perf_counter()
@@ -195,18 +283,14 @@ def main(argv=None) -> int:
         fmu.fmi2FreeInstance(fmu.component)
     loop = total - setup
     shapes = [(it.n_in, it.n_out) for it in m.insts]
-    trivial = build_trivial(ROOT / "build" / "bench")
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
     costs = do_step_costs(sc)
     sim_time = e.stop - e.start
-    sweep = sweep_bench()
-    diag = diagnose_bench()
-    res = {
-        "diagnose": diag,
-        "sweep": sweep,
-        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
-                    "platform": platform.platform()},
-        "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
+    import os
+
+    return {
+        "scenario": {"file": "scenarios/stochastic_first_order.yaml", "overrides": ONE_MS, "steps": e.n_steps,
+                     "step_s": e.step, "load_average": round(os.getloadavg()[0], 2),
                      "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
                      "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
                      "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},
@@ -217,13 +301,6 @@ def main(argv=None) -> int:
         "do_step_us": costs,
         "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
     }
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2))
-    print(json.dumps(res, indent=2))
-    sys.stdout.flush()
-    import os
-
-    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
 
 
 if __name__ == "__main__":

@@ -65,6 +65,7 @@ class CosimSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self._rget = {}
         self._rset = {}
+        self._rname = {}  # value reference -> attribute name of scalar Reals (fast path of get/set_real)
         self._in_init = False
         self._ready = False
         self._start_time = 0.0
@@ -123,6 +124,8 @@ class CosimSlave(Fmi2Slave):
             if spec.type == "Real":
                 self._rget[var.value_reference] = getter
                 self._rset[var.value_reference] = setter
+                if idx is None:
+                    self._rname[var.value_reference] = spec.name
 
     @classmethod
     def interface(cls) -> dict:
@@ -142,18 +145,21 @@ class CosimSlave(Fmi2Slave):
             self._init_outputs()
             if not self._ready:
                 return [math.nan] * len(vrs)
-        g = self._rget
+        d, names, g = self.__dict__, self._rname, self._rget
         try:
-            return [float(g[vr]()) for vr in vrs]
+            return [float(d[names[vr]]) if vr in names else float(g[vr]()) for vr in vrs]
         except Exception as exc:
             self._fail(f"get_real: {type(exc).__name__}: {exc}")
             return [math.nan] * len(vrs)
 
     def set_real(self, vrs, values):
-        s = self._rset
+        d, names, s = self.__dict__, self._rname, self._rset
         try:
             for vr, val in zip(vrs, values):
-                s[vr](val)
+                if vr in names:
+                    d[names[vr]] = val
+                else:
+                    s[vr](val)
         except Exception as exc:
             self._fail(f"set_real: {type(exc).__name__}: {exc}")
 
