@@ -75,3 +75,18 @@ experiment: {{start: 0, stop: 0.012, step: {H}, step_multiples: {bad}}}
     with pytest.raises(ScenarioError, match=match) as exc:
         parse_scenario_text(text)
     assert "line 6" in str(exc.value) or ":6" in str(exc.value)
+
+
+def test_ssp_export_refuses_a_multi_rate_scenario(testode_fmu, tmp_path):
+    from cosim.errors import FMUError
+    from cosim.ssp import export_ssp
+
+    text = f"""
+components:
+  A: {{fmu: {testode_fmu}, parameters: {{u: 1.0}}}}
+  B: {{fmu: {testode_fmu}}}
+connections: [A.y -> B.u]
+experiment: {{start: 0, stop: 0.012, step: {H}, step_multiples: {{B: 2}}}}
+"""
+    with pytest.raises(FMUError, match=r"step_multiples \{'B': 2\}: SSP 1.0 has no per-component"):
+        export_ssp(parse_scenario_text(text), tmp_path / "x.ssp")

@@ -37,6 +37,12 @@ def export_ssp(scenario, out: Path) -> Path:
     """Write ``scenario`` (a :class:`~cosim.scenario.Scenario`) as an SSP archive at ``out``."""
     out = Path(out)
     e = scenario.experiment
+    if getattr(e, "step_multiples", None):
+        from .errors import FMUError
+
+        raise FMUError(f"{scenario.name}: experiment.step_multiples {dict(e.step_multiples)}: SSP 1.0 has no "
+                       "per-component communication step; export a single-rate scenario (override "
+                       "experiment.step_multiples to {}) or run the multi-rate one with cosim run")
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=scenario.name)
     system = ET.SubElement(root, _q("ssd", "System"), name=scenario.name)
     elements = ET.SubElement(system, _q("ssd", "Elements"))
