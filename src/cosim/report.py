@@ -37,7 +37,8 @@ def _fmt(x, nd=4):
 
 def _table(head, rows):
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    out += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c for c in r) + " |" for r in rows]
+    out += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c.replace("|", "/") for c in r) + " |"
+            for r in rows]
     return "\n".join(out)
 
 
@@ -215,7 +216,7 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
         if m in ring[road] and ring[road][m] >= 0.3:
             parts.append(f"ringing: {100 * ring[road][m]:.0f} % of the error power lies near the loop's ultimate "
                          f"frequency {1 / ups[m].T_0:.0f} Hz; the optimised K_p leaves a P-loop gain margin of "
-                         f"{gm[m]:.2f} on this valve, so long compression strokes (hump) ring")
+                         f"{gm[m]:.2f} on this valve, so the loop rings (most on the hump's long compression strokes)")
         if o < s_:
             parts.append(f"loop timing: a 1 ms sampled controller gives {ecu_b:.2f} times our brick/nominal error and "
                          f"{ecu_ratio:.2f} times the stochastic one (measured); the study's loop timing is not stated "
@@ -417,7 +418,7 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
                    "valve's lag"},
         {"id": "low_velocity",
          "study": "unclear whether the controller suffices, especially at low relative velocity",
-         "ours": f"relative RMS error {100 * lo:.0f} % below |v| = 0.1 m/s ({100 * frac_lo:.0f} % of the time) "
+         "ours": f"relative RMS error {100 * lo:.0f} % below abs(v) = 0.1 m/s ({100 * frac_lo:.0f} % of the time) "
                  f"against {100 * hi_v:.0f} % above; stochastic road, nominal valve",
          "reproduced": yn(lo > hi_v),
          "reason": "near v = 0 hard and soft meet, so the damper has no authority (regularised [53]/[54]) and every "
@@ -426,7 +427,9 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
          "study": "RMS_comp table, section 6.4",
          "ours": f"{within} of 12 cells within +-30 %",
          "reproduced": yn(within == 12, within > 0),
-         "reason": "cells outside: see the causes listed under the RMS_comp table"},
+         "reason": " | ".join(f"{r}/{m} ({rc[r][m]:.0f} vs {study_rc[r][m]} N): {cause(r, m)}"
+                              for r in ROADS for m in MODELS if abs(rc[r][m] / study_rc[r][m] - 1) > 0.30)
+                   or "every cell within +-30 %"},
     ]
     L += ["## The study's conclusions, one row each", "",
           _table(["conclusion", "study", "ours", "reproduced", "reason"],
