@@ -29,7 +29,7 @@ so rebound (``D < 0``) needs no special case.
 PID [55] ``C(s) = K_p (1 + s K_d / (1 + s K_d / N) + 1 / (s K_i))`` with ``K_i``,
 ``K_d`` in seconds and a derivative filter ``N = 2``; discretised exactly for a
 held error (integral by rectangle rule, filter by its exponential). ``N = 2`` keeps
-the filter time constant ``K_d/N`` (2.1 ms with the optimised tuning) above the 1 ms
+the filter time constant ``K_d/N`` (1.2 and 2.1 ms with the study's two tunings at 1 ms) above the 1 ms
 sample period. With the textbook ``N = 10`` the filter is faster than the sampling,
 its high-frequency gain ``K_p N`` approaches the sampled loop's ultimate gain, and
 the sampled controller departed from the continuous PID by 14 % RMS force (measured
