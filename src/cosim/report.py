@@ -271,9 +271,14 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
     L += [f"Slope of the fast table from 2 to 5 ms: ours {slope_ours:.1f} m/s^3, study {slope_study:.1f} m/s^3 "
           f"({slope_ours / slope_study:.2f} times). For lags longer than the error's own lag the slope approaches "
           f"the RMS jerk of the driver acceleration; the passive truck's is {rms(jerk):.1f} m/s^3 here, "
-          f"{100 * hi:.0f} % of its power above 10 Hz, which the (reconstructed) road filter and the seat damper's "
-          "high-frequency path set. **Cause not established**: the study gives neither its road filter nor its "
-          "seat model's high-frequency behaviour, so we cannot tell which of the two makes its driver smoother.", ""]
+          f"{100 * hi:.0f} % of its power above 10 Hz. With RMS accelerations close (ours "
+          f"{passive['stochastic']['a']:.3f}, study 0.540 m/s^2) the difference is in the spectrum: the mean "
+          f"frequency RMS(jerk) / (2 pi RMS(a)) is {rms(jerk) / (2 * np.pi * passive['stochastic']['a']):.1f} Hz "
+          f"for ours against {slope_study / (2 * np.pi * 0.540):.1f} Hz implied by the study's slope, so our driver "
+          "receives more of the axle mode (near 9 Hz) above the seat mode (5 Hz). Candidates: the reconstructed "
+          "road filter (first order, n^-2 above the corner, so much road input at the axle mode), the air spring "
+          "and tyre of our reconstruction. **Cause not established**: the study gives neither its road filter nor "
+          "figure 41, so we cannot tell which makes its driver smoother.", ""]
     # --- figures
     L += ["## Figures", ""]
     for road in ROADS:
