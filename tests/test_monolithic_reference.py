@@ -74,7 +74,7 @@ def reference(t_eval):
 
     z0 = road.height(0.0)
     y0 = [z0, 0, z0, 0, z0, 0, z0, cp.f_0, cp.f_0, 0.0]  # integrator starts at the rest setting f_0
-    sol = solve_ivp(rhs, (0, T_END), y0, method="LSODA", t_eval=t_eval, rtol=1e-8, atol=1e-10, max_step=2e-4)
+    sol = solve_ivp(rhs, (0, T_END), y0, method="RK45", t_eval=t_eval, rtol=1e-7, atol=1e-9, max_step=1e-4)
     assert sol.success, sol.message
     y = sol.y
     v = y[3] - y[1]
