@@ -36,7 +36,7 @@ def run_host(host, fmu_dir, tmp_path, env):
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     unz = extract(str(fmu), str(tmp_path / "unz"))
-    A, w = HUB / 2, 2 * math.pi * RPM / 60
+    A, w = HUB, 2 * math.pi * RPM / 60  # VDA amplitude = hub (models.rig)
     return subprocess.run([str(host), unz, md.coSimulation.modelIdentifier, md.guid, str(vr["v"]), str(vr["F"]),
                            str(vr["u"]), repr(F), repr(A), repr(w), repr(H), str(N)],
                           capture_output=True, text=True, env=env, timeout=120)
