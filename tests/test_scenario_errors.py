@@ -24,7 +24,8 @@ def problems(text):
 
 def test_the_shipped_scenario_loads():
     s = load(BASE)
-    assert s.experiment.n_steps == 8000 and len(s.connections) == 7
+    assert s.experiment.n_steps == 80000 and len(s.connections) == 7
+    assert s.experiment.step_multiples == {"road": 10}
 
 
 def test_malformed_yaml_names_the_line():
@@ -76,8 +77,8 @@ def test_unconnected_input():
 
 
 def test_step_must_divide_the_interval():
-    with pytest.raises(ScenarioError, match=r"experiment.step: step 0.003 s does not divide the interval \[0.0, 8.0\] s"):
-        load(BASE.replace("step: 0.001", "step: 0.003"))
+    with pytest.raises(ScenarioError, match=r"experiment.step: step 0.0003 s does not divide the interval \[0.0, 8.0\] s"):
+        load(BASE.replace("step: 0.0001", "step: 0.0003"))
 
 
 def test_schema_errors_are_located():
@@ -87,7 +88,7 @@ def test_schema_errors_are_located():
 
 def test_every_problem_is_reported_at_once():
     bad = (BASE.replace("fmu: Road", "fmu: Rode").replace("vehicle.v -> damper.v", "vehicle.vv -> damper.v")
-           .replace("step: 0.001, algorithm", "step: 0.003, algorithm").replace("valve: first_order", "valve: 7"))
+           .replace("step: 0.0001, algorithm", "step: 0.0003, algorithm").replace("valve: first_order", "valve: 7"))
     ps = problems(bad)
     text = "\n".join(ps)
     for frag in ("unknown FMU 'Rode'", "unknown variable 'vv'", "does not divide", "valve is String, got int 7"):
