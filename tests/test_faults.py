@@ -82,8 +82,11 @@ def test_run_stops_on_signal_and_keeps_partial_results(fmu_dir, tmp_path, sig, c
     assert md["status"] == "interrupted" and 0 < md["steps_done"] < md["n_steps"]
     header, rows = read_csv(out / "results.csv")
     assert header[0] == "time [s]"
-    # every recorded step up to the last complete one (record interval = step)
-    assert len(rows) == md["steps_done"] + 1
+    # every recorded step up to the last complete one (the record interval is a whole number of steps:
+    # 1 ms over the 0.1 ms base step of the study scenario; steps_done is the last recorded step)
+    every = round(md["record_interval"] / md["step"])
+    assert md["steps_done"] % every == 0
+    assert len(rows) == md["steps_done"] // every + 1
     assert rows[-1, 0] == pytest.approx(md["steps_done"] * md["step"], abs=md["step"] / 10)
     assert np.isfinite(rows).all()
 

@@ -143,7 +143,8 @@ def test_export_defines_every_unit_it_references(fmu_dir, tmp_path):
 def test_export_is_valid_against_the_ssp_schemas(fmu_dir, tmp_path):
     etree = pytest.importorskip("lxml.etree")
     xsd = Path(__file__).parent / "data" / "ssp1_xsd"
-    s = load_scenario("scenarios/hump_nominal.yaml", overrides={"experiment.stop": 0.1})
+    # SSP 1.0 has no per-component step: the study scenario exported single-rate (road every 0.1 ms too)
+    s = load_scenario("scenarios/hump_nominal.yaml", overrides={"experiment.stop": 0.1, "experiment.step_multiples": {}})
     arc = export_ssp(s, tmp_path / "n.ssp")
     ssd_schema = etree.XMLSchema(etree.parse(str(xsd / "SystemStructureDescription.xsd")))
     ssv_schema = etree.XMLSchema(etree.parse(str(xsd / "SystemStructureParameterValues.xsd")))

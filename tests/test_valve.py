@@ -121,4 +121,9 @@ def test_besinger_delay_survives_rounded_and_changed_steps():
     f = [c.step(0.5, 0.0, 3.0, 1e-3) for _ in range(2)] + [c.step(0.5, 0.0, 3.0, 5e-4) for _ in range(4)]
     t = np.r_[1e-3, 2e-3, 2e-3 + 5e-4 * np.arange(1, 5)]
     assert all(x == pytest.approx(F0, rel=1e-12) for x, tt in zip(f, t) if tt < 0.003 - 1e-9)
-    assert f[-1] > F0 * 1.5  # arrived after the dead time
+    # arrived after the dead time: the hard-setting force itself (with the §6.5 Öhlins curves that is
+    # c_hard / (0.4 c_soft + 0.6 c_hard) = 1.33 times the fail-safe force, no longer > 1.5 times)
+    hard = BesingerDamper(t_delay=0.003)
+    hard.reset(3.0, v0=0.5)
+    assert hard.F > F0 * 1.2
+    assert f[-1] == pytest.approx(hard.F, rel=1e-12)
