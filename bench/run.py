@@ -5,8 +5,10 @@ Usage: ``python bench/run.py [--out bench/results.json]`` (``make bench``).
 Measured in one process, one run:
 
 * ``scenario``: wall time of ``scenarios/stochastic_first_order.yaml`` (road, vehicle,
-  controller, damper; 60 000 macro steps of 1 ms), total and stepping loop only, and
-  the real-time factor ``60 s / wall``;
+  controller, damper; 60 000 macro steps of 1 ms: the file's 0.1 ms study setup run
+  single-rate at ``experiment.step = 1 ms``, no multiples, the controller tuned for
+  1 ms, :data:`ONE_MS`, so it stays comparable with earlier results), total and
+  stepping loop only, and the real-time factor ``60 s / wall``;
 * ``floor``: a bare loop making the *same* raw FMI calls (same number of
   set/doStep/get calls with the same array sizes, in the same order) on trivial
   pythonfmu FMUs that do nothing: the cost of this architecture (ctypes -> C++ ->
@@ -15,13 +17,20 @@ Measured in one process, one run:
 * ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
   inputs held at typical values;
 * ``whole_process``: the whole command ``cosim run scenarios/stochastic_first_order.yaml
-  -q`` as a fresh process (start-up, imports, validation, run, metrics, writing),
+  -q`` (with the :data:`ONE_MS` overrides) as a fresh process (start-up, imports, validation, run, metrics, writing),
   ``repeats`` times alternating with the floor loop, each a fresh process too; the
   figures are the medians, the ratio ``whole / floor`` is taken per pair (the machine
-  is shared, so load average and every pair are recorded).
+  is shared, so load average and every pair are recorded);
+* ``faithful`` (results ``faithful`` and ``ecu``): the whole ``cosim run`` command (a
+  fresh process: imports, FMU loading, 60 s of simulation, CSV, summary and plots) for
+  the study's loop at 0.1 ms (``scenarios/stochastic_nominal.yaml``: vehicle, damper,
+  controller every 0.1 ms, road every 1 ms) and for the ECU case
+  (``scenarios/ecu_stochastic_nominal.yaml``: controller every 1 ms), each against a
+  floor of the same multi-rate call pattern on trivial FMUs, with the machine's load
+  average at the time (the machine is shared).
 
-``--only whole_process`` (comma-separated sections: scenario, whole_process, sweep,
-diagnose) runs a subset; the results are merged into the existing JSON file (keys of
+``--only whole_process`` (comma-separated sections: scenario, whole_process, faithful,
+sweep, diagnose, teardown) runs a subset; the results are merged into the existing JSON file (keys of
 sections not run are kept).
 """
 from __future__ import annotations
@@ -39,6 +48,10 @@ sys.path.insert(0, str(ROOT / "fmus"))
 sys.path.insert(0, str(ROOT / "bench"))
 # The real pythonfmu first: a loaded FMU puts its embedded copy (no binaries) on sys.path.
 from pythonfmu import FmuBuilder  # noqa: E402,F401
+
+
+#: the single-rate 1 ms loop, as measured before the study scenarios moved to 0.1 ms
+ONE_MS = {"experiment.step": 0.001, "experiment.step_multiples": {}, "controller.tuning_step": 0.001}
 
 
 def build_trivial(dest: Path) -> Path:
@@ -102,7 +115,7 @@ def _warm_worker(base: str) -> None:
     from cosim.master import simulate
     from cosim.scenario import load_scenario
 
-    simulate(load_scenario(base, overrides={"experiment.stop": 0.1}))
+    simulate(load_scenario(base, overrides={**ONE_MS, "experiment.stop": 0.1}))
 
 
 def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats: int = 3) -> dict:
@@ -119,8 +132,8 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
     from cosim.sweep import Sweep, get_client, run_sweep
 
     base = ROOT / "scenarios" / "stochastic_first_order.yaml"
-    cases = [{"controller.scale": round(0.6 + 0.05 * i, 3)} for i in range(n_cases)]
-    sw = Sweep("bench", ROOT / "bench", base, {"stop": stop}, cases)
+    cases = [{"controller.scale": round(0.6 + 0.05 * i, 3), "controller.tuning_step": 0.001} for i in range(n_cases)]
+    sw = Sweep("bench", ROOT / "bench", base, {"stop": stop, "step": 0.001, "step_multiples": {}}, cases)
     _warm_worker(str(base))
     client = get_client(n_workers=workers)
     pairs = []
@@ -245,6 +258,8 @@ def whole_process_bench(shapes: list, n_steps: int, h: float, repeats: int = 5) 
 
     cosim_exe = str(Path(sys.executable).parent / "cosim")
     cmd = [cosim_exe, "run", "scenarios/stochastic_first_order.yaml", "-q"]
+    for key, value in ONE_MS.items():
+        cmd += ["--set", f"{key}={json.dumps(value)}"]
     trivial = build_trivial(ROOT / "build" / "bench")
     child = _FLOOR_CHILD.format(fmus=str(ROOT / "fmus"), bench=str(ROOT / "bench"), fmu=str(trivial), shapes=shapes,
                                 n=n_steps, h=h)
@@ -331,20 +346,70 @@ def teardown_bench(runs_each: int = 10, parallel: int = 4, sweeps: int = 3) -> d
             "targets": {"stress_clean": "all", "valgrind_invalid_access_errors": 0, "dask_corruption_messages": 0}}
 
 
+def whole_command(scenario: str, trivial: Path) -> dict:
+    """Wall time of ``cosim run <scenario>`` in a fresh process, and the floor of its call pattern."""
+    import os
+    import subprocess
+    import tempfile
+
+    from cosim.master import Master
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(ROOT / scenario)
+    e = sc.experiment
+    m = Master(sc)
+    m._instantiate()
+    m._initialise()
+    m._bind()
+    mult = {it.name: int(e.step_multiples.get(it.name, 1)) for it in m.insts}
+    shapes = {it.name: (it.n_in, it.n_out) for it in m.insts}
+    for fmu in m.fmus.values():
+        fmu.fmi2FreeInstance(fmu.component)
+    load0 = os.getloadavg()
+    cosim_exe = str(Path(sys.executable).parent / "cosim")
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        p = subprocess.run([cosim_exe, "run", str(ROOT / scenario), "--out", d, "--quiet"],
+                           capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        summ = json.loads((Path(d) / "summary.json").read_text()) if p.returncode in (0, 1) else {}
+    load1 = os.getloadavg()
+    floor = 0.0
+    for k in sorted(set(mult.values())):
+        group = [shapes[n] for n in mult if mult[n] == k]
+        floor += floor_loop(trivial, group, e.n_steps // k, e.step * k)
+    sim = e.stop - e.start
+    loop = summ.get("metadata", summ).get("wall_time_s") if summ else None
+    return {"file": scenario, "exit_code": p.returncode, "base_step_s": e.step, "step_multiples": mult,
+            "simulated_s": sim, "wall_command_s": wall, "real_time_factor_command": sim / wall,
+            "wall_master_s": loop, "floor_s": floor, "ratio_command_to_floor": wall / floor,
+            "ratio_master_to_floor": (loop / floor) if loop else None,
+            "load_average_before_after": [round(load0[0], 2), round(load1[0], 2)],
+            "targets": {"wall_command_s_max": 12.0} if "ecu" not in scenario else {}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
-    ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, sweep, diagnose, teardown "
+    ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, faithful (0.1 ms study "
+                                   "loop and ECU case, whole commands), sweep, diagnose, teardown "
                                    "(default all); the others keep their figures in --out")
     ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
     ap.add_argument("--score-from", help="diagnose: take the scored records from this bench/diagnose_score.py "
                     "output (same code) instead of scoring again")
     a = ap.parse_args(argv)
-    sections = set((a.only or "scenario,whole_process,sweep,diagnose,teardown").split(","))
+    sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown").split(","))
+    known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown"}
+    if sections - known:
+        ap.error(f"--only: unknown section(s) {', '.join(sorted(sections - known))}; known: {', '.join(sorted(known))}")
     res = {"machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
                        "platform": platform.platform(), "load_average_1min": __import__("os").getloadavg()[0]}}
     if sections & {"scenario", "whole_process"}:
         res.update(_scenario_sections(sections, a.repeats))
+    if "faithful" in sections:
+        trivial = build_trivial(ROOT / "build" / "bench")
+        res["faithful"] = whole_command("scenarios/stochastic_nominal.yaml", trivial)
+        res["ecu"] = whole_command("scenarios/ecu_stochastic_nominal.yaml", trivial)
     if "sweep" in sections:
         res["sweep"] = sweep_bench()
     if "diagnose" in sections:
@@ -370,7 +435,7 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
     from cosim.master import Master, simulate
     from cosim.scenario import load_scenario
 
-    sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml")
+    sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml", overrides=ONE_MS)
     e = sc.experiment
     simulate(sc)  # warm-up: FMU extraction, imports inside the FMUs
     t0 = time.perf_counter()
@@ -393,7 +458,8 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
     res = {}
     if "scenario" in sections:
         res.update({
-            "scenario": {"file": "scenarios/stochastic_first_order.yaml", "steps": e.n_steps, "step_s": e.step,
+            "scenario": {"file": "scenarios/stochastic_first_order.yaml", "overrides": ONE_MS, "steps": e.n_steps,
+                         "step_s": e.step,
                          "wall_total_s": total, "wall_setup_s": setup, "wall_loop_s": loop,
                          "real_time_factor": sim_time / total, "real_time_factor_loop": sim_time / loop,
                          "components": list(e.order), "calls_per_step": {it.name: [it.n_in, it.n_out] for it in m.insts},

@@ -15,12 +15,19 @@ from cosim.ssp import export_ssp, import_ssp
 
 STOP = 2.0
 RTOL = 1e-6
+#: SSP 1.0 has one communication step for all components: the study scenarios (0.1 ms, road every
+#: 1 ms) are compared single-rate at 1 ms, the PID Ziegler-Nichols-tuned for that 1 ms loop. The
+#: cached optimised 1 ms gains are for the ECU case (plant at 0.1 ms, controller at 1 ms); in a plain
+#: 1 ms loop with the nominal/maximal valve they amplify the ~1e-16 step jitter past RTOL after the hump
+#: (controller.F_d apart by up to 8 N from 1.7 s), which is loop sensitivity, not a host difference.
+ONE_MS = {"experiment.step": 0.001, "experiment.step_multiples": {}, "controller.tuning_step": 0.001,
+          "controller.tuning": "ziegler_nichols"}
 CASES = {  # name -> scenario file and overrides
-    "first_order": ("scenarios/hump_first_order.yaml", {}),
-    "minimal": ("scenarios/hump_minimal.yaml", {}),
-    "nominal": ("scenarios/hump_nominal.yaml", {}),
-    "maximal": ("scenarios/hump_maximal.yaml", {}),
-    "besinger": ("scenarios/hump_nominal.yaml", {"damper.damper_model": "besinger"}),
+    "first_order": ("scenarios/hump_first_order.yaml", ONE_MS),
+    "minimal": ("scenarios/hump_minimal.yaml", ONE_MS),
+    "nominal": ("scenarios/hump_nominal.yaml", ONE_MS),
+    "maximal": ("scenarios/hump_maximal.yaml", ONE_MS),
+    "besinger": ("scenarios/hump_nominal.yaml", {**ONE_MS, "damper.damper_model": "besinger"}),
     "passive": ("scenarios/hump_passive.yaml", {}),
     "whitebox": ("scenarios/stochastic_whitebox_passive.yaml", {}),
 }

@@ -35,7 +35,8 @@ def vda_from_data(path) -> VDAResult:
     T = d.t[b] - d.t[a]
     F, v, qq = d.F[a:b + 1], d.v[a:b + 1], d.q[a:b + 1]
     work = float(np.sum(F[:-1] * np.diff(qq)))
-    pt = VDAPoint(float(qq.max() - qq.min()), 60.0 / T, float(np.max(np.abs(v))), float(F.max()), float(F.min()), work)
+    pt = VDAPoint(float(qq.max() - qq.min()) / 2, 60.0 / T,  # hub = stroke amplitude (appendix C)
+                  float(np.max(np.abs(v))), float(F.max()), float(F.min()), work)
     return VDAResult(f"data {Path(path).name}", [pt], {(pt.hub, pt.rpm): (qq, F)})
 
 

@@ -19,6 +19,28 @@ Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
 
    inputs are held constant over the step (zero-order hold). Connections apply
    ``dst = gain*src + offset`` (which includes unit conversions).
+
+   **Multi-rate** (``experiment.step_multiples: {name: m}``, libcosim's "decimation";
+   absent components have ``m = 1``). ``h`` is the base step; component ``i``
+   communicates every ``m_i`` base steps. At base step ``k`` the components with
+   ``k % m_i == 0`` are *due*; each due component does ``doStep(t_k, m_i*h)``:
+
+   * *sampled*: a due component's inputs are read when it steps, at ``t_k`` - in
+     Gauss-Seidel from the latest outputs (the new ones of components already
+     stepped at this base step, in the same order as single-rate), in Jacobi from the
+     outputs as they stood at the start of base step ``k``;
+   * *held by the consumer*: those inputs stay constant over its whole step
+     ``[t_k, t_k + m_i*h]`` (a 1 ms digital controller holds ``u`` for 1 ms);
+   * *held by the producer*: a component's outputs are read after each of its own
+     steps and held (zero-order) until its next step. A slow component is therefore
+     ahead: after stepping at ``t_k`` its outputs are those at ``t_k + m_i*h``, as in
+     libcosim's fixed-step algorithm;
+   * every component steps at ``t = start``; the run length must be a whole number of
+     each component's steps; recording happens at the base step (slow outputs show
+     as staircases).
+
+   With every ``m_i = 1`` this is exactly the single-rate loop: the generated kernel
+   (:mod:`cosim.kernel`) has the same source, so single-rate speed is unchanged.
 4. Every step, all connected and recorded values are copied into a block buffer; at
    the end of each block they are checked for NaN/Inf and the recorded columns are
    kept at the output interval.
@@ -231,7 +253,10 @@ class Master:
         kept_idx: list[np.ndarray] = []
         block = np.empty((BLOCK, len(self.cols) or 1))
         vals_np, insts = self.vals_np, self.insts
-        step_block = compile_block(insts, self.vals, e.algorithm == "jacobi")  # see cosim.kernel
+        # multi-rate (experiment.step_multiples): decimated components guarded by k % m == 0;
+        # all multiples 1 gives the single-rate kernel unchanged (see cosim.kernel)
+        mult = [int(e.step_multiples.get(it.name, 1)) for it in insts]
+        step_block = compile_block(insts, self.vals, e.algorithm == "jacobi", mult)
         bar = None  # a tqdm bar, created (and tqdm imported) only once a run has lasted 2 s
         error: SimulationError | None = None
         k = 0
@@ -327,7 +352,8 @@ class Master:
                            "parameters": {p.var.name: p.value for p in c.params}}
         return {
             "scenario": s.name, "file": str(s.file) if s.file else None, "description": s.description,
-            "algorithm": e.algorithm, "order": list(e.order), "start": e.start, "stop": e.stop, "step": e.step,
+            "algorithm": e.algorithm, "order": list(e.order),
+            "step_multiples": {n: int(e.step_multiples.get(n, 1)) for n in e.order}, "start": e.start, "stop": e.stop, "step": e.step,
             "n_steps": e.n_steps, "steps_done": last_step, "record_interval": e.step * s.record_every,
             "components": comps, "wall_time_s": wall, "cosim_version": __version__, "fmpy_version": fmpy.__version__,
             "status": "ok" if error is None else "interrupted" if isinstance(error, Interrupted) else "failed",

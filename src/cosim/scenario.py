@@ -10,6 +10,7 @@ A scenario YAML (see ``scenarios/`` for complete examples)::
     connections:                           # "src.output -> dst.input", or a mapping
       - road.z -> vehicle.z_road           #   {from: a.y, to: b.u, gain: 1.0, offset: 0.0}
     experiment: {start: 0, stop: 60, step: 0.001, algorithm: gauss-seidel}   # or jacobi
+                                           # multi-rate: step_multiples: {controller: 10}
     record: {variables: [vehicle.a_d], interval: 0.001}
     metrics:                               # name -> definition (see cosim.metrics.KINDS)
       rms_a_d: {kind: rms, signal: vehicle.a_d}
@@ -75,6 +76,7 @@ class ExperimentSpec(_Strict):
     step: float
     algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
     order: list[str] | None = None
+    step_multiples: dict[str, int] = Field(default_factory=dict)
 
 
 class RecordSpec(_Strict):
@@ -171,6 +173,8 @@ class Experiment:
     n_steps: int
     algorithm: str
     order: tuple[str, ...]
+    #: component -> communication step as a multiple of ``step`` (multi-rate; absent = 1)
+    step_multiples: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -503,7 +507,8 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     if ctx.problems:
         raise ScenarioError(ctx.problems)
     if spec.experiment.order is None:
-        exp = Experiment(exp.start, exp.stop, exp.step, exp.n_steps, exp.algorithm, gauss_seidel_order(comps, conns))
+        exp = Experiment(exp.start, exp.stop, exp.step, exp.n_steps, exp.algorithm, gauss_seidel_order(comps, conns),
+                         exp.step_multiples)
     return Scenario(spec.name or path.stem, spec.description, path if display is None else None, comps, conns,
                     exp, rec, record_every, metrics, expect, ctx.warnings, source=data)
 
@@ -787,7 +792,21 @@ def _check_experiment(ctx: _Ctx, comps) -> Experiment:
                     "experiment", "order", where="experiment.order")
         else:
             order = tuple(e.order)
-    return Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order)
+    multiples: dict[str, int] = {}
+    for cname, m in e.step_multiples.items():
+        if cname not in ctx.spec.components:
+            ctx.add(f"step_multiples: unknown component {cname!r}", "experiment", "step_multiples", cname,
+                    where="experiment.step_multiples")
+        elif not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
+            ctx.add(f"step_multiples.{cname} must be a whole number >= 1, got {m!r}", "experiment", "step_multiples",
+                    cname, where=f"experiment.step_multiples.{cname}")
+        elif n_steps and n_steps % m:
+            ctx.add(f"step_multiples.{cname} = {m}: the {n_steps} base steps are not a whole number of its "
+                    f"{m * e.step:g} s steps", "experiment", "step_multiples", cname,
+                    where=f"experiment.step_multiples.{cname}")
+        elif m > 1:
+            multiples[cname] = m
+    return Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order, multiples)
 
 
 def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port], int]:
