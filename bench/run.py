@@ -166,16 +166,29 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
 
 
 def _timed_cli(args: list, cwd=None) -> dict:
-    """Run ``cosim ...`` as a whole process; wall time and the child's peak resident memory."""
+    """Run ``cosim ...`` as a whole process; wall time and its peak resident memory.
+
+    The memory comes from GNU time (``%M``) when it is installed: ``getrusage(RUSAGE_CHILDREN)``
+    would also count the benchmark's own pages that a forked child holds until its exec."""
+    import re
     import resource
+    import shutil
     import subprocess
 
+    gnu_time = shutil.which("time") if Path("/usr/bin/time").exists() else None
+    cmd = [sys.executable, "-m", "cosim.cli", *map(str, args)]
+    if gnu_time:
+        cmd = ["/usr/bin/time", "-f", "COSIM_MAXRSS_KB=%M", *cmd]
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-m", "cosim.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"wall_s": wall, "exit_code": p.returncode, "peak_rss_gb": max(peak, before) / 1024 ** 2,
+    m = re.search(r"COSIM_MAXRSS_KB=(\d+)", p.stderr)
+    if m:
+        peak_kb, how = int(m.group(1)), "GNU time %M"
+    else:
+        peak_kb, how = max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before), "getrusage (upper bound)"
+    return {"wall_s": wall, "exit_code": p.returncode, "peak_rss_gb": peak_kb / 1024 ** 2, "rss_from": how,
             "stderr_tail": p.stderr[-300:] if p.returncode else ""}
 
 
