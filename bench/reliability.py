@@ -74,10 +74,13 @@ def table(path: Path) -> list[dict]:
 
 
 def partial_ok(out: Path) -> bool:
-    """results.csv and summary.json of an interrupted run agree: rows = steps done + 1, finite, status."""
+    """results.csv and summary.json of an interrupted run agree: one row per recorded step up to the last
+    complete one (rows = steps done / steps per record interval + 1), and the status says interrupted."""
     try:
         md = json.loads((out / "summary.json").read_text())["metadata"]
-        return md["status"] == "interrupted" and csv_rows(out / "results.csv") == md["steps_done"] + 1
+        every = max(1, round(md["record_interval"] / md["step"]))
+        return (md["status"] == "interrupted" and md["steps_done"] % every == 0
+                and csv_rows(out / "results.csv") == md["steps_done"] // every + 1)
     except (OSError, ValueError, KeyError):
         return False
 
