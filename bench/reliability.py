@@ -98,7 +98,8 @@ class Bench:
         return d
 
     def add(self, group: str, name: str, expected: int, code: int, err: str, lost: bool) -> None:
-        lines = [ln for ln in err.strip().splitlines() if ln.strip() and "corrupted" not in ln and "free()" not in ln]
+        lines = [ln.replace(str(self.tmp), "<tmp>") for ln in err.strip().splitlines()
+                 if ln.strip() and "corrupted" not in ln and "free()" not in ln]  # no machine paths in the file
         self.rows.append({"group": group, "case": name, "expected": expected, "exit": code,
                           "traceback": "Traceback" in err, "lost": bool(lost),
                           "heap_messages": err.count("corrupted"), "message": lines[-1][:300] if lines else ""})
