@@ -171,13 +171,6 @@ def table_map(knots: np.ndarray, v_conv: float) -> tuple[np.ndarray, int, np.nda
     return M, n_conv, D
 
 
-@dataclass
-class Layout:
-    """Names of the linear parameters of one model and their order in ``p``."""
-
-    names: list = field(default_factory=list)
-
-
 def dahl(q: np.ndarray, rho: float) -> np.ndarray:
     """Dahl state ``z`` [-], shape (n,): ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``, z[0] = 0
     (the same update as :class:`models.effects.EffectChain`)."""

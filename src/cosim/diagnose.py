@@ -38,7 +38,6 @@ calibrated FMU.
 from __future__ import annotations
 
 import json
-import math
 import time
 import uuid
 import zipfile
@@ -61,12 +60,6 @@ VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
 EXCESS_SHARE = 0.25
-
-
-def curve(c: float, f: float, v0: float, grid) -> np.ndarray:
-    """``c v + f tanh(v / v0)`` on ``grid`` [N] (used by :mod:`cosim.synthetic`)."""
-    g = np.asarray(grid)
-    return c * g + f * np.tanh(g / v0)
 
 
 @dataclass

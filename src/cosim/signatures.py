@@ -140,7 +140,6 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
     fs = 1.0 / h
     n = len(r)
     out: list[Signature] = []
-    a = np.gradient(v, h)
     dF = np.gradient(F_model, h)
     dFv = np.gradient(dF_valve, h)
     # joint regression: stroke, loop opening, velocity-driven lag, valve-driven first and second derivative
@@ -166,7 +165,6 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
     out.append(Signature("fluid_inertia", "force in phase with acceleration (coefficient of dv/dt)",
                          c["fluid_inertia"], "kg", ts["fluid_inertia"], ts["fluid_inertia"] >= T_EVIDENCE))
     lags = apparent_lag(F_model, F_meas, fs)
-    lag_vals = [b["lag_s"] for b in lags if np.isfinite(b["lag_s"])]
     gains = [b["gain"] for b in lags if np.isfinite(b["gain"])]
     resonant = len(gains) >= 2 and max(gains) > 1.0 + 4 * _gain_se(n, fs) and np.argmax(gains) > 0
     note = "lag by band: " + ", ".join(f"{b['band_hz'][0]}-{b['band_hz'][1]} Hz {1e3 * b['lag_s']:.2f} ms gain "
