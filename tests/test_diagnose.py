@@ -102,6 +102,15 @@ CASES = {
                                 noise=0.01, seed=23),
     "mount_resonance": dict(damper="table", effects=(), outside="mount_resonance", excitation="random", fs=1000.0,
                             noise=0.01, seed=24),
+    # the damper cools after a hard first second: its force rises again, so a fade is not a falling trend
+    "fade_after_cooling": dict(damper="table", effects=("thermal_fade",), excitation="random", fs=500.0, noise=0.02,
+                               seed=32),
+    # a small friction jump (ratio 0.1) within 1.15x the noise floor globally, unmistakable at v = 0
+    "small_friction": dict(damper="table", effects=("coulomb_friction",), excitation="steps", fs=5000.0,
+                           noise=0.02, seed=7),
+    # four voltage levels and a ringing valve: the mid table pays off only with the valve effect in place
+    "second_order_four_levels": dict(damper="table", effects=("valve_second_order",), excitation="vda",
+                                     fs=1000.0, noise=0.005, seed=26),
 }
 
 
@@ -133,7 +142,7 @@ def test_workflow_names_the_right_set_on_independent_records(reports, fmu_dir, n
 
 
 @pytest.mark.parametrize("name", [
-    "none", "friction+dead_time",
+    "none", "friction+dead_time", "fade_after_cooling", "small_friction", "second_order_four_levels",
     pytest.param("whitebox+hysteresis", marks=pytest.mark.xfail(
         strict=True, reason="known gap: the record's Bouc-Wen (n = 2) loop against the catalogue's Dahl loop "
                             "leaves the final nrmse above 1.5x the noise (see bench/diagnose_score.py)")),
@@ -160,7 +169,7 @@ def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
     lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
     fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
     fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
-    F_fmu = resimulate(fmu, prep.rec, tmp_path)
+    F_fmu = resimulate(fmu, prep.rec, tmp_path, u=model.u_valve)
     np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
 
 
@@ -231,3 +240,36 @@ def test_unphysical_or_bounded_fit_is_rejected_with_the_reason():
     fit2 = FitResult(("oil_compressibility",), {"tau": 0.01, "tau_c": 1e-4}, {"c0": 0.0}, F, F, np.zeros(3), 0, 0,
                      ["tau_c"], 3)
     assert "tau_c = 0.0001 s at its search bound" in _physical(fit2, "oil_compressibility", 1000.0)
+
+
+def test_switch_instants_are_located_inside_their_sample_interval(records):
+    """500 Hz, voltage steps at instants off the sample grid (the generator switches on its 20 kHz grid): each
+    switch's blend ``phi`` is located from the force. Truth, exact for the first-order valve of the record:
+    a switch a fraction ``s`` of the interval before its first sample is the blend
+    ``phi = (1 - exp(-s h / tau)) / (1 - exp(-h / tau))``. The located blends must be far closer to it than
+    the old half-sample rule (phi = 0.5), and the baseline alone must then reach the noise."""
+    from rigphysics import _excitation
+
+    tr = records(damper="table", effects=(), excitation="steps", fs=500.0, noise=0.005, seed=41)
+    prep = prepare(tr.path)
+    model, fit, _ = fit_baseline(prep)
+    sp = tr.spec
+    fs_int = max(20000.0, 4 * sp.fs)
+    t, q, v, u = _excitation(sp, np.random.default_rng(1000 + sp.seed), fs_int)
+    step, h, tau = int(round(fs_int / sp.fs)), 1.0 / sp.fs, tr.params["tau"]
+    jf = np.flatnonzero(np.diff(u) != 0) + 1  # first fine sample of each new level; it acts from t[jf - 1]
+    k = model.switch_idx
+    assert k is not None and len(k) == len(jf)
+    assert np.all((jf > (k - 1) * step) & (jf <= k * step))
+    s = (k * step - (jf - 1)) / fs_int / h
+    phi_true = (1 - np.exp(-s * h / tau)) / (1 - np.exp(-h / tau))
+    err = model.phi - phi_true
+    # where the switch moves the force far above the noise (blow-off, |v| >= 0.05 m/s: hundreds of N against a
+    # few N of noise) each instant is found to a tenth of the interval; near v = 0 the valve barely changes the
+    # force and the blend is poorly determined (the prior keeps it inside the interval)
+    seen = np.abs(prep.rec.v[k]) >= 0.05
+    assert seen.sum() >= 0.5 * len(k)
+    assert np.max(np.abs(err[seen])) < 0.1, np.max(np.abs(err[seen]))
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
+    assert rms(err) < 0.5 * rms(0.5 - phi_true), (rms(err), rms(0.5 - phi_true))
+    assert fit.nrmse_held <= 1.5 * tr.noise_nrmse, (fit.nrmse_held, tr.noise_nrmse)

@@ -46,6 +46,8 @@ N_SIDE = (N_KNOTS - 1) // 2
 #: weight of the slope-smoothness penalty, in samples: decides table segments the fit part does not visit
 #: and is negligible (a few samples against hundreds) where it does
 SMOOTH_WEIGHT = 1e-3
+#: prior spread of a switch's blend (a uniform instant in its sample interval has std 1/sqrt(12))
+PHI_PRIOR_STD = 0.29
 
 #: nonlinear parameter -> (unit, lower, upper, log-scaled, start, bound is a physical limit)
 NONLINEAR = {
@@ -180,7 +182,7 @@ def dahl(q: np.ndarray, rho: float) -> np.ndarray:
 
 
 def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
-            has_valve: bool = True, mid: bool = False, WM=None, c_slope=None):
+            has_valve: bool = True, mid: bool = False, WM=None, c_slope=None, u_valve=None):
     """Design matrix ``A`` (n, m) and linear parameter names for ``effects`` at nonlinear values ``nl``.
 
     Column order: the tables (``c0``, soft slopes, hard slopes), then the effect
@@ -194,7 +196,7 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
 
     u_lo, u_hi = lo_hi
     if has_valve:
-        f = valve_setting(rec.t, rec.u, u_lo=u_lo, u_hi=u_hi, tau=nl["tau"],
+        f = valve_setting(rec.t, rec.u if u_valve is None else u_valve, u_lo=u_lo, u_hi=u_hi, tau=nl["tau"],
                           zeta=nl.get("zeta", 1.0), order=2 if "valve_second_order" in effects else 1,
                           t_d=nl.get("t_d", 0.0))
     else:
@@ -305,6 +307,97 @@ class Model:
         #: a voltage switch seen first at sample k happened, on average, half a sample earlier: the
         #: baseline's valve input is delayed by h/2 (a dead time counts only beyond it)
         self.t_sample = 0.5 * rec.h
+        #: fixed-point passes for thermal fade and the series compliance (their inputs come from the tables)
+        self.passes = 2
+        self.u_valve = np.asarray(rec.u, float)
+        self.switch_idx = self.clean_switches(rec.u, u_lo, u_hi) if has_valve else None
+        if self.switch_idx is not None:
+            #: the voltage is a step signal: each switch instant is located inside its sample interval
+            #: (:meth:`locate_switches`), so no average half-sample delay is assumed
+            self.t_sample = 0.0
+            self.phi = np.full(len(self.switch_idx), 0.5)
+            self._set_valve_voltage()
+
+    @staticmethod
+    def clean_switches(u: np.ndarray, u_lo: float, u_hi: float):
+        """Sample indices ``k`` (ascending) where a step voltage first shows its new level, or None when
+        the voltage is not a step signal. A switch is a jump of more than 5 % of ``u_hi - u_lo`` with
+        flat samples (within 0.5 %) on both sides; the voltage counts as a step signal when at least
+        90 % of its jumps are such switches, at least 3 samples apart."""
+        u = np.asarray(u, float)
+        span = u_hi - u_lo
+        du = np.abs(np.diff(u))
+        big = np.flatnonzero(du > 0.05 * span) + 1
+        if len(big) == 0 or len(u) < 10:
+            return None
+        flat = 0.005 * span
+        clean = np.array([k for k in big if 2 <= k < len(u) - 1 and du[k - 2] < flat and du[k] < flat], int)
+        if len(clean) < 0.9 * len(big) or len(clean) == 0 or (len(clean) > 1 and np.min(np.diff(clean)) < 3):
+            return None
+        return clean
+
+    def _set_valve_voltage(self):
+        """The valve's input: at each switch sample the zero-order-hold equivalent of the located instant,
+        ``u_old + phi (u_new - u_old)`` (exact for a first-order valve at the sample times: ``phi = 1`` is a
+        switch at the previous sample, ``phi = 0`` one at this sample)."""
+        u = np.asarray(self.rec.u, float).copy()
+        k = self.switch_idx
+        u[k] = u[k - 1] + self.phi * (u[k] - u[k - 1])
+        self.u_valve = u
+
+    def locate_switches(self, fit: "FitResult", iters: int = 3) -> "FitResult":
+        """Locate each voltage switch inside its sample interval from the force response (Gauss-Newton on
+        the blend ``phi`` in [0, 1] of each switch sample, all switches at once: their sensitivities do not
+        overlap, a switch's window ends at the next switch). The switch instants belong to the input, not
+        to the model, so the whole record is used. Returns ``fit`` with its linear parameters refitted."""
+        if self.switch_idx is None:
+            return fit
+        eff, nl = fit.effects, dict(fit.nonlinear)
+        k = self.switch_idx
+        ends = np.concatenate([k[1:], [len(self.rec.t)]])
+        win = int(math.ceil(12 * max(nl.get("tau", 0.01), 1e-3) / self.rec.h + nl.get("t_d", 0.0) / self.rec.h)) + 2
+        ends = np.minimum(ends, k + win)
+
+        def sse_of():
+            _, F, _, _ = self.solve_linear(eff, nl)
+            r = self.rec.F - F
+            return float(r @ r), r, F
+
+        best, r, F = sse_of()
+        best_phi = self.phi.copy()
+        # MAP step: the instant is uniform over the interval a priori (phi about 0.5 +/- 0.29), the force noise
+        # from the residual's first difference; a switch the force cannot see (at v = 0 the valve changes no
+        # force) stays near the middle instead of jumping to a bound
+        from .signatures import noise_floor
+
+        w_noise = 1.0 / max(noise_floor(r), 1e-12) ** 2
+        w_prior = 1.0 / PHI_PRIOR_STD ** 2
+        for _ in range(iters):
+            base_phi = self.phi.copy()
+            d = np.where(base_phi > 0.5, -0.05, 0.05)
+            self.phi = base_phi + d
+            self._set_valve_voltage()
+            _, F2, _, _ = self.solve_linear(eff, nl)
+            dF = (F2 - F)
+            new = base_phi.copy()
+            for j in range(len(k)):
+                sl = slice(k[j], ends[j])
+                c = dF[sl] / d[j]
+                cc = float(c @ c)
+                new[j] = base_phi[j] + (w_noise * float(c @ r[sl]) - w_prior * (base_phi[j] - 0.5)) / (
+                    w_noise * cc + w_prior)
+            self.phi = np.clip(new, 0.0, 1.0)
+            self._set_valve_voltage()
+            sse, r, F = sse_of()
+            if sse < best:
+                best, best_phi = sse, self.phi.copy()
+            else:
+                break
+        self.phi = best_phi
+        self._set_valve_voltage()
+        new = self.fit(eff, nl, free=())
+        return FitResult(fit.effects, fit.nonlinear, new.linear, new.F, new.f, new.p, new.nrmse_fit, new.nrmse_held,
+                         fit.at_bound, fit.n_params, fit.has_valve, fit.mid, new.column_rms)
 
     def set_knots(self, knots, v_conv):
         """Use ``knots`` [m/s] (31, ascending, one at 0) and the convex bleed zone ``|v| <= v_conv``."""
@@ -412,15 +505,15 @@ class Model:
             # local slope of the tables, both taken from the previous pass (as the FMU does step by step)
             pre = tuple(e for e in effects if e not in ("thermal_fade", "oil_compliance"))
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, pre, nl, WM=self.WM,
-                                  has_valve=self.has_valve, mid=self.mid)
+                                  has_valve=self.has_valve, mid=self.mid, u_valve=self.u_valve)
             p = self._lsq(A, names)
             ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
             F_prev = A[:, :ntab] @ p[:ntab]
             c_slope = self.static_slope(p, f)
-            passes = 2
+            passes = self.passes
         for _ in range(passes):
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
-                                  has_valve=self.has_valve, mid=self.mid, c_slope=c_slope)
+                                  has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
             p = self._lsq(A, names)
             if passes > 1:
                 ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
@@ -447,10 +540,13 @@ class Model:
             return np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
         return f * sh + (1 - f) * ss
 
-    def _lsq(self, A, names):
+    def _lsq(self, A, names, target=None):
+        """Bounded linear least squares of ``A p ~ target`` (default the measured force) on the fit rows,
+        with the smoothness penalty; returns ``p``."""
         from scipy.optimize import lsq_linear
 
         n = self.n_fit
+        target = self.rec.F if target is None else target
         scale = np.sqrt(np.mean(A[:n] ** 2, axis=0))
         scale = np.maximum(scale, 1e-3 * np.median(scale[scale > 0]) if np.any(scale > 0) else 1.0)
         As = A[:n] / scale
@@ -460,7 +556,7 @@ class Model:
         G = As.T @ As + Ps.T @ Ps
         G[np.diag_indices_from(G)] += 1e-10 * np.trace(G) / len(G)
         R = np.linalg.cholesky(G).T  # G = R^T R
-        rhs = np.linalg.solve(R.T, As.T @ self.rec.F[:n])
+        rhs = np.linalg.solve(R.T, As.T @ target[:n])
         lo, hi = self._bounds(names)
         sol = lsq_linear(R, rhs, bounds=(lo * scale, hi), method="bvls", tol=1e-12)
         return sol.x / scale
@@ -493,7 +589,8 @@ class Model:
             lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
             n = self.n_fit
             return FitResult(tuple(effects), fixed, lin, F, f, p, self.nrmse(F, slice(0, n)),
-                             self.nrmse(F, slice(n, None)), [], len(p), self.has_valve, self.mid)
+                             self.nrmse(F, slice(n, None)), [], len(p), self.has_valve, self.mid,
+                             self.column_rms(effects, fixed))
         lo, hi, lg = zip(*(self.nl_bounds(nm) for nm in names))
         lo, hi = np.array(lo, float), np.array(hi, float)
         lg = np.array(lg)
@@ -552,7 +649,7 @@ class Model:
     def column_rms(self, effects: tuple, nl: dict) -> dict:
         """RMS over the fit part of each effect amplitude's column [N per unit amplitude]."""
         A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, tuple(e for e in effects if e != "thermal_fade"),
-                              nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid)
+                              nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid, u_valve=self.u_valve)
         n = self.n_fit
         return {nm: float(np.sqrt(np.mean(A[:n, i] ** 2))) for i, nm in enumerate(names)
                 if not nm.startswith(("soft_", "hard_", "mid_")) and nm != "c0"}

@@ -139,19 +139,49 @@ def fit_baseline(prep: Prepared):
     rec = prep.rec
     model = Model(rec, prep.u_lo, prep.u_hi, has_valve=prep.has_valve)
     base = model.fit(())
+    base = model.locate_switches(base)
     model.refine_knots(base)
     base = model.fit((), base.nonlinear)
     base = model.polish_knots(base)
+    base = model.locate_switches(base)
     fam = {"linear_in_f_nrmse_held": base.nrmse_held, "chosen": "soft/hard tables, linear in f [39]"}
     if prep.has_valve:
         m3 = Model(rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
         m3.set_knots(model.knots, model.v_conv)
-        b3 = m3.fit((), base.nonlinear)
+        if model.switch_idx is not None:
+            m3.phi = model.phi.copy()
+            m3._set_valve_voltage()
+        b3 = m3.locate_switches(m3.fit((), base.nonlinear))
         fam["three_level_nrmse_held"] = b3.nrmse_held
         if b3.nrmse_held < (1.0 - MID_GAIN) * base.nrmse_held:
             fam["chosen"] = "voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f"
             return m3, b3, fam
     return model, base, fam
+
+
+def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
+    """With the effects in place, try the voltage-indexed family again (a valve effect can hide what a mid
+    table gains at the baseline): it replaces the soft/hard pair when it lowers the held-out nrmse of the
+    final model by at least ``MID_GAIN``. Updates ``family``; returns ``(model, fit)``."""
+    if not prep.has_valve or model.mid:
+        return model, fit
+    m3 = Model(prep.rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
+    m3.set_knots(model.knots, model.v_conv)
+    if model.switch_idx is not None:
+        m3.phi = model.phi.copy()
+        m3._set_valve_voltage()
+    try:
+        f3 = m3.locate_switches(m3.fit(fit.effects, dict(fit.nonlinear), max_nfev=15))
+    except (ValueError, np.linalg.LinAlgError):
+        return model, fit
+    family["three_level_final_nrmse_held"] = f3.nrmse_held
+    family["linear_in_f_final_nrmse_held"] = fit.nrmse_held
+    if f3.nrmse_held < (1.0 - MID_GAIN) * fit.nrmse_held and all(
+            _physical(f3, e, m3.std) is None for e in f3.effects):
+        family["chosen"] = ("voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f "
+                            "(chosen with the effects in place)")
+        return m3, f3
+    return model, fit
 
 
 def evidence(model: Model, fit: FitResult, has_valve: bool):
@@ -190,6 +220,9 @@ def _params_report(fit: FitResult, effect: str) -> dict:
 
 
 T_WEAK = 3.0
+#: within NO_EFFECT_FACTOR of the noise floor, a candidate needs t >= T_NEAR_FLOOR (a local effect, e.g. a
+#: small friction jump, barely moves the global nrmse but its signature stays unmistakable)
+T_NEAR_FLOOR = 10.0
 
 
 def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: set) -> list:
@@ -198,7 +231,7 @@ def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: 
 
     cands = []
     for s in sigs:
-        ok = s.evidence if t_min >= T5 else (not s.evidence and _signed_t(s) >= t_min)
+        ok = (s.evidence and _signed_t(s) >= t_min) if t_min >= T5 else (not s.evidence and _signed_t(s) >= t_min)
         if ok and s.effect not in current.effects:
             cands.append(s.effect)
             if s.effect == "hysteresis" and has_valve:
@@ -264,12 +297,16 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
         rnd = {"step": len(steps) + 1, "nrmse_held": current.nrmse_held, "noise_floor_nrmse": floor,
                "signatures": [s.as_dict() for s in sigs], "tried": []}
         rounds.append(rnd)
-        if current.nrmse_held <= NO_EFFECT_FACTOR * floor:
+        near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
+        if near_floor and not any(s.evidence and _signed_t(s) >= T_NEAR_FLOOR for s in sigs):
             rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} is within {NO_EFFECT_FACTOR}x the noise floor "
                            f"{floor:.4f}: nothing left to explain")
             break
         chosen = None
         tiers = ((T_EVIDENCE, 1.0, "evidence"), (T_WEAK, 2.0, "weak evidence (t >= 3): twice the gain required"))
+        if near_floor:  # a local effect can hide in a global nrmse: only strong evidence is followed
+            tiers = ((T_NEAR_FLOOR, 1.0, f"strong evidence (t >= {T_NEAR_FLOOR:.0f}) within "
+                                         f"{NO_EFFECT_FACTOR}x the noise floor"),)
         tried_any = False
         for t_min, strict, label in tiers:
             cands = _candidates(sigs, current, has_valve, t_min, tried={t["effect"] for t in rnd["tried"]})
@@ -288,6 +325,30 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
         joint = model.fit(ft.effects, ft.nonlinear)  # everything free once the effect is accepted
         if joint.nrmse_fit <= ft.nrmse_fit and _physical(joint, e, model.std) is None:
             ft = joint
+        ft = model.locate_switches(ft)
+        if model.switch_idx is not None and e in ("valve_dead_time", "valve_second_order"):
+            # a dead time and the switch instants trade against each other (the blends are bounded to one
+            # sample): try the dead time shifted by a fraction of a sample, re-locating the switches each time
+            if "valve_dead_time" in ft.effects:
+                h = model.rec.h
+                for dt in (-0.5 * h, -0.25 * h, 0.25 * h, 0.5 * h):
+                    nl2 = {**ft.nonlinear, "t_d": max(ft.nonlinear["t_d"] + dt, 0.0)}
+                    keep = model.phi.copy()
+                    trial = model.locate_switches(model.fit(ft.effects, nl2, free=()))
+                    if trial.nrmse_fit < ft.nrmse_fit:
+                        ft = FitResult(ft.effects, nl2, trial.linear, trial.F, trial.f, trial.p, trial.nrmse_fit,
+                                       trial.nrmse_held, ft.at_bound, ft.n_params, ft.has_valve, ft.mid,
+                                       trial.column_rms)
+                    else:
+                        model.phi = keep
+                        model._set_valve_voltage()
+            # then alternate until neither moves
+            for _ in range(2):
+                again = model.fit(ft.effects, ft.nonlinear, max_nfev=10,
+                                  free=tuple(EFFECT_PARAMS[e][0]) + ("tau",))
+                if again.nrmse_fit >= ft.nrmse_fit or _physical(again, e, model.std) is not None:
+                    break
+                ft = model.locate_switches(again)
         progress(f"step {len(steps) + 1}: {e} held-out {current.nrmse_held:.4f} -> {ft.nrmse_held:.4f}")
         steps.append({"name": e, "parameters": _params_report(ft, e), "nrmse_fit_before": current.nrmse_fit,
                       "nrmse_fit_after": ft.nrmse_fit, "nrmse_held_before": current.nrmse_held,
@@ -372,13 +433,16 @@ def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None) 
     return path
 
 
-def resimulate(fmu: Path, rec: Record, out: Path) -> np.ndarray:
-    """Replay the measured inputs into the written FMU through the master; return the simulated force [N]."""
+def resimulate(fmu: Path, rec: Record, out: Path, u: np.ndarray | None = None) -> np.ndarray:
+    """Replay the measured inputs into the written FMU through the master; return the simulated force [N].
+
+    ``u`` [V], shape (n,), replaces the measured voltage: the step voltage with each switch sample set
+    to the zero-order-hold equivalent of its located instant (:meth:`cosim.baseline.Model.locate_switches`)."""
     from .master import simulate
     from .scenario import parse_scenario_text
 
     csv = out / "replay.csv"
-    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, rec.u]), delimiter=",",
+    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, rec.u if u is None else u]), delimiter=",",
                header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
     h = rec.h
     n = len(rec.t) - 1
@@ -438,6 +502,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     model, base, family = fit_baseline(prep)
     progress(f"baseline nrmse {model.nrmse(base.F):.4f} (held-out {base.nrmse_held:.4f}, {family['chosen']})")
     final_fit, steps, rounds, floor = select_effects(model, base, prep.has_valve, min_gain, max_effects, progress)
+    model, final_fit = revisit_family(prep, model, final_fit, family)
     params = fmu_parameters(prep, model, final_fit)
     fmu = write_calibrated_fmu(params, out)
     (out / "damper_calibrated.yaml").write_text(
@@ -445,7 +510,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         + json.dumps(params, indent=1) + "\n")
     if resimulate_fmu:
         progress("re-simulating damper_calibrated.fmu through the master")
-        F_final = resimulate(fmu, rec, out)
+        F_final = resimulate(fmu, rec, out, u=model.u_valve)
         source = "re-simulation of damper_calibrated.fmu"
     else:
         F_final, source = final_fit.F, "fitting model (re-simulation switched off)"

@@ -32,8 +32,12 @@ with what the others cannot explain):
   steps**: the excess residual power in the 30 ms after each step over that elsewhere
   (t over the steps, the independent events here), with the coefficients of the valve-driven force's first and second
   derivatives as notes;
-* ``thermal_fade`` - **slow drift across time**: the trend of the per-block relative
-  gain ``<r, F> / <F, F>``, negative for a fading damper [1/s].
+* ``thermal_fade`` - **slow drift with the oil's heat**: the per-block relative gain
+  ``<r, F> / <F, F>`` regressed on the block mean of the dissipated power ``|F v|``
+  low-passed with a trial thermal time constant (:data:`FADE_TAUS`; the one with the
+  most negative t is kept); negative for a fading damper [1/W]. Under a steady
+  excitation it is the time trend; it also holds when the damper cools after a hard
+  stretch.
 """
 from __future__ import annotations
 
@@ -43,6 +47,8 @@ import numpy as np
 
 T_EVIDENCE = 5.0
 N_BLOCKS = 20
+#: trial thermal time constants [s] of the fade signature
+FADE_TAUS = (3.0, 10.0, 30.0, 100.0)
 
 
 @dataclass
@@ -206,21 +212,37 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
                              "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
         out.append(Signature("valve_second_order", "residual concentrated after voltage steps (excess residual power "
                              "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
-    # thermal fade: trend of the relative gain per block
+    # thermal fade: the per-block relative gain against the oil's heat, a first-order lowpass of the dissipated
+    # power |F v| with a trial thermal time constant (a damper cools again after a hard stretch, so the gain
+    # need not fall monotonically in time); the time constant giving the strongest negative t is reported
     gains_b, mids = [], []
-    for sl in _blocks(n):
+    blocks = _blocks(n)
+    for sl in blocks:
         Fm = F_model[sl]
         gains_b.append(float(np.dot(r[sl], Fm) / max(np.dot(Fm, Fm), 1e-300)))
         mids.append(float(np.mean(t[sl])))
     gains_b, mids = np.array(gains_b), np.array(mids)
-    A = np.column_stack([mids - mids.mean(), np.ones(len(mids))])
-    cf, res, *_ = np.linalg.lstsq(A, gains_b, rcond=None)
-    dof = max(len(mids) - 2, 1)
-    s2 = float(np.sum((gains_b - A @ cf) ** 2) / dof)
-    se = np.sqrt(s2 / np.sum((mids - mids.mean()) ** 2)) if s2 > 0 else 0.0
-    tf = float(cf[0] / se) if se > 0 else 0.0
-    out.append(Signature("thermal_fade", "slow drift (trend of the per-block relative gain <r,F>/<F,F>)",
-                         float(cf[0]), "1/s", tf, bool(-tf >= T_EVIDENCE)))
+    P = np.abs(F_model * v)
+    best = None
+    for tau_th in FADE_TAUS:
+        a = np.exp(-h / tau_th)
+        from scipy.signal import lfilter
+
+        heat = lfilter([1.0 - a], [1.0, -a], P)
+        x = np.array([float(np.mean(heat[sl])) for sl in blocks])
+        A = np.column_stack([x - x.mean(), np.ones(len(x))])
+        cf, *_ = np.linalg.lstsq(A, gains_b, rcond=None)
+        dof = max(len(x) - 2, 1)
+        s2 = float(np.sum((gains_b - A @ cf) ** 2) / dof)
+        sxx = float(np.sum((x - x.mean()) ** 2))
+        se = np.sqrt(s2 / sxx) if s2 > 0 and sxx > 0 else 0.0
+        tf = float(cf[0] / se) if se > 0 else 0.0
+        if best is None or tf < best[0]:
+            best = (tf, float(cf[0]), tau_th)
+    tf, slope, tau_best = best
+    out.append(Signature("thermal_fade", f"relative gain <r,F>/<F,F> per block falls with the oil's heat (dissipated "
+                         f"power low-passed with {tau_best:g} s; slope per W)", slope, "1/W", tf,
+                         bool(-tf >= T_EVIDENCE)))
     return out
 
 
