@@ -28,8 +28,13 @@ calibrated FMU.
    with evidence (t >= 5) is accepted, those with weak evidence (3 <= t < 5) are tried with
    twice the gain required. Repeat on the new residual.
 5. **Noise floor** (:func:`cosim.signatures.noise_floor`): the measurement noise from the
-   best model's residual (robust spread of its first difference), as nrmse. A model
-   within 1.15x of it needs no effect; a final nrmse above 1.5x of it is **unexplained**.
+   best model's residual (robust spread of its first difference), as nrmse. Within 1.15x
+   of it only candidates with strong evidence (``t >= T_NEAR_FLOOR``) are tried; a final
+   nrmse above 1.5x of it is **unexplained**. With a step voltage the switch instants are
+   located inside their sample intervals (:meth:`cosim.baseline.Model.locate_switches`)
+   after the baseline and after each accepted effect (a dead time is traded against them
+   by sub-sample shifts); with the effects chosen, the voltage-indexed family is tried
+   once more (:func:`revisit_family`).
 6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
    tables and the accepted effects as start values; ``final.nrmse`` comes from
    re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
@@ -54,8 +59,8 @@ from .signatures import T_EVIDENCE, noise_floor, signatures
 #: samples analysed at most (after decimation): 60 s at 1 kHz; longer records are cut (the report says so)
 MAX_SAMPLES = 60_000
 #: alternative forms of one physical effect: at most one of each pair in a model
-VARIANTS = ({"hysteresis", "field_hysteresis"}, {"oil_compressibility", "oil_compliance"})
-FAMILY = {"field_hysteresis": "hysteresis", "oil_compliance": "oil_compressibility"}
+VARIANTS = ({"hysteresis", "field_hysteresis", "bouc_wen"}, {"oil_compressibility", "oil_compliance"})
+FAMILY = {"field_hysteresis": "hysteresis", "bouc_wen": "hysteresis", "oil_compliance": "oil_compressibility"}
 VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
@@ -234,12 +239,12 @@ def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: 
         ok = (s.evidence and _signed_t(s) >= t_min) if t_min >= T5 else (not s.evidence and _signed_t(s) >= t_min)
         if ok and s.effect not in current.effects:
             cands.append(s.effect)
-            if s.effect == "hysteresis" and has_valve:
-                cands.append("field_hysteresis")
+            if s.effect == "hysteresis":
+                cands += ["field_hysteresis", "bouc_wen"] if has_valve else ["bouc_wen"]
             if s.effect == "oil_compressibility":
                 cands.append("oil_compliance")
     return [c for c in dict.fromkeys(cands) if (has_valve or c not in VALVE_ONLY) and c not in current.effects
-            and c not in tried and not any({c, *current.effects} >= pair for pair in VARIANTS)]
+            and c not in tried and not any(len({c, *current.effects} & group) > 1 for group in VARIANTS)]
 
 
 def _signed_t(s) -> float:
@@ -381,7 +386,8 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     if fit.mid:
         out["F_mid"] = [float(x - shift) for x in fit.mid_table(model.M)]
     for e in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade", "fluid_inertia"):
-        out[e] = 1 if e in fit.effects or (e == "hysteresis" and "field_hysteresis" in fit.effects) or (
+        out[e] = 1 if e in fit.effects or (e == "hysteresis" and ("field_hysteresis" in fit.effects
+                                                                   or "bouc_wen" in fit.effects)) or (
             e == "oil_compressibility" and "oil_compliance" in fit.effects) else 0
     if "field_hysteresis" in fit.effects:
         out["F_h_hard"] = lin["F_h_hard"]
@@ -391,8 +397,10 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     for k in ("F_g0", "F_c", "F_h", "m_e"):
         if k in lin:
             out[k] = lin[k]
-    if "field_hysteresis" not in fit.effects and "hysteresis" in fit.effects:
+    if "field_hysteresis" not in fit.effects and ("hysteresis" in fit.effects or "bouc_wen" in fit.effects):
         out["F_h_hard"] = lin["F_h"]
+    if "bouc_wen" in fit.effects:
+        out["n_h"] = nl["n_h"]
     return out
 
 
@@ -523,7 +531,12 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
                  "decimated_by": prep.data.meta.get("decimated_by", 1),
                  "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
                  "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
-                 "attribution": attribution(prep.data)},
+                 "attribution": attribution(prep.data),
+                 "switch_instants": (None if model.switch_idx is None else {
+                     "count": int(len(model.switch_idx)),
+                     "blend_phi": [float(x) for x in model.phi],
+                     "rule": "step voltage: each switch located inside its sample interval from the force; the "
+                             "re-simulation replays u_old + phi (u_new - u_old) at the switch sample"})},
         "definitions": {
             "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
             "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
@@ -593,6 +606,11 @@ def markdown(rep: dict) -> str:
          + ("" if rep["data"]["valve"] else " (constant voltage: one curve, no valve)") + "."]
     if rep["data"].get("attribution"):
         L += ["", f"Attribution: {rep['data']['attribution']}"]
+    sw = rep["data"].get("switch_instants")
+    if sw:
+        L += ["", f"Voltage: a step signal with {sw['count']} switches, each located inside the sample interval "
+                  f"where it first shows (blend phi: 1 = at the previous sample, 0 = at this one); the re-simulation "
+                  f"replays that blended voltage."]
     d = rep["definitions"]
     L += ["", "## Definitions", "", f"- nrmse = {d['nrmse']}.", f"- Split: {d['split']}.",
           f"- Noise floor: {d['noise_floor']}; here **{fl:.4f}**.", f"- Unexplained: {d['unexplained']}.", "",
