@@ -52,6 +52,7 @@ class ControllableDamper(CosimSlave):
         Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
         Var("F_h_hard", "parameter", "N", "hysteresis: loop force at the hard setting f = 1, linear in f between F_h "
             "and it (field-dependent, e.g. MR); < 0: F_h at every setting", -1.0),
+        Var("n_h", "parameter", "1", "hysteresis: Bouc-Wen exponent (beta = gamma = 1/2); below 1: Dahl loop", 0.0, min=0.0),
         Var("fluid_inertia", "parameter", "", "effect fluid_inertia on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("m_e", "parameter", "kg", "fluid_inertia: mass accelerated with the stroke (F = m_e dv/dt)", 0.0),
         Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer", min=0, max=1),
@@ -98,7 +99,8 @@ class ControllableDamper(CosimSlave):
         if on:
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
                                                           self.F_h, self.rho_h, self.k_fade, self.tau_th,
-                                                          self.F_h_hard, self.m_e, self.k_oil, self.tau_g))
+                                                          self.F_h_hard, self.m_e, self.k_oil, self.tau_g,
+                                                          self.n_h))
         self.model.reset(self.u, self.v, self.q)
 
     def outputs(self):

@@ -28,7 +28,12 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
   force depends on the valve setting, ``F_hys = (F_h (1 - f) + F_h_hard f) z``: the
   field-dependent yield of an MR damper (the Dahl form of the Bouc-Wen element of
   Spencer's phenomenological model, with its amplitude linear in the field);
-  the discrepancy workflow calls this variant ``field_hysteresis``.
+  the discrepancy workflow calls this variant ``field_hysteresis``. With ``n_h >= 1`` the
+  loop is **Bouc-Wen** with exponent ``n_h`` (``A = 1``, ``beta = gamma = 1/2``):
+  ``dz/dq = rho (1 - |z|^n_h)`` while loading (``z dq > 0``) and ``rho`` while unloading,
+  so the loop's knee sharpens with ``n_h`` (Dahl is the smooth exponential approach).
+  Integrated per step in :data:`BW_SUBSTEPS`-limited explicit sub-steps of
+  ``rho |dq| <= 0.05``, the same in the FMU and in the fit (the workflow's ``bouc_wen``).
 * ``fluid_inertia`` - force to accelerate the fluid and moving parts between piston and
   load cell, ``F_in = m_e a`` with ``a`` the backward difference of the stroke velocity
   over the step, ``(v[k] - v[k-1]) / h`` (0 at the first sample); ``m_e`` [kg] >= 0.
@@ -90,6 +95,7 @@ class EffectValues:
     m_e: float = 0.0
     k_oil: float = 0.0  # > 0: series compliance, tau = max(c, 1 N s/m) / k_oil instead of tau_c
     tau_g: float = 0.0  # > 0: gas temperature dynamics with this thermal time constant [s]
+    n_h: float = 0.0  # >= 1: Bouc-Wen hysteresis with this exponent instead of the Dahl loop
 
 
 class EffectChain:
@@ -132,7 +138,9 @@ class EffectChain:
         e, on = self.e, self.on
         if "hysteresis" in on:
             dq = q - self.q_prev
-            if dq != 0.0:
+            if dq != 0.0 and e.n_h >= 1.0:
+                self.z = bouc_wen_step(self.z, dq, e.rho_h, e.n_h)
+            elif dq != 0.0:
                 s = 1.0 if dq > 0 else -1.0
                 self.z = s + (self.z - s) * math.exp(-e.rho_h * abs(dq))
         if "gas_spring" in on and e.tau_g > 0:
@@ -258,6 +266,36 @@ def gas_theta(q: np.ndarray, L_g: float, tau_g: float, h: float) -> np.ndarray:
     return np.array(th)
 
 
+#: most explicit sub-steps of one Bouc-Wen update (each rho |dq| <= BW_DZ)
+BW_SUBSTEPS = 64
+BW_DZ = 0.05
+
+
+def bouc_wen_step(z: float, dq: float, rho: float, n: float) -> float:
+    """Bouc-Wen state after a monotone stroke increment ``dq`` [m]: ``dz/dq = rho (1 - |z|^n)`` loading,
+    ``rho`` unloading (``A = 1``, ``beta = gamma = 1/2``), explicit sub-steps of ``rho |dq| <= BW_DZ``."""
+    m = min(BW_SUBSTEPS, max(1, int(math.ceil(rho * abs(dq) / BW_DZ))))
+    d = dq / m
+    for _ in range(m):
+        load = z * d > 0.0
+        z += rho * d * ((1.0 - abs(z) ** n) if load else 1.0)
+        z = max(-1.0, min(1.0, z)) if load else z
+    return z
+
+
+def bouc_wen_state(q: np.ndarray, rho: float, n: float) -> np.ndarray:
+    """Bouc-Wen state ``z`` [-], shape (n,), of the FMU's ``hysteresis`` with ``n_h = n``: ``z[0] = 0``,
+    :func:`bouc_wen_step` per sample (unchanged where ``dq = 0``)."""
+    q = np.asarray(q, float)
+    out = [0.0] * len(q)
+    z = 0.0
+    for k, dq in enumerate(np.diff(q).tolist()):
+        if dq != 0.0:
+            z = bouc_wen_step(z, dq, rho, n)
+        out[k + 1] = z
+    return np.array(out)
+
+
 def dahl_state(q: np.ndarray, rho: float) -> np.ndarray:
     """Dahl state ``z`` [-], shape (n,), of the FMU's ``hysteresis``: ``z[0] = 0``,
     ``z <- s + (z - s) exp(-rho |dq|)`` with ``s = sign(dq)`` (unchanged where ``dq = 0``)."""
@@ -340,7 +378,7 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
     if "fluid_inertia" in on:
         add += e.m_e * backward_acceleration(v, h)
     if "hysteresis" in on:
-        z = dahl_state(q, e.rho_h)
+        z = bouc_wen_state(q, e.rho_h, e.n_h) if e.n_h >= 1.0 else dahl_state(q, e.rho_h)
         add += (e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f) * z
     if "oil_compressibility" in on:
         a_k = (np.full(n, math.exp(-h / e.tau_c)) if e.k_oil <= 0

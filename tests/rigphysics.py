@@ -378,7 +378,7 @@ def generate(spec: Spec, out_dir: str | Path) -> Truth:
 
 def score(truth: Truth, rep: dict) -> dict:
     """One row of the score table: named set right, false effect, final nrmse against 1.5x the true noise."""
-    family = {"field_hysteresis": "hysteresis", "oil_compliance": "oil_compressibility"}
+    family = {"field_hysteresis": "hysteresis", "bouc_wen": "hysteresis", "oil_compliance": "oil_compressibility"}
     named = {family.get(e, e) for e in rep["effects_added"]}
     right = named == set(truth.expected) and (truth.spec.outside is None or rep["unexplained"])
     in_cat = truth.spec.outside is None

@@ -143,9 +143,7 @@ def test_workflow_names_the_right_set_on_independent_records(reports, fmu_dir, n
 
 @pytest.mark.parametrize("name", [
     "none", "friction+dead_time", "fade_after_cooling", "small_friction", "second_order_four_levels",
-    pytest.param("whitebox+hysteresis", marks=pytest.mark.xfail(
-        strict=True, reason="known gap: the record's Bouc-Wen (n = 2) loop against the catalogue's Dahl loop "
-                            "leaves the final nrmse above 1.5x the noise (see bench/diagnose_score.py)")),
+    "whitebox+hysteresis",  # the record's Bouc-Wen loop (n = 2): the catalogue's bouc_wen, n_h fitted
 ])
 def test_final_error_reaches_the_noise_floor_when_the_effect_is_in_the_catalogue(reports, fmu_dir, name):
     """Issue 9's bar: final nrmse <= 1.5x the true noise floor (the added noise, after the workflow's decimation)."""
@@ -273,3 +271,40 @@ def test_switch_instants_are_located_inside_their_sample_interval(records):
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     assert rms(err) < 0.5 * rms(0.5 - phi_true), (rms(err), rms(0.5 - phi_true))
     assert fit.nrmse_held <= 1.5 * tr.noise_nrmse, (fit.nrmse_held, tr.noise_nrmse)
+
+
+def test_bouc_wen_step_against_the_closed_form():
+    """Loading from z0 with n = 2: dz/dx = 1 - z^2 (x = rho q) has z = tanh(x + atanh z0). Explicit sub-steps of
+    0.05 in x over x = 1: Euler's global error bound h M (e^{L x} - 1) / (2 L), M = max|z''| = 0.77, L = 2,
+    is 0.061. Unloading is linear, dz/dx = 1, exactly. The Dahl loop (n = 1 form) differs by 0.13 there."""
+    from models.effects import bouc_wen_step
+
+    rho, z0 = 1000.0, 0.2
+    z = bouc_wen_step(z0, 1.0 / rho, rho, 2.0)
+    exact = np.tanh(1.0 + np.arctanh(z0))
+    assert abs(z - exact) < 0.061, (z, exact)
+    assert abs(z - (1 + (z0 - 1) * np.exp(-1.0))) > 0.1  # not the Dahl answer
+    assert bouc_wen_step(0.5, -0.3 / rho, rho, 2.0) == pytest.approx(0.2, abs=1e-12)
+
+
+def test_calibrated_fmu_reproduces_bouc_wen(records, fmu_dir, tmp_path):
+    """The written FMU with a Bouc-Wen loop (``n_h`` = 2.3), re-simulated through the master, equals the
+    fitting model to rounding."""
+    from cosim.baseline import FitResult
+
+    tr = records(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31)
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    effects = ("bouc_wen", "coulomb_friction")
+    nl = {"tau": 0.006, "v_s": 0.004, "rho_h": 900.0, "n_h": 2.3, "t_d": model.t_sample}
+    p, F, f, names = model.solve_linear(effects, nl)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+    lin["F_h"] = max(lin["F_h"], 200.0)  # a loop worth seeing, whatever the record
+    p[names.index("F_h")] = lin["F_h"]
+    A, _, _ = __import__("cosim.baseline", fromlist=["columns"]).columns(
+        prep.rec, model.knots, model.M, model.lo_hi, effects, nl, WM=model.WM, u_valve=model.u_valve)
+    F = A @ p
+    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)
+    fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
+    F_fmu = resimulate(fmu, prep.rec, tmp_path, u=model.u_valve)
+    np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))

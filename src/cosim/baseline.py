@@ -62,6 +62,7 @@ NONLINEAR = {
     "zeta": ("1", 0.08, 2.0, True, 0.5, False),
     "k_fade": ("1/J", 1e-9, 1e-2, True, 1e-5, False),
     "tau_th": ("s", 0.5, 500.0, True, 10.0, False),
+    "n_h": ("1", 1.0, 4.0, False, 2.0, False),
 }
 #: effect -> (nonlinear parameters, linear amplitudes (>= 0))
 EFFECT_PARAMS = {
@@ -69,6 +70,7 @@ EFFECT_PARAMS = {
     "coulomb_friction": (("v_s",), ("F_c",)),
     "hysteresis": (("rho_h",), ("F_h",)),
     "field_hysteresis": (("rho_h",), ("F_h", "F_h_hard")),
+    "bouc_wen": (("rho_h", "n_h"), ("F_h",)),
     "oil_compressibility": (("tau_c",), ()),
     "oil_compliance": (("k_oil",), ()),
     "fluid_inertia": ((), ("m_e",)),
@@ -244,6 +246,10 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
             from models.effects import backward_acceleration
 
             extra.append(("m_e", backward_acceleration(rec.v, rec.h)))
+        elif e == "bouc_wen":
+            from models.effects import bouc_wen_state
+
+            extra.append(("F_h", bouc_wen_state(rec.q, nl["rho_h"], nl["n_h"])))
         elif e == "field_hysteresis":
             z = dahl(rec.q, nl["rho_h"])
             extra += [("F_h", z * (1.0 - f)), ("F_h_hard", z * f)]
