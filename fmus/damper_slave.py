@@ -21,10 +21,13 @@ class ControllableDamper(CosimSlave):
         Var("F", "output", "N", "Total damper force, positive when resisting compression", depends=("v", "q")),
         Var("f", "output", "1", "Internal setting f (0 soft, 1 hard)"),
         Var("v_sc", "output", "1", "Scaled voltage [40] after the fail-safe rule", depends=("u",)),
+        Var("valve_tau", "output", "s", "Valve time constant in use (appendix_d: scheduled; else the model's)"),
+        Var("valve_t_d", "output", "s", "Valve dead time in use (appendix_d: scheduled; else the model's)"),
         Var("damper_model", "parameter", "", "Damper model: table (interpolation [39] with valve dynamics) | besinger (linear, delayed)", "table", "String",
             choices=("table", "besinger")),
-        Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom", "first_order", "String",
-            choices=("first_order", "minimal", "nominal", "maximal", "custom")),
+        Var("valve", "parameter", "", "Valve model: first_order | minimal | nominal | maximal | custom | appendix_d "
+            "(App. D table, our reconstruction: tau, zeta, t_d scheduled on |v|, stroke and switch direction)",
+            "first_order", "String", choices=("first_order", "minimal", "nominal", "maximal", "custom", "appendix_d")),
         Var("valve_order", "parameter", "", "custom valve: 1 (eq. [41]) or 2 (eq. [42])", 1, "Integer", min=1, max=2),
         Var("tau", "parameter", "s", "custom valve: time constant", 0.0065, min=0.0, min_exclusive=True),
         Var("zeta", "parameter", "1", "custom valve: damping ratio (order 2)", 0.6267, min=0.0, min_exclusive=True),
@@ -79,6 +82,7 @@ class ControllableDamper(CosimSlave):
                                         self.t_delay, self.n_parallel, self.f_failsafe,
                                         None if self.besinger_valve == "none" else ValveParams.preset(self.besinger_valve))
             self.model.reset(self.u, self.v, self.q)
+            self._sched = False
             return
         if self.damper_model != "table":
             raise ValueError(f"damper_model: must be table or besinger, got {self.damper_model!r}")
@@ -100,12 +104,26 @@ class ControllableDamper(CosimSlave):
                                                           self.F_h, self.rho_h, self.k_fade, self.tau_th,
                                                           self.F_h_hard, self.m_e, self.k_oil, self.tau_g))
         self.model.reset(self.u, self.v, self.q)
+        self._sched = getattr(self.model, "_sched", False)
 
     def outputs(self):
         m = self.model
         self.F, self.f, self.v_sc = m.F, m.f, getattr(m, "v_sc", m.f)
+        self._valve_outputs()
+
+    def _valve_outputs(self):
+        vl = getattr(self.model, "valve", None)
+        if vl is None:  # besinger without valve dynamics
+            self.valve_tau, self.valve_t_d = 0.0, float(self.t_delay)
+        elif hasattr(vl, "p"):
+            self.valve_tau, self.valve_t_d = vl.p.tau, vl.p.t_d
+        else:
+            self.valve_tau, self.valve_t_d = vl.tau, vl.t_d
 
     def step(self, t, h):
         m = self.model
         m.step(self.v, self.q, self.u, h)
         self.F, self.f, self.v_sc = m.F, m.f, getattr(m, "v_sc", m.f)
+        if self._sched:
+            vl = m.valve
+            self.valve_tau, self.valve_t_d = vl.tau, vl.t_d

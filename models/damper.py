@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .curves import F_HARD, F_SOFT, V_GRID, Table
-from .valve import Valve, ValveParams, resample_zoh, same_step
+from .valve import Valve, ValveParams, make_valve, resample_zoh, same_step
 
 U_SOFT = 0.5  # [V] lower end of the linear range [40]
 U_HARD = 3.0  # [V] upper end of the linear range [40]
@@ -108,7 +108,8 @@ class ControllableDamper:
         self.hard = Table(self.p.v_table, self.p.F_hard)
         self.soft = Table(self.p.v_table, self.p.F_soft)
         self.mid = Table(self.p.v_table, self.p.F_mid) if self.p.F_mid is not None else None
-        self.valve = Valve(self.p.valve)
+        self.valve = make_valve(self.p.valve)
+        self._sched = getattr(self.valve, "needs_velocity", False)
         self.effects = None  # an models.effects.EffectChain, switched on by the discrepancy workflow
         self.F = 0.0
         self.f = 0.0
@@ -120,6 +121,8 @@ class ControllableDamper:
 
     def reset(self, u0: float, v0: float = 0.0, q0: float = 0.0) -> None:
         """Start at rest in the steady state of control voltage ``u0`` [V]."""
+        if self._sched:
+            self.valve.v = v0
         self.v_sc = self.scaled(u0)
         self.valve.reset(self.v_sc)
         self.f = self.v_sc
@@ -157,6 +160,8 @@ class ControllableDamper:
     def step(self, v: float, q: float, u: float, h: float) -> float:
         """Advance ``h`` [s] with inputs held; return the force [N] at the end of the step."""
         self.v_sc = self.scaled(u)
+        if self._sched:
+            self.valve.v = v
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
         if self.effects is not None:

@@ -94,8 +94,8 @@ class ValveParams:
     t_d: float = 0.0
 
     def __post_init__(self):
-        if self.model not in ("first_order", "second_order"):
-            raise ValueError(f"valve model: must be 'first_order' or 'second_order', got {self.model!r}")
+        if self.model not in ("first_order", "second_order", "appendix_d"):
+            raise ValueError(f"valve model: must be 'first_order', 'second_order' or 'appendix_d', got {self.model!r}")
         if not self.tau > 0:
             raise ValueError(f"valve tau: must be > 0 s, got {self.tau}")
         if self.model == "second_order" and not self.zeta > 0:
@@ -105,15 +105,29 @@ class ValveParams:
 
     @classmethod
     def preset(cls, name: str) -> "ValveParams":
-        """``first_order`` or one of the second-order sets ``minimal|nominal|maximal``."""
+        """``first_order``, one of the second-order sets ``minimal|nominal|maximal``, or ``appendix_d``
+        (the App. D table of :mod:`models.valve_appd`, scheduled on the operating point)."""
         if name == "first_order":
             return cls()
+        if name == "appendix_d":
+            return cls("appendix_d")
         if name not in SECOND_ORDER_PRESETS:
             raise ValueError(
-                f"valve preset: must be first_order, minimal, nominal or maximal, got {name!r}"
+                f"valve preset: must be first_order, minimal, nominal, maximal or appendix_d, got {name!r}"
             )
         tau, zeta, t_d = SECOND_ORDER_PRESETS[name]
         return cls("second_order", tau, zeta, t_d)
+
+
+def make_valve(params: ValveParams):
+    """The valve object of ``params``: :class:`Valve`, or the scheduled App. D valve
+    (:class:`models.valve_appd.AppendixDValve`, which reads the stroke velocity from its
+    attribute ``v``, set by the damper before each step)."""
+    if params.model == "appendix_d":
+        from .valve_appd import AppendixDValve
+
+        return AppendixDValve()
+    return Valve(params)
 
 
 def _phi_gamma(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -79,7 +79,7 @@ def test_controllable_damper_is_passive_for_any_setting():
 def test_params_are_checked():
     with pytest.raises(ValueError, match=r"f_failsafe: must be in \[0, 1\], got 1.5"):
         DamperParams(f_failsafe=1.5)
-    with pytest.raises(ValueError, match="valve preset: must be first_order, minimal, nominal or maximal, got 'fast'"):
+    with pytest.raises(ValueError, match="valve preset: must be first_order, minimal, nominal, maximal or appendix_d, got 'fast'"):
         ValveParams.preset("fast")
 
 
