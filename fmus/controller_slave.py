@@ -1,14 +1,17 @@
-"""Controller FMU: PID force tracking that makes the controllable damper imitate a passive one.
+"""Controller FMU: force tracking that makes the controllable damper imitate a passive one, or skyhook.
 
 Inputs: ``v`` stroke velocity (positive in compression), ``F`` measured total damper
-force (positive resisting compression). Output: control voltage ``u`` [V] for the
-damper, clamped to ``[u_min, u_max]``. See :mod:`models.controller` for [53]-[55] and
-the regularisation near ``v = 0``.
+force (positive resisting compression), ``v_s`` chassis velocity (up positive; optional,
+used by the skyhook and groundhook modes). Output: control voltage ``u`` [V] for the
+damper, clamped to ``[u_min, u_max]``. ``mode`` selects the controller (the study's PID
+by default); see :mod:`models.controller` for [53]-[55] and the regularisation near
+``v = 0`` and :mod:`models.controllers` for the other modes.
 """
 import math
 
 from cosim_slave import CosimSlave, Var
-from models.controller import Controller as Model, ControllerParams, pid_gains
+from models.controller import ControllerParams, pid_gains
+from models.controllers import MODES, ModeParams, make_controller
 from models.curves import F_HARD, F_PASSIVE, F_SOFT, N_TABLE, V_GRID
 from models.tuning import ultimate_point
 from models.valve import ValveParams
@@ -24,10 +27,37 @@ class Controller(CosimSlave):
     VARIABLES = (
         Var("v", "input", "m/s", "Stroke velocity, positive in compression"),
         Var("F", "input", "N", "Measured total damper force, positive when resisting compression"),
-        Var("u", "output", "V", "Control voltage for the controllable damper", 1.5, depends=("v", "F")),
-        Var("F_d", "output", "N", "Desired force: passive characteristic at v", depends=("v",)),
-        Var("f_d", "output", "1", "Desired setting [53] (regularised)", depends=("v",)),
-        Var("e", "output", "1", "Normalised tracking error [54] (regularised)", depends=("v", "F")),
+        Var("v_s", "input", "m/s", "Chassis velocity, up positive (optional input: used by the skyhook and "
+            "groundhook modes, 0 when unconnected)"),
+        Var("u", "output", "V", "Control voltage for the controllable damper", 1.5, depends=("v", "F", "v_s")),
+        Var("F_d", "output", "N", "Desired force: passive characteristic at v (skyhook/groundhook: the demand "
+            "clipped to the damper's range)", depends=("v", "v_s")),
+        Var("f_d", "output", "1", "Desired setting [53] (regularised)", depends=("v", "v_s")),
+        Var("e", "output", "1", "Normalised tracking error [54] (regularised)", depends=("v", "F", "v_s")),
+        Var("f_c", "output", "1", "Commanded setting in [0, 1] (u = 0.5 V + 2.5 V f_c)", depends=("v", "F", "v_s")),
+        Var("sat", "output", "1", "1 when the command is clipped to f_c = 0 or 1 (0.5 V or 3.0 V, the ends of [40]), else 0",
+            depends=("v", "F", "v_s")),
+        Var("zone", "output", "1", "Mode state: overshoot +1 hard / -1 soft hold, 0 off; gain_scheduled the time "
+            "scale alpha; smith the predicted error; ekf_smc the estimated tau [s]; hinf the correction",
+            depends=("v", "F", "v_s")),
+        Var("mode", "parameter", "", "Controller: " + "; ".join(f"{k}: {d}" for k, d in MODES.items()), "pid",
+            "String", choices=tuple(MODES)),
+        Var("c_sky", "parameter", "N.s/m", "skyhook gain (damper force -c_sky v_s)", 17500.0, min=0.0, min_exclusive=True),
+        Var("c_ground", "parameter", "N.s/m", "groundhook gain (damper force c_ground v_u)", 5000.0, min=0.0, min_exclusive=True),
+        Var("v_zone", "parameter", "m/s", "overshoot: half-width of the no-activity zone", 0.03, min=0.0, min_exclusive=True),
+        Var("a_zone", "parameter", "m/s2", "overshoot: acceleration on entry that arms the compensator", 2.0, min=0.0, min_exclusive=True),
+        Var("tau_a", "parameter", "s", "overshoot: filter time constant of the acceleration estimate", 0.002, min=0.0, min_exclusive=True),
+        Var("exit_time", "parameter", "s", "overshoot_smooth: blend time on leaving the zone", 0.01, min=0.0, min_exclusive=True),
+        Var("K_p_smith", "parameter", "1", "smith: PI proportional gain", 1.0),
+        Var("K_i_smith", "parameter", "s", "smith: PI integral time", 0.004, min=0.0, min_exclusive=True),
+        Var("model_tau", "parameter", "s", "smith, ekf_smc: valve model time constant [42]", 0.0042, min=0.0, min_exclusive=True),
+        Var("model_zeta", "parameter", "1", "smith, ekf_smc: valve model damping ratio (< 1)", 0.6267, min=0.0,
+            min_exclusive=True),
+        Var("model_t_d", "parameter", "s", "smith, ekf_smc: valve model dead time", 0.0029, min=0.0),
+        Var("sigma_F", "parameter", "N", "ekf_smc: force measurement noise (standard deviation)", 50.0, min=0.0, min_exclusive=True),
+        Var("lambda_smc", "parameter", "1/s", "ekf_smc: sliding-surface rate", 150.0, min=0.0, min_exclusive=True),
+        Var("K_smc", "parameter", "1/s", "ekf_smc: switching gain", 5.0),
+        Var("phi_smc", "parameter", "1", "ekf_smc: boundary layer of the switching term", 0.05, min=0.0, min_exclusive=True),
         Var("tuning", "parameter", "",
             "PID tuning: optimised (scipy-optimised, cached) | ziegler_nichols | study_optimised (the study's "
             "K_i = 0.35 T_0, K_d = 0.22 T_0) | manual", "optimised", "String",
@@ -80,18 +110,24 @@ class Controller(CosimSlave):
                 up = ultimate_point(ValveParams.preset(self.tuning_valve), float(self.tuning_step))
                 g_0, T_0 = up.g_0, up.T_0
             K_p, K_i, K_d = pid_gains(self.tuning, g_0, T_0)
-        self.model = Model(ControllerParams(
+        self._mode = ModeParams(self.mode, self.c_sky, self.c_ground, self.v_zone, self.a_zone, self.tau_a,
+                                self.exit_time, self.K_p_smith, self.K_i_smith, self.model_tau, self.model_zeta,
+                                self.model_t_d, self.sigma_F, lambda_smc=self.lambda_smc, K_smc=self.K_smc,
+                                phi_smc=self.phi_smc)
+        self._params = ControllerParams(
             tuple(self.v_table), tuple(self.F_passive), tuple(self.F_hard), tuple(self.F_soft),
             self.n_parallel, self.scale, K_p, K_i if K_i > 0 else math.inf, K_d, self.N_d, self.dF_eps,
-            self.f_0, self.u_min, self.u_max, bool(int(self.feedforward))))
+            self.f_0, self.u_min, self.u_max, bool(int(self.feedforward)))
+        self.model = make_controller(self._params, self._mode)
 
     def outputs(self):
-        m = self.model
-        m2 = Model(m.p)  # outputs at initialisation without touching the PID state
-        m2.step(self.v, self.F, 0.0)
+        m2 = make_controller(self._params, self._mode)  # outputs at initialisation without touching the state
+        m2.step(self.v, self.F, 0.0, self.v_s)
         self.u, self.F_d, self.f_d, self.e = m2.u, m2.F_d, m2.f_d, m2.e
+        self.f_c, self.sat, self.zone = m2.f_c, m2.sat, m2.zone
 
     def step(self, t, h):
         m = self.model
-        m.step(self.v, self.F, h)
+        m.step(self.v, self.F, h, self.v_s)
         self.u, self.F_d, self.f_d, self.e = m.u, m.F_d, m.f_d, m.e
+        self.f_c, self.sat, self.zone = m.f_c, m.sat, m.zone

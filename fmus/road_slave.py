@@ -9,15 +9,15 @@ from models.road import make_profile
 
 
 class Road(CosimSlave):
-    description = "Road profile (brick, hump, stochastic DAF Bricks, ISO 8608, CSV); cosim project"
+    description = "Road profile (brick, hump, step-up, stochastic DAF Bricks, ISO 8608, CSV); cosim project"
     VARIABLES = (
         Var("z", "output", "m", "Mean road height over the last communication step (up positive)"),
         Var("z_point", "output", "m", "Road height at the current time (up positive)"),
         Var("x", "output", "m", "Distance travelled since the start time"),
-        Var("profile", "parameter", "", "Profile: brick | hump | stochastic | iso8608 | csv", "stochastic", "String",
-            choices=("brick", "hump", "stochastic", "iso8608", "csv")),
+        Var("profile", "parameter", "", "Profile: brick | hump | step_up | stochastic | iso8608 | csv", "stochastic",
+            "String", choices=("brick", "hump", "step_up", "stochastic", "iso8608", "csv")),
         Var("speed", "parameter", "m/s", "Forward speed V", 16.6667, min=0.0, min_exclusive=True),
-        Var("t1", "parameter", "s", "Time at which the first obstacle is reached (brick, hump)", 1.0),
+        Var("t1", "parameter", "s", "Time at which the first obstacle is reached (brick, hump, step_up)", 1.0),
         Var("t2", "parameter", "s", "Time at which the second obstacle is reached (brick, hump)", 4.5),
         Var("sigma", "parameter", "m", "Standard deviation of the stochastic (DAF Bricks) profile", 0.0052, min=0.0),
         Var("n_c", "parameter", "1/m", "Corner spatial frequency of the stochastic profile [cycles/m]", 0.1,
@@ -26,6 +26,7 @@ class Road(CosimSlave):
             choices=tuple("ABCDEFGH")),
         Var("seed", "parameter", "", "Seed of the stochastic profiles (numpy PCG64)", 1, "Integer"),
         Var("csv_file", "parameter", "", "CSV file with columns x [m], z [m] (profile csv)", "", "String"),
+        Var("step_height", "parameter", "m", "Height of the step (profile step_up)", 0.05, min=0.0, min_exclusive=True),
     )
 
     def __init__(self, **kwargs):
@@ -34,10 +35,12 @@ class Road(CosimSlave):
         self._key = None
 
     def setup(self, start_time):
-        key = (self.profile, self.speed, self.t1, self.t2, self.sigma, self.n_c, self.iso_class, self.seed, self.csv_file)
+        key = (self.profile, self.speed, self.t1, self.t2, self.sigma, self.n_c, self.iso_class, self.seed, self.csv_file,
+               self.step_height)
         if key != self._key:
             self._prof = make_profile(self.profile, float(self.speed), float(self.t1), float(self.t2), float(self.sigma),
-                                      float(self.n_c), self.iso_class, int(self.seed), self.csv_file)
+                                      float(self.n_c), self.iso_class, int(self.seed), self.csv_file,
+                                      float(self.step_height))
             self._key = key
         self._t0 = start_time
         self._V = float(self.speed)

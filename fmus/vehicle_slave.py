@@ -24,6 +24,8 @@ class QuarterTruck(CosimSlave):
         Var("F_tire", "output", "N", "Total tire contact force, positive in compression"),
         Var("z_s", "output", "m", "Chassis height from static equilibrium (up positive)"),
         Var("z_u", "output", "m", "Axle height from static equilibrium (up positive)"),
+        Var("v_s", "output", "m/s", "Chassis (sprung mass) vertical velocity (up positive); skyhook input"),
+        Var("v_u", "output", "m/s", "Axle (unsprung mass) vertical velocity (up positive); groundhook"),
         Var("m_s", "parameter", "kg", "Sprung (chassis) mass", _P.m_s, min=0.0, min_exclusive=True),
         Var("m_u", "parameter", "kg", "Unsprung (axle) mass", _P.m_u, min=0.0, min_exclusive=True),
         Var("m_d", "parameter", "kg", "Driver mass", _P.m_d, min=0.0, min_exclusive=True),
@@ -54,6 +56,7 @@ class QuarterTruck(CosimSlave):
         m = self.model
         self.q, self.v, self.a_s, self.a_u, self.a_d, self.F_tire = m.q, m.v, m.a_s, m.a_u, m.a_d, m.F_tire
         self.z_s, self.z_u = m.x[0], m.x[2]
+        self.v_s, self.v_u = m.x[1], m.x[3]
 
     def step(self, t, h):
         self.model.step(self.z_road, self.F_d, h)

@@ -119,35 +119,56 @@ class Controller:
         self.xD = 0.0  # derivative-filter state [-]
         self._first = True
         self.u = U_SOFT
-        self.F_d = self.f_d = self.e = self.f_c = 0.0
+        self.F_d = self.f_d = self.e = self.f_c = self.raw = self.sat = 0.0
 
-    def step(self, v: float, F: float, h: float) -> float:
-        """Compute the voltage [V] for inputs ``v`` [m/s], ``F`` [N]; advance the PID by ``h`` [s]."""
+    def step(self, v: float, F: float, h: float, v_s: float = 0.0) -> float:
+        """Compute the voltage [V] for inputs ``v`` [m/s], ``F`` [N]; advance the PID by ``h`` [s].
+
+        ``v_s`` (chassis velocity) is not used by the PID; the modes of
+        :mod:`models.controllers` that need it share this signature.
+        """
+        p = self.p
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        f_c = self._pid(e, f_d if p.feedforward else 0.0, h, p.K_p, p.K_i, p.K_d)
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+    def _targets(self, v: float) -> tuple[float, float, float, float]:
+        """``F_d`` (passive target), ``F_s``, ``D = F_h - F_s`` [N] and ``D^2 + eps^2`` at ``v``."""
         p = self.p
         F_d = p.scale * self.passive(v)
         n = p.n_parallel
         F_s = n * self.soft(v)
         D = n * self.hard(v) - F_s
-        den = D * D + p.dF_eps * p.dF_eps
-        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
-        e = (F_d - F) * D / den
+        return F_d, F_s, D, D * D + p.dF_eps * p.dF_eps
+
+    def _pid(self, e: float, offset: float, h: float, Kp: float, Ki: float, Kd: float) -> float:
+        """One PID [55] sample on ``e`` with the given gains; ``offset`` added before the clip; returns ``f_c``.
+
+        Sets ``raw`` (the unclipped output) and ``sat`` (1 when the output was clipped).
+        """
         if self._first:  # start the derivative filter at rest
             self.xD = e
             self._first = False
-        Kp = p.K_p
-        if p.K_d > 0.0:
-            Tf = p.K_d / p.N_d
-            D_out = Kp * p.K_d * (e - self.xD) / Tf
+        if Kd > 0.0:
+            Tf = Kd / self.p.N_d
+            D_out = Kp * Kd * (e - self.xD) / Tf
             self.xD = e + (self.xD - e) * math.exp(-h / Tf)
         else:
             D_out = 0.0
-        raw = Kp * e + self.xi + D_out
-        if p.feedforward:
-            raw += f_d
+        raw = Kp * e + self.xi + D_out + offset
         f_c = 1.0 if raw > 1.0 else (0.0 if raw < 0.0 else raw)
-        if math.isfinite(p.K_i) and not ((raw > 1.0 and e > 0.0) or (raw < 0.0 and e < 0.0)):
-            self.xi += Kp / p.K_i * e * h
+        if math.isfinite(Ki) and not ((raw > 1.0 and e > 0.0) or (raw < 0.0 and e < 0.0)):
+            self.xi += Kp / Ki * e * h
+        self.raw = raw
+        self.sat = 1.0 if raw != f_c else 0.0
+        return f_c
+
+    def _out(self, F_d: float, f_d: float, e: float, f_c: float) -> None:
+        """Voltage from the commanded setting (inverse of [40]) and the output attributes."""
+        p = self.p
         u = U_SOFT + (U_HARD - U_SOFT) * f_c
         u = p.u_max if u > p.u_max else (p.u_min if u < p.u_min else u)
         self.F_d, self.f_d, self.e, self.f_c, self.u = F_d, f_d, e, f_c, u
-        return u

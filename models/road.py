@@ -23,6 +23,12 @@ Profiles:
   cycles/m``, ``G_d(n0) = 16e-6 * 4**k m^3`` (geometric mean of class k = 0..7), made
   stationary by the same first-order filter with corner ``n_c = 0.01 cycles/m``
   (``sigma^2 = pi G_d(n0) n0^2 / (2 n_c)``);
+* ``step_up`` (for the §4.7 hardware-in-the-loop comparison): the road steps up by
+  ``step_height`` (default 0.05 m, :data:`STEP_UP_HEIGHT`) with a vertical face at the
+  first obstacle time ``t1`` and stays up (``t2`` is not used). The study names the
+  step-up road but our copy gives neither its height nor its speed; 0.05 m (half the
+  hump's height) at the hump's 20 km/h is our choice. The footprint filter of the
+  vehicle rounds the face, as the tyre does;
 * ``csv``: a profile file with columns ``x`` [m] and ``z`` [m].
 
 Deterministic profiles place two obstacles, reached at times ``t1`` and ``t2`` [s].
@@ -200,6 +206,13 @@ def hump(x1: float, x2: float, height: float = 0.1, ramp: float = 0.6, plateau: 
     return Profile(xs, zs)
 
 
+def step_up(x1: float, height: float = 0.05) -> Profile:
+    """A step up by ``height`` [m] (vertical face) at distance ``x1`` [m]; the road stays up."""
+    if not height > 0:
+        raise ValueError(f"road step_height: must be > 0 m, got {height}")
+    return Profile([min(0.0, x1 - 1.0), x1, x1, x1 + 1.0], [0.0, 0.0, height, height])
+
+
 def from_csv(path: str | Path) -> Profile:
     """Profile from a CSV file with header columns ``x`` [m] and ``z`` [m]."""
     path = Path(path)
@@ -219,12 +232,15 @@ def from_csv(path: str | Path) -> Profile:
     return Profile(xs, zs)
 
 
+#: Height of the step-up road [m] (our choice, see the module docstring).
+STEP_UP_HEIGHT = 0.05
 #: Level of the stochastic road calibrated to the study's passive RMS force of 2090 N [m].
 SIGMA_DAF_BRICKS = 0.0052
 
 
 def make_profile(kind: str, speed: float, t1: float = 1.0, t2: float = 4.5, sigma: float = SIGMA_DAF_BRICKS,
-                 n_c: float = 0.1, iso_class: str = "C", seed: int = 1, csv_file: str = "") -> Profile:
+                 n_c: float = 0.1, iso_class: str = "C", seed: int = 1, csv_file: str = "",
+                 step_height: float = STEP_UP_HEIGHT) -> Profile:
     """Build a profile by name; ``t1``, ``t2`` [s] are the obstacle arrival times at ``speed`` [m/s]."""
     if not speed > 0:
         raise ValueError(f"road speed: must be > 0 m/s, got {speed}")
@@ -238,6 +254,8 @@ def make_profile(kind: str, speed: float, t1: float = 1.0, t2: float = 4.5, sigm
         gd0 = iso8608_gd0(iso_class)
         nc = 0.01
         return StochasticProfile(math.sqrt(math.pi * gd0 * N0_ISO**2 / (2 * nc)), nc, seed)
+    if kind == "step_up":
+        return step_up(speed * t1, step_height)
     if kind == "csv":
         return from_csv(csv_file)
-    raise ValueError(f"road profile: must be brick, hump, stochastic, iso8608 or csv, got {kind!r}")
+    raise ValueError(f"road profile: must be brick, hump, step_up, stochastic, iso8608 or csv, got {kind!r}")

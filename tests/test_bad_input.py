@@ -236,7 +236,7 @@ def test_range_errors_are_found_before_t0_all_at_once(fmu_dir):
                .replace("profile: hump", "profile: humpp")
     line_v, line_r = line_of(text, "m_s: -3000"), line_of(text, "profile: humpp")
     assert problems(text) == [
-        f"s.yaml:{line_r}: road.profile: profile = 'humpp' is not one of brick, hump, stochastic, iso8608, csv "
+        f"s.yaml:{line_r}: road.profile: profile = 'humpp' is not one of brick, hump, step_up, stochastic, iso8608, csv "
         "(did you mean 'hump'?)",
         f"s.yaml:{line_v}: vehicle.m_s: m_s = -3000 kg is out of range: must be > 0 kg (declared by FMU QuarterTruck.fmu)",
         f"s.yaml:{line_v}: vehicle.n_sub: n_sub = 0 is out of range: must be >= 1 (declared by FMU QuarterTruck.fmu)",
@@ -262,8 +262,8 @@ def test_ranges_are_in_the_model_description(fmu_dir):
 
     v = read_fmu(fmu_dir / "QuarterTruck.fmu").variables
     assert (v["m_s"].min, v["m_s"].min_exclusive, v["n_sub"].min) == (0.0, True, 1.0)
-    assert read_fmu(fmu_dir / "Road.fmu").variables["profile"].choices == ("brick", "hump", "stochastic", "iso8608",
-                                                                          "csv")
+    assert read_fmu(fmu_dir / "Road.fmu").variables["profile"].choices == ("brick", "hump", "step_up", "stochastic",
+                                                                          "iso8608", "csv")
     md = zipfile.ZipFile(fmu_dir / "QuarterTruck.fmu").read("modelDescription.xml").decode()
     assert '<Integer start="1" min="1"/>' in md
 

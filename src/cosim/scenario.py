@@ -745,13 +745,19 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
     return conns, attempted
 
 
+#: An input whose description contains this text may stay unconnected (it keeps its start value):
+#: the Controller's ``v_s``, used only by its skyhook and groundhook modes.
+OPTIONAL_INPUT = "(optional input"
+
+
 def _check_inputs(ctx: _Ctx, comps, attempted, fixed_inputs) -> None:
-    """Every input is connected or given a fixed value."""
+    """Every input is connected or given a fixed value, except inputs the FMU describes as optional."""
     for cname, comp in comps.items():
         aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in ctx.spec.components[cname].ports.items()}
         for vname, vi in comp.info.variables.items():
             if (vi.causality == "input" and f"{cname}.{vname}" not in attempted
-                    and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs):
+                    and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs
+                    and OPTIONAL_INPUT not in (vi.description or "")):
                 ctx.add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
                         "components", cname, where=f"{cname}.{vname}")
 

@@ -1,0 +1,500 @@
+"""The study's other controllers (§4.7, §6.6, §6.7) as modes of the Controller FMU.
+
+Every mode is a class with the interface of :class:`models.controller.Controller`:
+``reset()``, then ``step(v, F, h, v_s) -> u`` once per sample, with stroke velocity
+``v`` [m/s, + compression], measured total force ``F`` [N, + resisting compression]
+and chassis velocity ``v_s`` [m/s, up positive; only skyhook and groundhook use it].
+After a step: ``u`` [V], ``F_d`` [N], ``f_d`` [-] (desired setting [53]), ``e`` [-]
+(normalised error [54]), ``f_c`` [-] (commanded setting, in [0, 1]), ``sat`` (1 when the
+command was clipped to 0 or 1, i.e. the voltage is at an end of [40]'s range, 0.5 V or 3.0 V), ``zone`` (mode state,
+see each mode). All modes work in the normalised setting space of [53]/[54]: the plant
+from the commanded setting ``f_c`` to the setting ``f`` that the force reveals is the
+valve ([41]/[42]); ``e = f_d - f`` where the damper has authority.
+
+Modes (:data:`MODES`):
+
+``pid``
+    The study's PID [55] (:class:`models.controller.Controller`), unchanged.
+``skyhook`` / ``groundhook`` (§4.7, Fig. 16)
+    Force demand from the chassis velocity ``v_s`` (skyhook) or the axle velocity
+    ``v_u = v + v_s`` (groundhook, ``v = v_u - v_s``). In the study's words
+    ``F_d = c_sky * z_chassis'``; in our sign convention the damper pushes the chassis up
+    with ``+F``, so the skyhook force on the chassis ``-c_sky v_s`` is the damper force
+    ``F_sky = -c_sky v_s`` (magnitude ``c_sky |v_s|``), and the groundhook force on the axle
+    ``-c_ground v_u`` is ``F_gnd = +c_ground v_u``. The demand is clipped to what the damper
+    can give at the current stroke velocity, ``[min(F_s, F_h), max(F_s, F_h)]``
+    (``F_s = n F_soft(v)``, ``F_h = n F_hard(v)``), and turned into the setting by [53]
+    (open loop, no force feedback: the semi-active skyhook of the HIL tests). ``sat`` is 1
+    when the demand was outside the damper's range.
+``overshoot`` / ``overshoot_smooth`` (§6.6, overshoot compensator / no-activity zone)
+    The PID, plus: on *entering* ``|v| < v_zone`` with a large acceleration
+    (``|a| > a_zone``, ``a`` the stroke acceleration from the sampled ``v`` through a
+    first-order filter of ``tau_a``), the command goes to hard (``a > 0``, into
+    compression, where [53] is high in our §6.5 polarity) or soft (``a < 0``) and is held
+    until ``|v|`` leaves the zone (``zone`` = +1 hard, -1 soft, 0 off). The PID
+    integrator is frozen during the hold. ``overshoot`` resumes the PID as it was (the
+    study's compensator: its integrator still holds the setting of the previous direction,
+    the transient on leaving the zone); ``overshoot_smooth`` resumes bumplessly (the
+    integrator is set so that the PID output equals the held command) and blends from the
+    held command to the PID linearly over ``exit_time``.
+``smith`` / ``smith_aw`` (§6.6, Smith predictor on the valve's dead time)
+    A PI (``K_p_smith``, ``K_i_smith``) on ``e_sp = e - (y_0 - y_d)``, where ``y_0`` and
+    ``y_d`` are the internal valve model ([42], ``model_tau``, ``model_zeta``,
+    ``model_t_d``) without and with its dead time, both driven by the controller's
+    command. ``smith``: the textbook form, the model driven by the unclipped PI output and
+    no anti-windup, which breaks when the valve saturates (the study: "wrecked by the
+    saturation"): the model then predicts a setting the clipped valve never reaches.
+    ``smith_aw``: the predictor model includes the saturation (driven by the clipped
+    command) and the integrator is conditional (anti-windup). On a linear plant equal to
+    the model and without saturation both are exact: the loop is the delay-free loop
+    delayed by ``t_d`` (``tests/test_controllers.py``).
+``gain_scheduled`` (the PID scheduled on the App. D table)
+    The PID with its proportional gain scheduled on ``alpha = T(cell) / T(nominal)``,
+    where ``T = 2 zeta tau + t_d`` is the mean delay (first moment of the impulse
+    response) of [42] and the cell is the App. D entry (:mod:`models.valve_appd`) for the
+    current ``|v|``, stroke direction and switch direction (the controller classifies its
+    own command changes with the valve's rule): ``K_p min(1, 1/alpha)``, ``K_i`` and
+    ``K_d`` unchanged. A valve ``alpha`` times slower has its phase crossover ``alpha``
+    times lower, so the gain that keeps the nominal tuning's margin falls as ``1/alpha``;
+    where the cell is faster than nominal the optimised gain is kept (it was optimised
+    against tracking noise, not limited by the valve). We also tried the pure time
+    scaling ``K_i alpha``, ``K_d alpha`` (the exact answer for a time-scaled valve): it made
+    the hump worse (RMS_comp 904 N against the PID's 360 N on the App. D valve, 0.1 ms
+    loop, first 3 s) because the integral, which carries the setting across each
+    reversal, becomes ten times slower exactly where the valve is slowest. ``zone`` = ``alpha``.
+``ekf_smc`` (§6.7 feedback linearisation with sliding mode, [43] EKF)
+    An extended Kalman filter (:class:`SettingEKF`) estimates the augmented state
+    ``(f, f', w = 1/tau)`` of the valve [42] (``model_zeta``, ``model_t_d`` known) from the
+    measured force ``F = F_s(v) + D(v) f`` (noise ``sigma_F``); the controller linearises
+    the valve (first-order equivalent time constant ``2 zeta / w``, with the estimated
+    ``w``) and imposes a sliding surface on ``s = f_d - f_hat``: the command ``f_c`` is the
+    one that moves the model's setting by ``(1 - exp(-lambda h)) s + h K_smc sat(s / phi)``
+    in the next sample. Near ``v = 0`` (``D -> 0``) the force carries no information and
+    the EKF runs on its model. ``zone`` = estimated ``tau`` [s].
+``hinf`` (§6.7 H-infinity, not done in the study)
+    ``f_c = f_d + K(e)``: feedforward of [53] plus an H-infinity controller ``K`` synthesised
+    with python-control (slycot) by mixed sensitivity on the nominal valve [42] with a
+    2nd-order Padé dead time; ``W1`` a band weight on the tracking error over 1-8 Hz
+    (driver sensitivity; the 1 Hz chassis and 10 Hz axle disturbances sit at and just above
+    its edges), ``W2`` on the command, ``W3`` on the complementary sensitivity above 60 Hz
+    (robustness to the slower App. D cells). The continuous design is cached in
+    :mod:`models.hinf_design` (``scripts/synth_hinf.py`` regenerates and checks it) and
+    discretised (Tustin) at the first sample period, so the FMU needs numpy only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .controller import Controller, ControllerParams
+from .valve import SECOND_ORDER_PRESETS, Valve, ValveParams
+
+MODES: dict[str, str] = {
+    "pid": "PID [55] on the error [54] (the study's controller)",
+    "skyhook": "skyhook F = -c_sky v_s (force on the chassis -c_sky v_s), clipped to the damper's range, via [53]",
+    "groundhook": "groundhook F = c_ground v_u, clipped to the damper's range, via [53]",
+    "overshoot": "PID + overshoot compensator / no-activity zone, abrupt exit (the study's)",
+    "overshoot_smooth": "PID + overshoot compensator / no-activity zone, bumpless smoothed exit",
+    "smith": "Smith predictor on the valve dead time, textbook (no saturation in the model)",
+    "smith_aw": "Smith predictor with the saturation in the model and anti-windup",
+    "gain_scheduled": "PID with K_p scheduled on the App. D valve cell (|v|, stroke, switch direction)",
+    "ekf_smc": "EKF of the setting f (augmented with 1/tau) + feedback linearisation + sliding mode",
+    "hinf": "feedforward [53] + H-infinity controller (1-8 Hz tracking weight), discretised",
+}
+
+
+def _clip01(x: float) -> float:
+    return 1.0 if x > 1.0 else (0.0 if x < 0.0 else x)
+
+
+@dataclass
+class ModeParams:
+    """Parameters of the modes (SI). Defaults are the documented designs."""
+
+    mode: str = "pid"
+    c_sky: float = 17500.0  # [N s/m] skyhook gain (total at the wheel)
+    c_ground: float = 5000.0  # [N s/m] groundhook gain
+    v_zone: float = 0.03  # [m/s] no-activity zone half-width
+    a_zone: float = 2.0  # [m/s^2] acceleration that arms the compensator on entry
+    tau_a: float = 0.002  # [s] acceleration filter
+    exit_time: float = 0.01  # [s] blend on leaving the zone (overshoot_smooth)
+    K_p_smith: float = 1.0
+    K_i_smith: float = 0.004  # [s]
+    model_tau: float = SECOND_ORDER_PRESETS["nominal"][0]  # [s] internal valve model (smith, ekf_smc)
+    model_zeta: float = SECOND_ORDER_PRESETS["nominal"][1]
+    model_t_d: float = SECOND_ORDER_PRESETS["nominal"][2]  # [s]
+    sigma_F: float = 50.0  # [N] EKF measurement noise
+    q_0: float = 0.5  # EKF process noise on f [1/sqrt(s)]
+    q_f: float = 50.0  # EKF process noise on f' [1/s per sqrt(s)]
+    q_w: float = 200.0  # EKF random walk of w = 1/tau [1/s per sqrt(s)]
+    lambda_smc: float = 150.0  # [1/s] sliding-surface rate
+    K_smc: float = 5.0  # [1/s] switching gain
+    phi_smc: float = 0.05  # boundary layer of sat(s/phi)
+    schedule_table: dict | None = field(default=None, repr=False)  # App. D table override (tests)
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
+        checks = {"skyhook": ("c_sky",), "groundhook": ("c_ground",), "overshoot": ("v_zone", "a_zone", "tau_a"),
+                  "overshoot_smooth": ("v_zone", "a_zone", "tau_a", "exit_time"),
+                  "smith": ("K_p_smith", "K_i_smith", "model_tau", "model_zeta"),
+                  "smith_aw": ("K_p_smith", "K_i_smith", "model_tau", "model_zeta"),
+                  "ekf_smc": ("model_tau", "model_zeta", "sigma_F", "lambda_smc", "phi_smc")}
+        unit = {"c_sky": "N.s/m", "c_ground": "N.s/m", "v_zone": "m/s", "a_zone": "m/s2", "tau_a": "s",
+                "exit_time": "s", "K_i_smith": "s", "model_tau": "s", "sigma_F": "N", "lambda_smc": "1/s"}
+        for name in checks.get(self.mode, ()):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name}: must be > 0 {unit.get(name, '')} for mode {self.mode}, got {val!r}".replace(
+                    "  for", " for"))
+        if self.mode in ("smith", "smith_aw", "ekf_smc") and not self.model_t_d >= 0:
+            raise ValueError(f"model_t_d: must be >= 0 s for mode {self.mode}, got {self.model_t_d!r}")
+        if self.mode in ("smith", "smith_aw", "ekf_smc") and not self.model_zeta < 1.0:
+            raise ValueError(f"model_zeta: must be < 1 (under-damped valve model) for mode {self.mode}, "
+                             f"got {self.model_zeta!r}")
+
+
+class ModeController(Controller):
+    """Base of the modes: the PID's tables, regularisation and output mapping."""
+
+    def __init__(self, params: ControllerParams | None = None, mode: ModeParams | None = None):
+        self.m = mode or ModeParams()
+        super().__init__(params)
+
+    def reset(self) -> None:
+        super().reset()
+        self.zone = 0.0
+
+
+class Pid(ModeController):
+    pass
+
+
+class Skyhook(ModeController):
+    """Skyhook / groundhook force demand, clipped to the damper's range, open loop through [53]."""
+
+    def step(self, v, F, h, v_s=0.0):
+        p = self.p
+        n = p.n_parallel
+        F_s = n * self.soft(v)
+        F_h = n * self.hard(v)
+        D = F_h - F_s
+        if self.m.mode == "skyhook":
+            F_req = -self.m.c_sky * v_s
+        else:
+            F_req = self.m.c_ground * (v + v_s)  # v_u = v + v_s
+        lo, hi = (F_s, F_h) if F_s <= F_h else (F_h, F_s)
+        F_d = hi if F_req > hi else (lo if F_req < lo else F_req)
+        den = D * D + p.dF_eps * p.dF_eps
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        f_c = _clip01(f_d)
+        self.F_req = F_req
+        self.sat = 1.0 if F_req != F_d else 0.0
+        self.raw = f_d
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+class Overshoot(ModeController):
+    """PID with the §6.6 overshoot compensator (no-activity zone); abrupt or smoothed exit."""
+
+    def reset(self):
+        super().reset()
+        self._v_prev = None
+        self.a = 0.0
+        self._held = 0.0
+        self._blend = 0.0  # time left in the exit blend [s]
+
+    def step(self, v, F, h, v_s=0.0):
+        p, m = self.p, self.m
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        if self._v_prev is None:
+            self._v_prev = v
+        a_raw = (v - self._v_prev) / h if h > 0 else 0.0
+        self.a += (a_raw - self.a) * (1.0 - math.exp(-h / m.tau_a)) if h > 0 else 0.0
+        inside = abs(v) < m.v_zone
+        entering = inside and abs(self._v_prev) >= m.v_zone
+        self._v_prev = v
+        offset = f_d if p.feedforward else 0.0
+        if self.zone == 0.0 and entering and abs(self.a) > m.a_zone:
+            self.zone = 1.0 if self.a > 0 else -1.0
+            self._held = 1.0 if self.a > 0 else 0.0
+        if self.zone != 0.0 and not inside:  # leaving the zone
+            self.zone = 0.0
+            if m.mode == "overshoot_smooth":
+                # bumpless: the PID output (before the clip) equals the held command now
+                self.xi = self._held - p.K_p * e - offset
+                self._blend = m.exit_time
+        if self.zone != 0.0:
+            xi = self.xi
+            self._pid(e, offset, h, p.K_p, p.K_i, p.K_d)  # keeps the derivative filter running
+            self.xi = xi  # integrator frozen during the hold
+            f_c = self._held
+            self.sat = 1.0
+        else:
+            f_c = self._pid(e, offset, h, p.K_p, p.K_i, p.K_d)
+            if self._blend > 0.0:
+                w = self._blend / m.exit_time
+                f_c = w * self._held + (1.0 - w) * f_c
+                self._blend = max(0.0, self._blend - h)
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+class Smith(ModeController):
+    """Smith predictor on the valve's dead time; ``smith_aw`` with saturation in the model and anti-windup."""
+
+    def reset(self):
+        super().reset()
+        m = self.m
+        vp = ValveParams("second_order", m.model_tau, m.model_zeta, m.model_t_d)
+        self.model_d = Valve(vp)  # with dead time
+        self.model_0 = Valve(ValveParams("second_order", m.model_tau, m.model_zeta, 0.0))  # without
+        f0 = 0.0 if self.p.feedforward else self.p.f_0
+        self.xi = f0
+        self.model_d.reset(self.p.f_0)
+        self.model_0.reset(self.p.f_0)
+
+    def smith_step(self, e: float, h: float, offset: float = 0.0) -> float:
+        """One sample of the predictor and PI on the measured error ``e``; returns the clipped command."""
+        m = self.m
+        e_sp = e - (self.model_0.f - self.model_d.f)
+        raw = m.K_p_smith * e_sp + self.xi + offset
+        f_c = _clip01(raw)
+        aw = m.mode == "smith_aw"
+        if h > 0.0:  # h = 0: outputs at initialisation, nothing advances
+            if not (aw and ((raw > 1.0 and e_sp > 0.0) or (raw < 0.0 and e_sp < 0.0))):
+                self.xi += m.K_p_smith / m.K_i_smith * e_sp * h
+            u_model = f_c if aw else raw
+            self.model_0.step(u_model, h)
+            self.model_d.step(u_model, h)
+        self.raw = raw
+        self.sat = 1.0 if raw != f_c else 0.0
+        self.zone = e_sp
+        return f_c
+
+    def step(self, v, F, h, v_s=0.0):
+        p = self.p
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        f_c = self.smith_step(e, h, f_d if p.feedforward else 0.0)
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+class GainScheduled(ModeController):
+    """PID with ``K_p`` scheduled on the App. D valve cell: ``K_p min(1, 1/alpha)``."""
+
+    def reset(self):
+        super().reset()
+        from .valve_appd import fill_blanks
+
+        self._table = fill_blanks(self.m.schedule_table) if self.m.schedule_table is not None else None
+        tau, zeta, td = SECOND_ORDER_PRESETS["nominal"]
+        self.T_ref = 2.0 * zeta * tau + td
+        self.anchor = self.p.f_0
+        self.switch = "SH"
+        self.zone = 1.0
+
+    def alpha(self, v: float) -> float:
+        """Mean delay ``2 zeta tau + t_d`` of the App. D cell at ``v`` over the nominal valve's."""
+        from .valve_appd import schedule
+
+        tau, zeta, td = schedule(self.switch, v, self._table)
+        return (2.0 * zeta * tau + td) / self.T_ref
+
+    def step(self, v, F, h, v_s=0.0):
+        from .valve_appd import classify_switch
+
+        p = self.p
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        a = self.alpha(v)
+        f_c = self._pid(e, f_d if p.feedforward else 0.0, h, p.K_p * (1.0 / a if a > 1.0 else 1.0), p.K_i, p.K_d)
+        if abs(f_c - self.anchor) > 0.02:  # the valve's switch rule (models.valve_appd), on our own command
+            self.switch = classify_switch(self.anchor, f_c)
+            self.anchor = f_c
+        self.zone = a
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+class SettingEKF:
+    """EKF of the valve setting [43]: state ``(f, f', w = 1/tau)`` of [42] with known ``zeta``, dead time.
+
+    ``predict(u_delayed, h)`` propagates the mean exactly over ``h`` with the command
+    held (the closed form of :func:`models.valve_appd.propagate`) and the covariance with
+    the Jacobian (analytic in ``f``, ``f'``; a central difference in ``w``);
+    ``update(F, F_s, D)`` fuses a force measurement ``F = F_s + D f`` (variance ``R``).
+    Plain Python 3x3 algebra: a few microseconds per sample.
+    """
+
+    def __init__(self, f0: float, tau0: float, zeta: float, R: float, q_f: float, q_w: float, q_0: float = 0.0,
+                 P0=(0.04, 1.0, None)):
+        self.zeta = zeta
+        self.x = [f0, 0.0, 1.0 / tau0]
+        pw = P0[2] if P0[2] is not None else (0.5 / tau0) ** 2
+        self.P = [[P0[0], 0.0, 0.0], [0.0, P0[1], 0.0], [0.0, 0.0, pw]]
+        self.R, self.q_f, self.q_w, self.q_0 = R, q_f, q_w, q_0
+
+    def predict(self, u: float, h: float) -> None:
+        from .valve_appd import propagate
+
+        f, df, w = self.x
+        w = max(w, 20.0)  # tau <= 50 ms
+        z = self.zeta
+        f1, df1 = propagate(f, df, u, h, 1.0 / w, z)
+        dw = 1e-4 * w
+        fa, dfa = propagate(f, df, u, h, 1.0 / (w + dw), z)
+        fb, dfb = propagate(f, df, u, h, 1.0 / (w - dw), z)
+        # Phi in (f, f') from the closed form: d(f1)/d(f) etc. (linear in the deviation from u)
+        e_ = 1.0
+        f_e, df_e = propagate(u + e_, 0.0, u, h, 1.0 / w, z)
+        f_v, df_v = propagate(u, 1.0, u, h, 1.0 / w, z)
+        F = [[f_e - u, f_v - u, (fa - fb) / (2 * dw)], [df_e, df_v, (dfa - dfb) / (2 * dw)], [0.0, 0.0, 1.0]]
+        P = self.P
+        FP = [[sum(F[i][k] * P[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+        Pn = [[sum(FP[i][k] * F[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        Pn[0][0] += self.q_0 ** 2 * h
+        Pn[1][1] += self.q_f ** 2 * h
+        Pn[2][2] += self.q_w ** 2 * h
+        self.x = [f1, df1, w]
+        self.P = Pn
+
+    def update(self, F: float, F_s: float, D: float) -> None:
+        P = self.P
+        S = D * D * P[0][0] + self.R
+        K = [P[0][0] * D / S, P[1][0] * D / S, P[2][0] * D / S]
+        r = F - (F_s + D * self.x[0])
+        self.x = [self.x[i] + K[i] * r for i in range(3)]
+        row0 = P[0][:]
+        self.P = [[P[i][j] - K[i] * D * row0[j] for j in range(3)] for i in range(3)]
+
+    @property
+    def tau(self) -> float:
+        return 1.0 / self.x[2]
+
+
+class EkfSmc(ModeController):
+    """EKF of the setting feeding a feedback-linearising sliding-mode controller (§6.7)."""
+
+    def reset(self):
+        super().reset()
+        m = self.m
+        self.ekf = SettingEKF(self.p.f_0, m.model_tau, m.model_zeta, m.sigma_F ** 2, m.q_f, m.q_w, m.q_0)
+        self._hist = None
+        self._h = None
+        self.zone = m.model_tau
+
+    def smc_command(self, f_hat: float, f_d: float, tau_eq: float, h: float) -> float:
+        """Feedback linearisation of the first-order equivalent valve + the sliding law (unclipped)."""
+        m = self.m
+        s = f_d - f_hat
+        a = math.exp(-h / tau_eq)
+        sat = s / m.phi_smc
+        sat = 1.0 if sat > 1.0 else (-1.0 if sat < -1.0 else sat)
+        move = (1.0 - math.exp(-m.lambda_smc * h)) * s + h * m.K_smc * sat
+        return f_hat + move / (1.0 - a)
+
+    def step(self, v, F, h, v_s=0.0):
+        from collections import deque
+
+        p, m = self.p, self.m
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        if h <= 0.0:  # outputs at initialisation: the current estimate, nothing advances
+            f_c = _clip01(self.ekf.x[0])
+            self.raw, self.sat, self.f_hat, self.zone = f_c, 0.0, self.ekf.x[0], 1.0 / self.ekf.x[2]
+            self._out(F_d, f_d, e, f_c)
+            return self.u
+        if self._hist is None or abs(h - self._h) > 1e-9 * h:
+            k = max(0, int(round(m.model_t_d / h)))
+            last = self._hist[-1] if self._hist else p.f_0
+            self._hist = deque([last] * (k + 1), maxlen=k + 1)
+            self._h = h
+        ekf = self.ekf
+        ekf.update(F, F_s, D)  # the force measured at the end of the last sample
+        tau_hat = 1.0 / ekf.x[2]
+        raw = self.smc_command(ekf.x[0], f_d, 2.0 * m.model_zeta * tau_hat, h)
+        f_c = _clip01(raw)
+        self._hist.append(f_c)
+        ekf.predict(self._hist[0], h)  # the command that reaches the valve after the dead time
+        self.raw = raw
+        self.sat = 1.0 if raw != f_c else 0.0
+        self.f_hat = ekf.x[0]
+        self.zone = tau_hat
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+class Hinf(ModeController):
+    """Feedforward [53] plus the cached H-infinity controller, discretised (Tustin) at the first sample."""
+
+    def reset(self):
+        super().reset()
+        from . import hinf_design
+
+        self.Ac, self.Bc, self.Cc, self.Dc = hinf_design.A, hinf_design.B, hinf_design.C, hinf_design.D
+        self._h = None
+        self.x = [0.0] * len(self.Ac)
+
+    def _discretise(self, h: float) -> None:
+        import numpy as np
+
+        A = np.array(self.Ac, float)
+        B = np.array(self.Bc, float).reshape(-1, 1)
+        C = np.array(self.Cc, float).reshape(1, -1)
+        D = float(np.array(self.Dc, float).reshape(()))
+        n = A.shape[0]
+        I = np.eye(n)
+        M = np.linalg.inv(I - 0.5 * h * A)
+        Ad = M @ (I + 0.5 * h * A)
+        Bd = M @ B * h
+        Cd = C @ M
+        Dd = D + float((C @ M @ B)[0, 0]) * 0.5 * h
+        # a new step size re-discretises and keeps the state (approximate across the change)
+        self._Ad, self._Bd = Ad.tolist(), Bd[:, 0].tolist()
+        self._Cd, self._Dd = Cd[0].tolist(), Dd
+        self._h = h
+
+    def step(self, v, F, h, v_s=0.0):
+        p = self.p
+        F_d, F_s, D, den = self._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        if h <= 0.0:  # outputs at initialisation: the continuous feedthrough, nothing advances
+            y = sum(c * xi for c, xi in zip(self.Cc, self.x)) + float(self.Dc) * e
+            raw = f_d + y
+            f_c = _clip01(raw)
+            self.raw, self.sat, self.zone = raw, 1.0 if raw != f_c else 0.0, y
+            self._out(F_d, f_d, e, f_c)
+            return self.u
+        if self._h is None or abs(h - self._h) > 1e-9 * self._h:
+            self._discretise(h)
+        x = self.x
+        y = sum(c * xi for c, xi in zip(self._Cd, x)) + self._Dd * e
+        Ad, Bd = self._Ad, self._Bd
+        self.x = [sum(a * xj for a, xj in zip(row, x)) + b * e for row, b in zip(Ad, Bd)]
+        raw = f_d + y
+        f_c = _clip01(raw)
+        self.raw = raw
+        self.sat = 1.0 if raw != f_c else 0.0
+        self.zone = y
+        self._out(F_d, f_d, e, f_c)
+        return self.u
+
+
+CLASSES = {"pid": Pid, "skyhook": Skyhook, "groundhook": Skyhook, "overshoot": Overshoot,
+           "overshoot_smooth": Overshoot, "smith": Smith, "smith_aw": Smith, "gain_scheduled": GainScheduled,
+           "ekf_smc": EkfSmc, "hinf": Hinf}
+
+
+def make_controller(params: ControllerParams, mode: ModeParams) -> ModeController:
+    """The controller of ``mode.mode`` (validated by :class:`ModeParams`)."""
+    return CLASSES[mode.mode](params, mode)
