@@ -289,11 +289,25 @@ def _info(args) -> int:
 
 
 def _report(args) -> int:
-    from .report import study_report
     from .results import prepare_out_dir
 
-    prepare_out_dir(Path(args.out))
-    path = study_report(Path(args.out), progress=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    out = Path(args.out or f"results/report{'' if args.what == 'study' else '_' + args.what}")
+    if args.quick and args.what != "controllers":
+        raise UsageError(f"--quick: only 'cosim report controllers' takes it, not {args.what!r}")
+    prepare_out_dir(out)
+    progress = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+    if args.what == "controllers":
+        from .report_controllers import controllers_report
+
+        path = controllers_report(out, quick=args.quick, progress=progress)
+    elif args.what == "hil":
+        from .report_controllers import hil_report
+
+        path = hil_report(out, progress=progress)
+    else:
+        from .report import study_report
+
+        path = study_report(out, progress=progress)
     print(f"report     {path}")
     return 0
 
@@ -489,9 +503,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="records sampled above 1.5x this rate [Hz] keep every k-th sample (default 1000)")
     dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.05,
                     help="relative held-out improvement needed to accept an effect (default 0.05)")
-    rep = cmd("report", "run all study scenarios and write a Markdown report", _report)
-    rep.add_argument("what", choices=["study"])
-    rep.add_argument("--out", default="results/report")
+    rep = cmd("report", "study: all study scenarios; controllers: every controller mode and the HIL table; "
+                        "hil: the §4.7 HIL table only. Writes report.md, report.json and figures", _report)
+    rep.add_argument("what", choices=["study", "controllers", "hil"])
+    rep.add_argument("--out", default=None, help="folder (default results/report, results/report_controllers, "
+                                                  "results/report_hil)")
+    rep.add_argument("--quick", action="store_true", help="controllers: 1.5 s runs (a smoke test, not the comparison)")
     idn = cmd("identify", "identification tests on our damper FMUs or on your rig data", _identify)
     idn.add_argument("test", choices=list(IDENTIFY_OPTIONS))
     idn.add_argument("--damper", choices=["whitebox", "controllable", "besinger"],
