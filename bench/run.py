@@ -29,8 +29,14 @@ Measured in one process, one run:
   floor of the same multi-rate call pattern on trivial FMUs, with the machine's load
   average at the time (the machine is shared).
 
+* ``controllers``: the Controller FMU's ``fmi2DoStep`` per mode (``models.controllers.MODES``),
+  each call timed on its own (``perf_counter_ns``) while the FMU is driven by the inputs
+  (``v``, ``F``, ``v_s``) recorded from a closed-loop hump run of that mode at 1 ms (the
+  1 kHz HIL rate, nominal valve, Ziegler-Nichols tuned for 1 ms): p50, p99, max [us]
+  against the target p99 <= 50 us (5 % of a 1 kHz HIL budget).
+
 ``--only whole_process`` (comma-separated sections: scenario, whole_process, faithful,
-sweep, diagnose, teardown) runs a subset; the results are merged into the existing JSON file (keys of
+sweep, diagnose, teardown, controllers) runs a subset; the results are merged into the existing JSON file (keys of
 sections not run are kept).
 """
 from __future__ import annotations
@@ -108,6 +114,61 @@ def do_step_costs(scenario, n: int = 20000) -> dict:
         out[name] = 1e6 * (time.perf_counter() - t0) / n
     for fmu in m.fmus.values():
         fmu.fmi2FreeInstance(fmu.component)
+    return out
+
+
+def controllers_bench(stop: float = 8.0, repeats: int = 3) -> dict:
+    """Per mode: p50/p99/max of the Controller FMU's fmi2DoStep [us] on recorded closed-loop inputs."""
+    import numpy as np
+
+    from cosim.fmu import raw_functions
+    from cosim.master import Master, simulate
+    from cosim.report_controllers import scenario_doc
+    from cosim.scenario import load_scenario
+    from models.controllers import MODES
+
+    out = {"target_p99_us_max": 50.0, "steps_per_mode": None, "repeats": repeats, "step_s": 0.001,
+           "inputs": "recorded from the mode's own closed-loop hump run (8 s: both humps), nominal valve, 1 ms",
+           "modes": {}}
+    for mode in MODES:
+        doc = scenario_doc("hump", "nominal", mode, stop, {"tuning": "ziegler_nichols", "tuning_step": 0.001},
+                           step=0.001, record_interval=0.001)
+        doc["record"]["variables"] = ["vehicle.v", "damper.F", "vehicle.v_s"]
+        sc = load_scenario(doc)
+        rec = simulate(sc)
+        v, F, vs = (np.asarray(rec[k], float) for k in ("vehicle.v", "damper.F", "vehicle.v_s"))
+        m = Master(sc)
+        m._instantiate()
+        m._initialise()
+        fmu = m.fmus["controller"]
+        info = sc.components["controller"].info
+        vrs = (ctypes.c_uint * 3)(*[info.variables[n].vr for n in ("v", "F", "v_s")])
+        vals = (ctypes.c_double * 3)()
+        fn = raw_functions(fmu)
+        sr, ds, c = fn["fmi2SetReal"], fn["fmi2DoStep"], fmu.component
+        times = []
+        h = 0.001
+        n = len(v) - 1
+        for rep in range(repeats):
+            for k in range(n):
+                vals[0], vals[1], vals[2] = v[k + 1], F[k], vs[k + 1]
+                sr(c, vrs, 3, vals)
+                t0 = time.perf_counter_ns()
+                st = ds(c, (rep * n + k) * h, h, 1)
+                times.append(time.perf_counter_ns() - t0)
+                if st != 0:
+                    raise RuntimeError(f"controllers bench: mode {mode}: fmi2DoStep returned {st}")
+        for f in m.fmus.values():
+            f.fmi2FreeInstance(f.component)
+        us = np.array(times) / 1000.0
+        out["steps_per_mode"] = n * repeats
+        out["modes"][mode] = {"p50_us": round(float(np.percentile(us, 50)), 2),
+                              "p99_us": round(float(np.percentile(us, 99)), 2),
+                              "max_us": round(float(us.max()), 1),
+                              "p99_ok": bool(np.percentile(us, 99) <= 50.0)}
+        print(f"controllers: {mode:16s} p50 {out['modes'][mode]['p50_us']:6.1f} us  p99 "
+              f"{out['modes'][mode]['p99_us']:6.1f} us", file=sys.stderr)
+    out["load_average_1min"] = __import__("os").getloadavg()[0]
     return out
 
 
@@ -405,14 +466,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
     ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, faithful (0.1 ms study "
-                                   "loop and ECU case, whole commands), sweep, diagnose, teardown "
+                                   "loop and ECU case, whole commands), sweep, diagnose, teardown, controllers "
                                    "(default all); the others keep their figures in --out")
     ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
     ap.add_argument("--score-from", help="diagnose: take the scored records from this bench/diagnose_score.py "
                     "output (same code) instead of scoring again")
     a = ap.parse_args(argv)
-    sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown").split(","))
-    known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown"}
+    sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown,controllers").split(","))
+    known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown", "controllers"}
     if sections - known:
         ap.error(f"--only: unknown section(s) {', '.join(sorted(sections - known))}; known: {', '.join(sorted(known))}")
     res = {"machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
@@ -429,6 +490,8 @@ def main(argv=None) -> int:
         res["diagnose"] = diagnose_bench(score_from=a.score_from)
     if "teardown" in sections:
         res["teardown"] = teardown_bench()
+    if "controllers" in sections:
+        res["controllers"] = controllers_bench()
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     try:  # sections not run and other benchmarks (bench/reliability.py) keep their keys in the same file
         merged = json.loads(Path(a.out).read_text())

@@ -328,52 +328,77 @@ class SettingEKF:
     """EKF of the valve setting [43]: state ``(f, f', w = 1/tau)`` of [42] with known ``zeta``, dead time.
 
     ``predict(u_delayed, h)`` propagates the mean exactly over ``h`` with the command
-    held (the closed form of :func:`models.valve_appd.propagate`) and the covariance with
-    the Jacobian (analytic in ``f``, ``f'``; a central difference in ``w``);
-    ``update(F, F_s, D)`` fuses a force measurement ``F = F_s + D f`` (variance ``R``).
-    Plain Python 3x3 algebra: a few microseconds per sample.
+    held (the closed-form under-damped solution, as :func:`models.valve_appd.propagate`)
+    and the covariance with the exact Jacobian (the closed form differentiated in ``f``,
+    ``f'`` and ``w``); ``update(F, F_s, D)`` fuses a force measurement ``F = F_s + D f``
+    (variance ``R``). Process noise ``diag(q_0^2, q_f^2, q_w^2) h``. Written out in scalars
+    (the covariance is symmetric: six numbers), a few microseconds per sample.
     """
 
     def __init__(self, f0: float, tau0: float, zeta: float, R: float, q_f: float, q_w: float, q_0: float = 0.0,
                  P0=(0.04, 1.0, None)):
+        if not 0.0 < zeta < 1.0:
+            raise ValueError(f"model_zeta: must be in (0, 1), got {zeta}")
         self.zeta = zeta
+        self._kz = math.sqrt(1.0 - zeta * zeta)
         self.x = [f0, 0.0, 1.0 / tau0]
         pw = P0[2] if P0[2] is not None else (0.5 / tau0) ** 2
-        self.P = [[P0[0], 0.0, 0.0], [0.0, P0[1], 0.0], [0.0, 0.0, pw]]
+        self._p = [P0[0], 0.0, 0.0, P0[1], 0.0, pw]  # p00, p01, p02, p11, p12, p22
         self.R, self.q_f, self.q_w, self.q_0 = R, q_f, q_w, q_0
 
-    def predict(self, u: float, h: float) -> None:
-        from .valve_appd import propagate
+    @property
+    def P(self) -> list:
+        p00, p01, p02, p11, p12, p22 = self._p
+        return [[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]]
 
+    def predict(self, u: float, h: float) -> None:
         f, df, w = self.x
-        w = max(w, 20.0)  # tau <= 50 ms
-        z = self.zeta
-        f1, df1 = propagate(f, df, u, h, 1.0 / w, z)
-        dw = 1e-4 * w
-        fa, dfa = propagate(f, df, u, h, 1.0 / (w + dw), z)
-        fb, dfb = propagate(f, df, u, h, 1.0 / (w - dw), z)
-        # Phi in (f, f') from the closed form: d(f1)/d(f) etc. (linear in the deviation from u)
-        e_ = 1.0
-        f_e, df_e = propagate(u + e_, 0.0, u, h, 1.0 / w, z)
-        f_v, df_v = propagate(u, 1.0, u, h, 1.0 / w, z)
-        F = [[f_e - u, f_v - u, (fa - fb) / (2 * dw)], [df_e, df_v, (dfa - dfb) / (2 * dw)], [0.0, 0.0, 1.0]]
-        P = self.P
-        FP = [[sum(F[i][k] * P[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-        Pn = [[sum(FP[i][k] * F[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
-        Pn[0][0] += self.q_0 ** 2 * h
-        Pn[1][1] += self.q_f ** 2 * h
-        Pn[2][2] += self.q_w ** 2 * h
-        self.x = [f1, df1, w]
-        self.P = Pn
+        if w < 20.0:  # tau <= 50 ms
+            w = 20.0
+        z, kz = self.zeta, self._kz
+        r = z / kz
+        E = math.exp(-z * w * h)
+        th = w * kz * h
+        c, s = math.cos(th), math.sin(th)
+        a11 = E * (c + r * s)
+        a12 = E * s / (w * kz)
+        a21 = -E * w / kz * s
+        a22 = E * (c - r * s)
+        e0 = f - u
+        # derivatives of the transition in w (dE/dw = -zeta h E, dth/dw = kz h)
+        dE = -z * h * E
+        kh = kz * h
+        d11 = dE * (c + r * s) + E * (-s + r * c) * kh
+        d12 = (dE * s + E * c * kh) / (w * kz) - a12 / w
+        d21 = -(dE * s + E * c * kh) * w / kz - E * s / kz
+        d22 = dE * (c - r * s) + E * (-s - r * c) * kh
+        g1 = d11 * e0 + d12 * df
+        g2 = d21 * e0 + d22 * df
+        self.x = [u + a11 * e0 + a12 * df, a21 * e0 + a22 * df, w]
+        p00, p01, p02, p11, p12, p22 = self._p
+        m00 = a11 * p00 + a12 * p01 + g1 * p02
+        m01 = a11 * p01 + a12 * p11 + g1 * p12
+        m02 = a11 * p02 + a12 * p12 + g1 * p22
+        m10 = a21 * p00 + a22 * p01 + g2 * p02
+        m11 = a21 * p01 + a22 * p11 + g2 * p12
+        m12 = a21 * p02 + a22 * p12 + g2 * p22
+        self._p = [m00 * a11 + m01 * a12 + m02 * g1 + self.q_0 * self.q_0 * h,
+                   m00 * a21 + m01 * a22 + m02 * g2,
+                   m02,
+                   m10 * a21 + m11 * a22 + m12 * g2 + self.q_f * self.q_f * h,
+                   m12,
+                   p22 + self.q_w * self.q_w * h]
 
     def update(self, F: float, F_s: float, D: float) -> None:
-        P = self.P
-        S = D * D * P[0][0] + self.R
-        K = [P[0][0] * D / S, P[1][0] * D / S, P[2][0] * D / S]
-        r = F - (F_s + D * self.x[0])
-        self.x = [self.x[i] + K[i] * r for i in range(3)]
-        row0 = P[0][:]
-        self.P = [[P[i][j] - K[i] * D * row0[j] for j in range(3)] for i in range(3)]
+        p00, p01, p02, p11, p12, p22 = self._p
+        S = D * D * p00 + self.R
+        k0, k1, k2 = p00 * D / S, p01 * D / S, p02 * D / S
+        res = F - (F_s + D * self.x[0])
+        x = self.x
+        self.x = [x[0] + k0 * res, x[1] + k1 * res, x[2] + k2 * res]
+        q = D * D / S
+        self._p = [p00 - q * p00 * p00, p01 - q * p00 * p01, p02 - q * p00 * p02,
+                   p11 - q * p01 * p01, p12 - q * p01 * p02, p22 - q * p02 * p02]
 
     @property
     def tau(self) -> float:

@@ -305,3 +305,33 @@ def test_every_mode_outputs_a_voltage_in_range(mode):
     for _ in range(500):
         u = c.step(rng.normal(0, 0.3), rng.normal(0, 2000), 1e-4, rng.normal(0, 0.1))
         assert c.p.u_min <= u <= c.p.u_max and 0.0 <= c.f_c <= 1.0 and c.sat in (0.0, 1.0)
+
+
+def test_ekf_jacobian_is_the_derivative_of_the_closed_form():
+    """The covariance propagation uses d(x_next)/dx written out by hand: check it against central differences."""
+    from models.valve_appd import propagate
+
+    zeta, h, u = 0.6267, 1e-4, 0.7
+    x0 = (0.3, 12.0, 1 / 0.0042)
+
+    def step(x):
+        f1, df1 = propagate(x[0], x[1], u, h, 1.0 / x[2], zeta)
+        return np.array([f1, df1, x[2]])
+
+    J = np.zeros((3, 3))
+    for j, dx in enumerate((1e-6, 1e-3, 1e-2)):
+        xp, xm = list(x0), list(x0)
+        xp[j] += dx
+        xm[j] -= dx
+        J[:, j] = (step(xp) - step(xm)) / (2 * dx)
+    ekf = SettingEKF(x0[0], 1 / x0[2], zeta, 1.0, 0.0, 0.0, 0.0)
+    ekf.x = list(x0)
+    ekf._p = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # P = e0 e0^T: P' = J e0 e0^T J^T, column 0 of J
+    ekf.predict(u, h)
+    np.testing.assert_allclose(np.array(ekf.P)[:, 0], J[:, 0] * J[0, 0], rtol=1e-6, atol=1e-12)
+    ekf.x, ekf._p = list(x0), [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # P = e2 e2^T: column 2 of J
+    ekf.predict(u, h)
+    np.testing.assert_allclose(np.array(ekf.P)[:, 2], J[:, 2] * J[2, 2], rtol=1e-5, atol=1e-12)
+    ekf.x, ekf._p = list(x0), [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # column 1
+    ekf.predict(u, h)
+    np.testing.assert_allclose(np.array(ekf.P)[:, 1], J[:, 1] * J[1, 1], rtol=1e-6, atol=1e-12)
