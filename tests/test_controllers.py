@@ -219,7 +219,18 @@ def test_ekf_estimates_the_valve_time_constant():
         ekf.update(F_s + D * f + rng.normal(0, 20.0), F_s, D)
         ekf.predict(cmds[-1 - d], h)
         est.append(ekf.tau)
-    assert np.mean(est[-5000:]) == pytest.approx(tau_true, rel=0.1)
+    tau_ekf = np.mean(est[-5000:])
+    assert tau_ekf == pytest.approx(tau_true, rel=0.1)
+    # against the least-squares fit [44] of one step response of the same valve (noise 1 % of the step)
+    from cosim.identify import fit_valve
+    from models.valve import step_response
+
+    t = np.arange(0, 0.08, 1e-4)
+    y = step_response(ValveParams("second_order", tau_true, zeta, td), t) + np.random.default_rng(5).normal(0, 0.01, t.size)
+    fit = fit_valve(t, y)
+    tau_ls = fit.values["tau"]
+    assert tau_ls == pytest.approx(tau_true, rel=0.05)
+    assert tau_ekf == pytest.approx(tau_ls, rel=0.15)
 
 
 def test_sliding_mode_law_gives_the_designed_error_decay_on_a_first_order_valve():
