@@ -252,9 +252,13 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
         lo_d = _low_velocity(runs[("pid", "stochastic", "appendix_d")])
         lo_n = _low_velocity(runs[("pid", "stochastic", "nominal")])
         out.append({"remark": "The valve is slow below 0.1 m/s and imitation suffers at low velocity (§6.6, §3)",
-                    "measure": "relative RMS error below / above |v| = 0.1 m/s, PID, stochastic road",
+                    "measure": "relative RMS error below over above |v| = 0.1 m/s (1: no low-velocity problem), PID, "
+                               "stochastic road, App. D and nominal valves",
                     "value": {"appendix_d": lo_d, "nominal": lo_n},
-                    "reproduced": "yes" if lo_d > 1.2 * lo_n and lo_d > 1.0 else "no"})
+                    # yes: worse at low velocity and more so with the App. D valve (its slow low-velocity cells);
+                    # partly: worse at low velocity with both valves, not more with App. D
+                    "reproduced": ("yes" if lo_d > 1.2 * lo_n and lo_d > 1.0 else
+                                   "partly" if lo_d > 1.0 and lo_n > 1.0 else "no")})
     # 5. overshoot compensator: transient on leaving the zone, removed by the smoothed exit
     for road in ("hump", "stochastic"):
         for valve in ("nominal", "appendix_d"):
