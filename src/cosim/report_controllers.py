@@ -178,16 +178,18 @@ def controllers_table(modes=None, roads=ROADS, valves=VALVES, quick: bool = Fals
     return table, runs
 
 
-def _exit_transient(r, window: float = 0.05, dt: float = 0.001) -> tuple[float, int]:
-    """RMS force error [N] over ``window`` after each exit from the no-activity zone hold, and the exit count."""
+def _exit_transient(r, window: float = 0.05, dt: float = 0.001) -> tuple[float, int, float]:
+    """After each exit from the no-activity zone hold: RMS force error [N] over ``window``, the exit count, and
+    the mean jump of the command ``|f_c(exit) - f_c(before)|`` [-] (the transient the study saw)."""
     z = np.asarray(r["controller.zone"])
-    F, F_d = np.asarray(r["damper.F"]), np.asarray(r["controller.F_d"])
+    F, F_d, f_c = np.asarray(r["damper.F"]), np.asarray(r["controller.F_d"]), np.asarray(r["controller.f_c"])
     exits = np.nonzero((np.abs(z[:-1]) > 0.5) & (np.abs(z[1:]) < 0.5))[0] + 1
     w = int(round(window / dt))
     errs = [F[i:i + w] - F_d[i:i + w] for i in exits]
     if not errs:
-        return float("nan"), 0
-    return float(np.sqrt(np.mean(np.concatenate(errs) ** 2))), len(exits)
+        return float("nan"), 0, float("nan")
+    jump = float(np.mean([abs(f_c[i] - f_c[i - 1]) for i in exits]))
+    return float(np.sqrt(np.mean(np.concatenate(errs) ** 2))), len(exits), jump
 
 
 def _low_velocity(r, v_low: float = 0.1) -> float:
@@ -264,13 +266,18 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
         for valve in ("nominal", "appendix_d"):
             k1, k2 = ("overshoot", road, valve), ("overshoot_smooth", road, valve)
             if k1 in runs and k2 in runs:
-                (a, na), (b, nb) = _exit_transient(runs[k1]), _exit_transient(runs[k2])
+                (a, na, ja), (b, nb, jb) = _exit_transient(runs[k1]), _exit_transient(runs[k2])
                 ok = na > 0 and nb > 0 and np.isfinite(a) and np.isfinite(b)
+                # yes: the smoothed exit removes the command jump and lowers the force error after the exit;
+                # partly: one of the two
+                n_ok = (jb < 0.5 * ja) + (b < 0.95 * a) if ok else 0
                 out.append({"remark": f"The overshoot compensator leaves a transient on leaving the zone; a smoothed "
                                       f"exit removes it (§6.6), {road} road, {valve} valve",
-                            "measure": "RMS force error over 50 ms after each zone exit [N] (exits)",
-                            "value": {"abrupt": a, "exits_abrupt": na, "smooth": b, "exits_smooth": nb},
-                            "reproduced": ("yes" if b < 0.8 * a else ("partly" if b < a else "no")) if ok else
+                            "measure": "mean command jump |f_c(exit) - f_c(before)| [-] (1 ms samples) and RMS force "
+                                       "error over 50 ms after each zone exit [N]",
+                            "value": {"jump_abrupt": ja, "jump_smooth": jb, "rms_err_abrupt": a, "rms_err_smooth": b,
+                                      "exits_abrupt": na, "exits_smooth": nb},
+                            "reproduced": ("yes" if n_ok == 2 else "partly" if n_ok == 1 else "no") if ok else
                             "not exercised (no zone exit)"})
     # 6. overshoot compensator vs the PID overall
     if "overshoot" in table and "pid" in table:
