@@ -132,9 +132,11 @@ def complete_model_description(xml_bytes: bytes, slave_cls, default_experiment=(
 
 def add_range(sv, spec) -> None:
     """The variable's physical range: FMI ``min``/``max`` on ``<Real>``/``<Integer>``, and what FMI
-    cannot say (an exclusive minimum, the allowed values of a String) as a cosim annotation::
+    cannot say (an exclusive minimum, the allowed values of a String, an input that may stay
+    unconnected unless a parameter has given values) as a cosim annotation::
 
         <Annotations><Tool name="cosim"><Check minExclusive="true" choices="a b c"/></Tool></Annotations>
+        <Annotations><Tool name="cosim"><Check optional="true" requiredWhen="mode=skyhook|groundhook"/></Tool></Annotations>
     """
     el = sv.find("Real")
     if el is None:
@@ -150,6 +152,10 @@ def add_range(sv, spec) -> None:
         check["minExclusive"] = "true"
     if spec.choices:
         check["choices"] = " ".join(spec.choices)
+    if getattr(spec, "optional", False):
+        check["optional"] = "true"
+    if getattr(spec, "required_when", ""):
+        check["requiredWhen"] = spec.required_when
     if check:
         ann = ET.SubElement(sv, "Annotations")
         ET.SubElement(ET.SubElement(ann, "Tool", name="cosim"), "Check", **check)

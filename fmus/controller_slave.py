@@ -27,8 +27,8 @@ class Controller(CosimSlave):
     VARIABLES = (
         Var("v", "input", "m/s", "Stroke velocity, positive in compression"),
         Var("F", "input", "N", "Measured total damper force, positive when resisting compression"),
-        Var("v_s", "input", "m/s", "Chassis velocity, up positive (optional input: used by the skyhook and "
-            "groundhook modes, 0 when unconnected)"),
+        Var("v_s", "input", "m/s", "Chassis velocity, up positive (optional input: needed by the skyhook and "
+            "groundhook modes, 0 when unconnected)", optional=True, required_when="mode=skyhook|groundhook"),
         Var("u", "output", "V", "Control voltage for the controllable damper", 1.5, depends=("v", "F", "v_s")),
         Var("F_d", "output", "N", "Desired force: passive characteristic at v (skyhook/groundhook: the demand "
             "clipped to the damper's range)", depends=("v", "v_s")),

@@ -57,6 +57,10 @@ class Var:
     max: float | None = None
     min_exclusive: bool = False
     choices: tuple = ()
+    #: an input that may stay unconnected (it keeps its start value), unless the parameter named in
+    #: ``required_when`` (``"mode=skyhook|groundhook"``) has one of the listed values
+    optional: bool = False
+    required_when: str = ""
 
 
 class CosimSlave(Fmi2Slave):

@@ -101,3 +101,18 @@ def test_report_cells_are_computed_from_the_runs(report, fmu_dir):
     d = json.loads((report / "report.json").read_text())
     again = run_metrics(run_doc(scenario_doc("hump", "appendix_d", "smith_aw", QUICK_STOP)))
     assert d["controllers"]["smith_aw"]["hump"]["appendix_d"]["rms_comp"] == pytest.approx(again["rms_comp"], rel=1e-5)
+
+
+def test_skyhook_without_the_chassis_velocity_is_an_error_before_t0(fmu_dir):
+    """v_s is optional for the PID, but the skyhook and groundhook modes need it connected."""
+    from cosim.errors import ScenarioError
+    from cosim.scenario import load_scenario
+
+    for mode in ("skyhook", "groundhook"):
+        doc = scenario_doc("hump", "nominal", mode, 0.1, step=1e-3, record_interval=1e-3)
+        doc["connections"].remove("vehicle.v_s -> controller.v_s")
+        with pytest.raises(ScenarioError, match=f"unconnected input controller.v_s: mode = {mode} needs it"):
+            load_scenario(doc)
+    doc = scenario_doc("hump", "nominal", "pid", 0.1, step=1e-3, record_interval=1e-3)
+    doc["connections"].remove("vehicle.v_s -> controller.v_s")
+    load_scenario(doc)  # the PID does not use it

@@ -75,6 +75,9 @@ class VarInfo:
     max: float | None = None
     min_exclusive: bool = False
     choices: tuple = ()
+    #: an input that may stay unconnected, unless ``required_when`` (``"param=a|b"``) holds
+    optional: bool = False
+    required_when: str = ""
 
 
 @dataclass
@@ -115,7 +118,8 @@ def _read(path: str, mtime: float) -> FMUInfo:
         chk = checks.get(v.name, {})
         info.variables[v.name] = VarInfo(v.name, v.valueReference, v.type, v.causality, v.variability, unit,
                                          v.start, v.description, lo, hi, chk.get("minExclusive") == "true",
-                                         tuple(chk.get("choices", "").split()))
+                                         tuple(chk.get("choices", "").split()), chk.get("optional") == "true",
+                                         chk.get("requiredWhen", ""))
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     for unk in md.outputs:
         deps = unk.dependencies

@@ -745,21 +745,36 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
     return conns, attempted
 
 
-#: An input whose description contains this text may stay unconnected (it keeps its start value):
-#: the Controller's ``v_s``, used only by its skyhook and groundhook modes.
-OPTIONAL_INPUT = "(optional input"
-
-
 def _check_inputs(ctx: _Ctx, comps, attempted, fixed_inputs) -> None:
-    """Every input is connected or given a fixed value, except inputs the FMU describes as optional."""
+    """Every input is connected or given a fixed value, except inputs the FMU declares optional (our cosim
+    annotation ``optional``), unless their ``requiredWhen`` condition on a parameter holds."""
     for cname, comp in comps.items():
         aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in ctx.spec.components[cname].ports.items()}
         for vname, vi in comp.info.variables.items():
             if (vi.causality == "input" and f"{cname}.{vname}" not in attempted
-                    and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs
-                    and OPTIONAL_INPUT not in (vi.description or "")):
+                    and f"{cname}.{aliases.get(vname, vname)}" not in attempted and (cname, vname) not in fixed_inputs):
+                if vi.optional:
+                    need = _required_by(comp, vi.required_when)
+                    if need is None:
+                        continue
+                    ctx.add(f"unconnected input {cname}.{vname}: {need} needs it; connect it (e.g. "
+                            f"vehicle.{vname} -> {cname}.{vname}) or give it a value under parameters",
+                            "components", cname, where=f"{cname}.{vname}")
+                    continue
                 ctx.add(f"unconnected input {cname}.{vname}: connect it or give it a value under parameters",
                         "components", cname, where=f"{cname}.{vname}")
+
+
+def _required_by(comp, required_when: str) -> str | None:
+    """``"mode = skyhook"`` when the component's parameter meets ``"mode=skyhook|groundhook"``, else None."""
+    if not required_when or "=" not in required_when:
+        return None
+    pname, vals = required_when.split("=", 1)
+    value = next((pv.value for pv in comp.params if pv.var.name == pname), None)
+    if value is None:
+        vi = comp.info.variables.get(pname)
+        value = vi.start if vi is not None else None
+    return f"{pname} = {value}" if value is not None and str(value) in vals.split("|") else None
 
 
 def _check_experiment(ctx: _Ctx, comps) -> Experiment:
