@@ -70,7 +70,9 @@ Modes (:data:`MODES`):
     ``w``) and imposes a sliding surface on ``s = f_d - f_hat``: the command ``f_c`` is the
     one that moves the model's setting by ``(1 - exp(-lambda h)) s + h K_smc sat(s / phi)``
     in the next sample. Near ``v = 0`` (``D -> 0``) the force carries no information and
-    the EKF runs on its model. ``zone`` = estimated ``tau`` [s].
+    the EKF runs on its model. ``zone`` = estimated ``tau`` [s]. For identification,
+    :class:`ValveParameterEKF` also estimates ``zeta`` (state ``(f, f', 1/tau, zeta)``,
+    ``t_d`` given), checked against the least-squares fit [44].
 ``hinf`` (§6.7 H-infinity, not done in the study)
     ``f_c = f_d + K(e)``: feedforward of [53] plus an H-infinity controller ``K`` synthesised
     with python-control (slycot) by mixed sensitivity on the nominal valve [42] with a
@@ -403,6 +405,65 @@ class SettingEKF:
     @property
     def tau(self) -> float:
         return 1.0 / self.x[2]
+
+
+class ValveParameterEKF:
+    """Online estimator of the valve's ``tau`` and ``zeta`` [43]: EKF on ``(f, f', w = 1/tau, zeta)``.
+
+    For identification (not in the FMU's hot loop): numpy, Jacobian by central differences
+    of the exact closed-form transition; ``t_d`` is known (given) because a dead time is not
+    a differentiable state (``tests/test_controllers.py`` compares the estimates with the
+    least-squares fit [44] of :func:`cosim.identify.fit_valve`, which fits ``t_d`` too).
+    """
+
+    def __init__(self, f0: float, tau0: float, zeta0: float, R: float, q=(0.5, 50.0, 200.0, 0.5), P0=None):
+        import numpy as np
+
+        self.x = np.array([f0, 0.0, 1.0 / tau0, zeta0])
+        self.P = np.diag(P0 if P0 is not None else (0.04, 1.0, (0.5 / tau0) ** 2, 0.2 ** 2))
+        self.Qd = np.array(q, float) ** 2
+        self.R = R
+
+    @staticmethod
+    def _f(x, u, h):
+        import numpy as np
+
+        from .valve_appd import propagate
+
+        w = min(max(x[2], 20.0), 5000.0)
+        z = min(max(x[3], 0.05), 0.98)
+        f1, df1 = propagate(x[0], x[1], u, h, 1.0 / w, z)
+        return np.array([f1, df1, x[2], x[3]])
+
+    def predict(self, u: float, h: float) -> None:
+        import numpy as np
+
+        x = self.x
+        J = np.zeros((4, 4))
+        for j, dx in enumerate((1e-6, 1e-4, 1e-3 * abs(x[2]) + 1e-6, 1e-5)):
+            xp, xm = x.copy(), x.copy()
+            xp[j] += dx
+            xm[j] -= dx
+            J[:, j] = (self._f(xp, u, h) - self._f(xm, u, h)) / (2 * dx)
+        self.x = self._f(x, u, h)
+        self.P = J @ self.P @ J.T + np.diag(self.Qd * h)
+
+    def update(self, F: float, F_s: float, D: float) -> None:
+        import numpy as np
+
+        H = np.array([D, 0.0, 0.0, 0.0])
+        S = float(H @ self.P @ H) + self.R
+        K = self.P @ H / S
+        self.x = self.x + K * (F - F_s - D * self.x[0])
+        self.P = (np.eye(4) - np.outer(K, H)) @ self.P
+
+    @property
+    def tau(self) -> float:
+        return 1.0 / self.x[2]
+
+    @property
+    def zeta(self) -> float:
+        return float(self.x[3])
 
 
 class EkfSmc(ModeController):

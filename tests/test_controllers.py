@@ -346,3 +346,37 @@ def test_ekf_jacobian_is_the_derivative_of_the_closed_form():
     ekf.x, ekf._p = list(x0), [0.0, 0.0, 0.0, 1.0, 0.0, 0.0]  # column 1
     ekf.predict(u, h)
     np.testing.assert_allclose(np.array(ekf.P)[:, 1], J[:, 1] * J[1, 1], rtol=1e-6, atol=1e-12)
+
+
+def test_online_tau_zeta_estimate_against_the_least_squares_fit():
+    """App. D cell soft->hard, compression, 0.26 m/s: the 4-state EKF [43] on a square-wave record and the
+    least-squares fit [44] of one step both find tau and zeta (t_d given to the EKF, fitted by [44])."""
+    from cosim.identify import fit_valve
+    from models.controllers import ValveParameterEKF
+    from models.valve import step_response
+
+    tau, zeta, td = schedule("SH", 0.26)
+    h, v = 1e-4, 0.26
+    F_s, D = 2 * SOFT(v), 2 * (HARD(v) - SOFT(v))
+    rng = np.random.default_rng(3)
+    valve = Valve(ValveParams("second_order", tau, zeta, td))
+    valve.reset(0.2)
+    ekf = ValveParameterEKF(0.2, 0.0042, 0.6267, 20.0 ** 2)
+    d = int(round(td / h))
+    cmds = [0.2] * (d + 1)
+    est = []
+    for k in range(12000):
+        u = 0.8 if (k // 400) % 2 else 0.2
+        f = valve.step(u, h)
+        cmds.append(u)
+        ekf.update(F_s + D * f + rng.normal(0, 20.0), F_s, D)
+        ekf.predict(cmds[-1 - d], h)
+        est.append((ekf.tau, ekf.zeta))
+    tau_ekf, zeta_ekf = np.mean(est[-3000:], axis=0)
+    t = np.arange(0, 0.08, 1e-4)
+    y = step_response(ValveParams("second_order", tau, zeta, td), t) + rng.normal(0, 20.0 / (0.6 * abs(D)), t.size)
+    ls = fit_valve(t, y).values
+    for name, e_, l_, true in (("tau", tau_ekf, ls["tau"], tau), ("zeta", zeta_ekf, ls["zeta"], zeta)):
+        assert e_ == pytest.approx(true, rel=0.05), name
+        assert l_ == pytest.approx(true, rel=0.05), name
+    assert ls["t_d"] == pytest.approx(td, abs=3e-4)
