@@ -53,14 +53,17 @@ def plant():
     return ct.ss(ct.tf([1], [tau ** 2, 2 * z * tau, 1]) * ct.tf(num, den))
 
 
-def synthesise():
+PEAKS = (2.0, 3.0, 4.0, 5.0)
+
+
+def synthesise(peaks=PEAKS):
     import warnings
 
     import control as ct
 
     G = plant()
     best = None
-    for g in (2.0, 3.0, 4.0, 5.0):
+    for g in peaks:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             K, _, info = ct.mixsyn(G, *weights(g))
@@ -104,13 +107,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="compare with the cached design, exit 1 if different")
     a = ap.parse_args(argv)
-    d = synthesise()
-    if a.check:
+    if a.check:  # the cached peak and the next one up (which must give gamma >= 1): two syntheses, not four
         from models import hinf_design as c
 
+        d = synthesise(tuple(g for g in PEAKS if c.G_PEAK <= g <= c.G_PEAK + 1.0))
         ok = abs(c.GAMMA - d["gamma"]) <= 1e-6 * d["gamma"] and c.G_PEAK == d["g"]
         print(f"cached gamma {c.GAMMA:.6g}, fresh {d['gamma']:.6g}: {'same' if ok else 'DIFFERENT'}")
         return 0 if ok else 1
+    d = synthesise()
     OUT.write_text(render(d))
     print(f"wrote {OUT}: g = {d['g']}, gamma = {d['gamma']:.4g}, |S| 1-10 Hz = "
           f"{[round(x, 3) for x in d['S_1_2_4_8_10_Hz']]}, stable = {d['closed_loop_stable']}")
