@@ -79,3 +79,59 @@ def test_the_compared_case_sees_the_valve_dead_time(fmu_dir):
     a, b = simulate(nominal), simulate(no_delay)
     for sig in ("damper.F", "damper.f"):
         assert np.abs(a[sig] - b[sig]).max() > 1000 * RTOL * np.abs(a[sig]).max(), sig
+
+
+def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_path):
+    """The FMU ``cosim diagnose`` sends out (our damper with fitted start values: voltage-indexed tables, Bouc-Wen
+    loop with its exponent, friction, gas spring with gas temperature, fluid inertia, a second-order valve with a
+    dead time) replayed on the Rig in libcosim from our SSP export: the force matches our Jacobi run to RTOL of its
+    peak, and switching the Bouc-Wen exponent off (Dahl) changes it by far more, so a host that dropped the new
+    parameter would fail."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rigphysics import Spec, generate
+
+    from cosim.baseline import FitResult, Model
+    from cosim.diagnose import fmu_parameters, prepare, write_calibrated_fmu
+
+    tr = generate(Spec(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31, duration=2.0),
+                  tmp_path / "rec")
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=True)
+    effects = ("gas_spring", "coulomb_friction", "bouc_wen", "fluid_inertia", "valve_second_order", "valve_dead_time")
+    nl = {"tau": 0.006, "L_g": 0.5, "tau_g": 0.03, "v_s": 0.004, "rho_h": 900.0, "n_h": 2.5, "zeta": 0.5,
+          "t_d": 0.0042}
+    p, F, f, names = model.solve_linear(effects, nl)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+    lin["F_h"] = max(lin["F_h"], 200.0)
+    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
+    params = fmu_parameters(prep, model, fit)
+    rec = prep.rec
+    csv = tmp_path / "replay.csv"
+    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, model.u_valve]), delimiter=",",
+               header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
+
+    def scenario(par, name):
+        (tmp_path / name).mkdir()
+        fmu = write_calibrated_fmu(par, tmp_path / name)
+        text = f"""
+components:
+  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
+  damper: {{fmu: "{fmu}"}}
+connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
+experiment: {{start: 0.0, stop: 1.5, step: {rec.h!r}, algorithm: jacobi}}
+record: {{variables: [damper.F, damper.f]}}
+"""
+        return parse_scenario_text(text, name=f"{name}.yaml")
+
+    s = scenario(params, "calibrated")
+    ours = simulate(s)
+    ssp = export_ssp(s, tmp_path / "calibrated.ssp")
+    lib = libcosim_run(ssp, s, 1.5)
+    for name, got in lib.items():
+        ref = ours[name][: len(got)]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
+    dahl = simulate(scenario({**params, "n_h": 0.0}, "dahl"))
+    assert np.abs(dahl["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
