@@ -14,6 +14,7 @@ from cosim.master import simulate
 from cosim.report_controllers import scenario_doc
 from cosim.scenario import load_scenario, parse_scenario_text
 from cosim.ssp import export_ssp
+from test_libcosim_models import libcosim_run
 from models.controllers import MODES
 
 HERE = Path(__file__).parent / "c_host"
@@ -23,8 +24,8 @@ HUB, RPM, H, N, F, KS = 0.1, 120.0, 1e-3, 400, -500.0, -0.3
 @pytest.fixture(scope="module")
 def host(tmp_path_factory):
     d = tmp_path_factory.mktemp("chost_modes")
-    exe = d / "host_modes"
-    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "host_modes.c"),
+    exe = d / "host"
+    subprocess.run(["gcc", "-O2", "-o", str(exe), str(HERE / "host.c"),
                     f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-ldl", "-lm"], check=True)
     return exe
 
@@ -42,15 +43,18 @@ def run_host(host, unzipped, mode):
     env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
     w = 2 * math.pi * RPM / 60
     return subprocess.run([str(host), unz, md.coSimulation.modelIdentifier, md.guid, str(vr["v"]), str(vr["F"]),
-                           str(vr["v_s"]), str(vr["u"]), str(vr["mode"]), mode, repr(F), repr(HUB), repr(w), repr(KS),
-                           repr(H), str(N)], capture_output=True, text=True, env=env, timeout=120)
+                           str(vr["u"]), repr(F), repr(HUB), repr(w), repr(H), str(N),
+                           str(vr["v_s"]), str(vr["mode"]), mode, repr(KS)],
+                          capture_output=True, text=True, env=env, timeout=120)
 
 
 @pytest.mark.parametrize("mode", list(MODES))
 def test_mode_in_a_c_host_matches_our_master(host, unzipped, mode):
     p = run_host(host, unzipped, mode)
     assert p.returncode == 0, p.stderr
-    u_c = np.array([float(x) for x in p.stdout.split()])
+    lines = p.stdout.strip().splitlines()
+    assert lines[-1] == "fmi 2.0"
+    u_c = np.array([float(x) for x in lines[:-1]])
     text = f"""
 components:
   rig: {{fmu: Rig, parameters: {{mode: sine, hub: {HUB}, rpm: {RPM}}}}}
@@ -76,24 +80,6 @@ def test_unknown_mode_is_refused_in_the_c_host(host, unzipped):
     p = run_host(host, unzipped, "sky_hook")
     assert p.returncode in (4, 5, 6)  # refused at initialisation (logged as an error), or at the first step
     assert "mode: must be one of" in p.stderr and "'sky_hook'" in p.stderr
-
-
-def libcosim_run(ssp, scenario, stop):
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimObserver import CosimObserver
-
-    ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(round(scenario.experiment.step * 1e9)))
-    obs = CosimObserver.create_time_series()
-    ex.add_observer(obs)
-    idx = {}
-    for p in scenario.record:
-        i = ex.slave_index_from_instance_name(p.component)
-        obs.start_time_series(i, p.var.vr, CosimVariableType.REAL)
-        idx[p.name] = (i, p.var.vr)
-    assert ex.simulate_until(int(round(stop * 1e9)))
-    n = int(round(stop / scenario.experiment.step))
-    return {k: np.array(obs.time_series_real_samples(i, vr, from_step=0, sample_count=n)[2]) for k, (i, vr) in idx.items()}
 
 
 STOP, RTOL = 2.0, 1e-6  # see tests/test_libcosim_models.py for the tolerance

@@ -230,11 +230,7 @@ def sweep(sweep, out=None, serial: bool = False, workers: int | None = None, sch
     try:
         res = sw_mod.run_sweep(sw, out, client=client, serial=serial, progress=progress)
     finally:
-        if client is not None:
-            cluster = getattr(client, "cluster", None)
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        sw_mod.close_client(client)
     res.warnings = notes
     return res
 

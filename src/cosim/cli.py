@@ -378,7 +378,7 @@ def _identify(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import get_client, load_sweep, run_sweep
+    from .sweep import close_client, get_client, load_sweep, run_sweep
 
     from .results import prepare_out_dir
     from .sweep import check_cases, derived_warnings
@@ -395,11 +395,7 @@ def _sweep(args) -> int:
     try:
         res = run_sweep(sw, out, client=client, serial=args.serial, progress=_verbosity(args) >= 0)
     finally:
-        if client is not None:
-            cluster = getattr(client, "cluster", None)
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        close_client(client)
     failed = [r for r in res.rows if r["status"] != "ok"]
     print(f"sweep      {sw.name}: {len(res.rows)} cases, {res.ran} run, {res.skipped} resumed, {len(failed)} failed, "
           f"{res.wall_s:.1f} s")

@@ -232,11 +232,9 @@ T_NEAR_FLOOR = 10.0
 
 def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: set) -> list:
     """Catalogue effects (with their variants) whose signature has the predicted sign and ``t >= t_min``."""
-    from .signatures import T_EVIDENCE as T5
-
     cands = []
     for s in sigs:
-        ok = (s.evidence and _signed_t(s) >= t_min) if t_min >= T5 else (not s.evidence and _signed_t(s) >= t_min)
+        ok = (s.evidence and _signed_t(s) >= t_min) if t_min >= T_EVIDENCE else (not s.evidence and _signed_t(s) >= t_min)
         if ok and s.effect not in current.effects:
             cands.append(s.effect)
             if s.effect == "hysteresis":

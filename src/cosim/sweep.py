@@ -344,6 +344,16 @@ class SweepResult:
         return df
 
 
+def close_client(client) -> None:
+    """Close a dask client from :func:`get_client` and the local cluster it started (None: nothing)."""
+    if client is None:
+        return
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
 def get_client(scheduler: str | None = None, n_workers: int | None = None):
     """A dask client: ``scheduler`` (or ``$COSIM_DASK_SCHEDULER``) or an embedded LocalCluster."""
     from dask.distributed import Client, LocalCluster
