@@ -110,6 +110,7 @@ class Controller:
         self.passive = Table(p.v_table, p.F_passive)
         self.hard = Table(p.v_table, p.F_hard)
         self.soft = Table(p.v_table, p.F_soft)
+        self._shared = self.passive.v == self.hard.v == self.soft.v
         self.reset()
 
     def reset(self) -> None:
@@ -138,10 +139,17 @@ class Controller:
     def _targets(self, v: float) -> tuple[float, float, float, float]:
         """``F_d`` (passive target), ``F_s``, ``D = F_h - F_s`` [N] and ``D^2 + eps^2`` at ``v``."""
         p = self.p
-        F_d = p.scale * self.passive(v)
-        n = p.n_parallel
-        F_s = n * self.soft(v)
-        D = n * self.hard(v) - F_s
+        if self._shared:  # one grid: one segment search for the three tables
+            i = self.passive.index(v)
+            F_d = p.scale * self.passive.at(i, v)
+            n = p.n_parallel
+            F_s = n * self.soft.at(i, v)
+            D = n * self.hard.at(i, v) - F_s
+        else:
+            F_d = p.scale * self.passive(v)
+            n = p.n_parallel
+            F_s = n * self.soft(v)
+            D = n * self.hard(v) - F_s
         return F_d, F_s, D, D * D + p.dF_eps * p.dF_eps
 
     def _pid(self, e: float, offset: float, h: float, Kp: float, Ki: float, Kd: float) -> float:

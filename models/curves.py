@@ -199,6 +199,15 @@ class Table:
         i = bisect_right(self.v, x) - 1
         return self._slope[min(max(i, 0), self._n - 2)]
 
+    def index(self, x: float) -> int:
+        """Segment index of ``x`` (end segments extended), for :meth:`at` on tables sharing this grid."""
+        i = bisect_right(self.v, x) - 1
+        return 0 if i < 0 else (self._n - 2 if i > self._n - 2 else i)
+
+    def at(self, i: int, x: float) -> float:
+        """Force [N] at ``x`` [m/s] on segment ``i`` (from :meth:`index` of a table on the same grid)."""
+        return self.F[i] + self._slope[i] * (x - self.v[i])
+
     def __call__(self, x: float) -> float:
         """Interpolated force [N] at velocity ``x`` [m/s]."""
         i = bisect_right(self.v, x) - 1

@@ -138,8 +138,10 @@ class ControllableDamper:
             Fm = self.mid(v)
             F1 = self.soft(v) + 2.0 * f * (Fm - self.soft(v)) if f <= 0.5 else Fm + (2.0 * f - 1.0) * (self.hard(v) - Fm)
             return self.p.n_parallel * F1 + self.extra_force(v, q)
-        Fh = self.hard(v)
-        Fs = self.soft(v)
+        hard = self.hard
+        i = hard.index(v)  # hard and soft share the grid v_table
+        Fh = hard.at(i, v)
+        Fs = self.soft.at(i, v)
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
 
     def slope(self, v: float) -> float:

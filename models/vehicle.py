@@ -136,28 +136,88 @@ class QuarterTruck:
                 dz_f), F_t
 
     def step(self, z_r: float, F_d: float, h: float) -> None:
-        """Advance ``h`` [s] with road height ``z_r`` [m] and damper force ``F_d`` [N] held (RK4)."""
+        """Advance ``h`` [s] with road height ``z_r`` [m] and damper force ``F_d`` [N] held (RK4).
+
+        The derivative of :meth:`_deriv` is written out inline here (four stages and the
+        outputs in one frame: no calls, no tuples); :meth:`rhs` and the tests keep the plain form.
+        """
+        k_seat, c_seat, ims, imu, imd, k_t, W_tot, W_sd, A_e, V_0, n, Ap0, Apa, lift, tau = self._c
         n_sub = int(self.p.n_sub)
         hs = h / n_sub
-        if self._c[-1] <= 0.0:
-            self.x[6] = z_r
-        d = self._deriv
+        g = 0.5 * hs
+        w = hs / 6.0
+        x0, x1, x2, x3, x4, x5, x6 = self.x
+        if tau <= 0.0:
+            x6 = z_r
+        itau = 1.0 / tau if tau > 0.0 else 0.0
+        F_ext = F_d - W_sd
         for _ in range(n_sub):
-            x0, x1, x2, x3, x4, x5, x6 = self.x
-            (a0, a1, a2, a3, a4, a5, a6), _ = d(self.x, z_r, F_d)
-            g = 0.5 * hs
-            (b0, b1, b2, b3, b4, b5, b6), _ = d((x0 + g * a0, x1 + g * a1, x2 + g * a2, x3 + g * a3, x4 + g * a4,
-                                                 x5 + g * a5, x6 + g * a6), z_r, F_d)
-            (c0, c1, c2, c3, c4, c5, c6), _ = d((x0 + g * b0, x1 + g * b1, x2 + g * b2, x3 + g * b3, x4 + g * b4,
-                                                 x5 + g * b5, x6 + g * b6), z_r, F_d)
-            (e0, e1, e2, e3, e4, e5, e6), _ = d((x0 + hs * c0, x1 + hs * c1, x2 + hs * c2, x3 + hs * c3,
-                                                 x4 + hs * c4, x5 + hs * c5, x6 + hs * c6), z_r, F_d)
-            w = hs / 6.0
-            self.x = [x0 + w * (a0 + 2.0 * (b0 + c0) + e0), x1 + w * (a1 + 2.0 * (b1 + c1) + e1),
-                      x2 + w * (a2 + 2.0 * (b2 + c2) + e2), x3 + w * (a3 + 2.0 * (b3 + c3) + e3),
-                      x4 + w * (a4 + 2.0 * (b4 + c4) + e4), x5 + w * (a5 + 2.0 * (b5 + c5) + e5),
-                      x6 + w * (a6 + 2.0 * (b6 + c6) + e6)]
-        self.outputs(z_r, F_d)
+            # stage 1 at (x0..x6)
+            V = V_0 - A_e * (x2 - x0)
+            if V <= 0.0:
+                raise ValueError(f"air spring bottomed out: stroke q={x2 - x0:.4g} m leaves no gas volume")
+            Fa = Ap0 * (V_0 / V) ** n - Apa + F_ext
+            Fse = k_seat * (x4 - x0) + c_seat * (x5 - x1)
+            Ft = k_t * (x6 - x2)
+            if lift and Ft < -W_tot:
+                Ft = -W_tot
+            a1, a3, a5, a6 = (Fa + Fse) * ims, (Ft - Fa) * imu, -Fse * imd, (z_r - x6) * itau
+            # stage 2 at x + g k1
+            y0, y1, y2, y3, y4, y5, y6 = (x0 + g * x1, x1 + g * a1, x2 + g * x3, x3 + g * a3, x4 + g * x5,
+                                          x5 + g * a5, x6 + g * a6)
+            V = V_0 - A_e * (y2 - y0)
+            if V <= 0.0:
+                raise ValueError(f"air spring bottomed out: stroke q={y2 - y0:.4g} m leaves no gas volume")
+            Fa = Ap0 * (V_0 / V) ** n - Apa + F_ext
+            Fse = k_seat * (y4 - y0) + c_seat * (y5 - y1)
+            Ft = k_t * (y6 - y2)
+            if lift and Ft < -W_tot:
+                Ft = -W_tot
+            b1, b3, b5, b6 = (Fa + Fse) * ims, (Ft - Fa) * imu, -Fse * imd, (z_r - y6) * itau
+            # stage 3 at x + g k2 (k2 = (y1, b1, y3, b3, y5, b5, b6))
+            z0, z1, z2, z3, z4, z5, z6 = (x0 + g * y1, x1 + g * b1, x2 + g * y3, x3 + g * b3, x4 + g * y5,
+                                          x5 + g * b5, x6 + g * b6)
+            V = V_0 - A_e * (z2 - z0)
+            if V <= 0.0:
+                raise ValueError(f"air spring bottomed out: stroke q={z2 - z0:.4g} m leaves no gas volume")
+            Fa = Ap0 * (V_0 / V) ** n - Apa + F_ext
+            Fse = k_seat * (z4 - z0) + c_seat * (z5 - z1)
+            Ft = k_t * (z6 - z2)
+            if lift and Ft < -W_tot:
+                Ft = -W_tot
+            c1, c3, c5, c6 = (Fa + Fse) * ims, (Ft - Fa) * imu, -Fse * imd, (z_r - z6) * itau
+            # stage 4 at x + hs k3 (k3 = (z1, c1, z3, c3, z5, c5, c6))
+            e0, e1, e2, e3, e4, e5, e6 = (x0 + hs * z1, x1 + hs * c1, x2 + hs * z3, x3 + hs * c3, x4 + hs * z5,
+                                          x5 + hs * c5, x6 + hs * c6)
+            V = V_0 - A_e * (e2 - e0)
+            if V <= 0.0:
+                raise ValueError(f"air spring bottomed out: stroke q={e2 - e0:.4g} m leaves no gas volume")
+            Fa = Ap0 * (V_0 / V) ** n - Apa + F_ext
+            Fse = k_seat * (e4 - e0) + c_seat * (e5 - e1)
+            Ft = k_t * (e6 - e2)
+            if lift and Ft < -W_tot:
+                Ft = -W_tot
+            d1, d3, d5, d6 = (Fa + Fse) * ims, (Ft - Fa) * imu, -Fse * imd, (z_r - e6) * itau
+            x0, x1, x2, x3, x4, x5, x6 = (x0 + w * (x1 + 2.0 * (y1 + z1) + e1), x1 + w * (a1 + 2.0 * (b1 + c1) + d1),
+                                          x2 + w * (x3 + 2.0 * (y3 + z3) + e3), x3 + w * (a3 + 2.0 * (b3 + c3) + d3),
+                                          x4 + w * (x5 + 2.0 * (y5 + z5) + e5), x5 + w * (a5 + 2.0 * (b5 + c5) + d5),
+                                          x6 + w * (a6 + 2.0 * (b6 + c6) + d6))
+        self.x = [x0, x1, x2, x3, x4, x5, x6]
+        # outputs at the new state, inputs held (as :meth:`outputs`, inline)
+        V = V_0 - A_e * (x2 - x0)
+        if V <= 0.0:
+            raise ValueError(f"air spring bottomed out: stroke q={x2 - x0:.4g} m leaves no gas volume")
+        Fa = Ap0 * (V_0 / V) ** n - Apa + F_ext
+        Fse = k_seat * (x4 - x0) + c_seat * (x5 - x1)
+        Ft = W_tot + k_t * (x6 - x2)
+        if lift and Ft < 0.0:
+            Ft = 0.0
+        self.q = x2 - x0
+        self.v = x3 - x1
+        self.a_s = (Fa + Fse) * ims
+        self.a_u = (Ft - W_tot - Fa) * imu
+        self.a_d = -Fse * imd
+        self.F_tire = Ft
 
     def outputs(self, z_r: float, F_d: float) -> None:
         """Recompute the output attributes from the state and the held inputs."""

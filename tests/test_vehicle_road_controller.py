@@ -90,6 +90,42 @@ def test_rk4_converges_at_fourth_order():
     assert math.log2(e1 / e2) > 3.5  # RK4: global order at least 4
 
 
+@pytest.mark.parametrize("n_sub,liftoff", [(1, True), (3, True), (2, False)])
+def test_inline_rk4_step_is_rk4_on_rhs(n_sub, liftoff):
+    """``QuarterTruck.step`` (RK4 written out inline for speed) against plain RK4 on :meth:`rhs`.
+
+    A road that makes the tire lift off (2 g hops) exercises the lift-off branch. Same
+    arithmetic in another order: equal to round-off."""
+    p = VehicleParams(n_sub=n_sub, tire_liftoff=liftoff)
+    fast, ref = QuarterTruck(p), QuarterTruck(p)
+    h, hs = 1e-3, 1e-3 / n_sub
+    lifted = 0
+    for k in range(3000):
+        z_r = 0.06 * math.sin(2 * math.pi * 9.0 * k * h)
+        F_d = 4000.0 * math.sin(2 * math.pi * 3.0 * k * h)
+        fast.step(z_r, F_d, h)
+        for _ in range(n_sub):
+            x = ref.x
+            k1 = ref.rhs(x, z_r, F_d)
+            k2 = ref.rhs([a + 0.5 * hs * b for a, b in zip(x, k1)], z_r, F_d)
+            k3 = ref.rhs([a + 0.5 * hs * b for a, b in zip(x, k2)], z_r, F_d)
+            k4 = ref.rhs([a + hs * b for a, b in zip(x, k3)], z_r, F_d)
+            ref.x = [a + hs / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+        ref.outputs(z_r, F_d)
+        lifted += ref.F_tire == 0.0
+        # round-off grows over the steps: 1e-10 of the state's scale (3000 steps x 2e-16 x a margin of 100)
+        tol_x = 1e-10 * max(1e-3, max(abs(a) for a in ref.x))
+        assert fast.x == pytest.approx(ref.x, abs=tol_x)
+        for name in ("q", "v"):
+            assert getattr(fast, name) == pytest.approx(getattr(ref, name), abs=2 * tol_x), name
+        # forces: that state tolerance times the stiffest spring; accelerations: over the lightest mass
+        tol_F = 2 * tol_x * p.k_t
+        assert fast.F_tire == pytest.approx(ref.F_tire, abs=tol_F)
+        for name in ("a_s", "a_u", "a_d"):
+            assert getattr(fast, name) == pytest.approx(getattr(ref, name), abs=tol_F / min(p.m_d, p.m_u)), name
+    assert (lifted > 0) == liftoff  # the lift-off branch was taken (and not without lift-off)
+
+
 def test_bottoming_air_spring_is_an_error():
     with pytest.raises(ValueError, match="air spring bottomed out"):
         VehicleParams().air_force(0.5)
