@@ -8,7 +8,7 @@ goes to the fail-safe setting ``f_failsafe`` (default 0.6, the 2 V medium settin
 from cosim_slave import CosimSlave, Var
 from models.curves import F_HARD, F_SOFT, N_TABLE, V_GRID
 from models.damper import BesingerDamper, ControllableDamper as Model, DamperParams
-from models.effects import EffectChain, EffectValues
+from models.effects import OIL_SUBSTEP, EffectChain, EffectValues
 from models.valve import ValveParams
 
 
@@ -50,6 +50,8 @@ class ControllableDamper(CosimSlave):
         Var("tau_c", "parameter", "s", "oil_compressibility: lag time constant of the hydraulic force", 0.002),
         Var("k_oil", "parameter", "N/m", "oil_compressibility: oil column stiffness in series (> 0: time constant "
             "= local damping slope / k_oil instead of tau_c)", 0.0, min=0.0),
+        Var("oil_substep", "parameter", "s", "oil_compressibility: longest sub-step of the lag (velocity and "
+            "setting interpolated inside a communication step)", OIL_SUBSTEP, min=0.0, min_exclusive=True),
         Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("F_h", "parameter", "N", "hysteresis: Dahl loop force", 0.0),
         Var("rho_h", "parameter", "1/m", "hysteresis: Dahl loop stiffness per stroke", 1000.0),
@@ -104,7 +106,7 @@ class ControllableDamper(CosimSlave):
             self.model.effects = EffectChain(EffectValues(on, self.F_g0, self.L_g, self.F_c, self.v_s, self.tau_c,
                                                           self.F_h, self.rho_h, self.k_fade, self.tau_th,
                                                           self.F_h_hard, self.m_e, self.k_oil, self.tau_g,
-                                                          self.n_h))
+                                                          self.n_h, self.oil_substep))
         self.model.reset(self.u, self.v, self.q)
         self._sched = getattr(self.model, "_sched", False)
 

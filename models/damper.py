@@ -164,11 +164,28 @@ class ControllableDamper:
         self.v_sc = self.scaled(u)
         if self._sched:
             self.valve.v = v
+        f0 = self.f
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
         if self.effects is not None:
-            self.F = self.effects.step(self.F, v, q, h, self.f, self.slope(v))
+            n_sub = self.effects.substeps(h)
+            subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
+            self.F = self.effects.step(self.F, v, q, h, self.f, self.slope(v), subs)
         return self.F
+
+    def _substeps(self, n_sub: int, f0: float, v: float, q: float) -> list:
+        """``(F_base, slope)`` at the ends of ``n_sub`` sub-steps, velocity and setting linear from the
+        previous sample (the effect chain's ``v_prev``, ``f0``) to this one's (``v``, ``self.f``)."""
+        f1, v0 = self.f, self.effects.v_prev
+        out = []
+        for j in range(1, n_sub):
+            r = j / n_sub
+            self.f = f0 + r * (f1 - f0)
+            vj = v0 + r * (v - v0)
+            out.append((self.force(vj, q), self.slope(vj)))
+        self.f = f1
+        out.append((self.F, self.slope(v)))
+        return out
 
 
 class PassiveDamper:

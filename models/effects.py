@@ -21,7 +21,14 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
   stiffness ``k_oil`` [N/m] > 0 the time constant is that of a spring in series with the
   damping element, ``tau = c(v) / k_oil`` with ``c = dF_base/dv`` the local slope of the
   interpolated curve (at least 1 N s/m): short in the bleed zone, long at the knee
-  (the workflow's ``oil_compliance`` variant).
+  (the workflow's ``oil_compliance`` variant). The lag is integrated in sub-steps of at
+  most ``oil_substep`` [s] (default :data:`OIL_SUBSTEP`), with the stroke velocity and
+  the valve setting interpolated linearly from the previous sample to this one, the
+  static force and its slope evaluated at each sub-step: at record rates (0.2-2 ms)
+  the time constant (0.2-50 ms, jumping at the knee) changes inside a sample, and
+  holding the end-of-step force over the step leaves an error of half a sample of the
+  force's rate (on a 500 Hz record, 5.7 % nrmse against a 1 % noise). One sub-step
+  when ``h <= oil_substep`` (the FMU at 0.1 ms: no change).
 * ``hysteresis`` - rate-independent Dahl loop: ``dz/dq = rho (1 - z sign(dq))``,
   ``F_hys = F_h z``, exact for a monotone stroke increment within a step:
   ``z <- s + (z - s) exp(-rho |dq|)``, ``s = sign(dq)``. With ``F_h_hard >= 0`` the loop
@@ -75,6 +82,14 @@ CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
 VALVE_EFFECTS = ("valve_dead_time", "valve_second_order")
 KAPPA_GAS = 1.4  # nitrogen
 C_FLOOR = 1.0  # [N s/m] least damping slope of the series-compliance time constant
+OIL_SUBSTEP = 2.5e-4  # [s] longest sub-step of the oil_compressibility lag (inputs interpolated inside a step)
+
+
+def oil_substeps(h: float, oil_substep: float = OIL_SUBSTEP) -> int:
+    """Sub-steps of the ``oil_compressibility`` lag in a step ``h`` [s]: ``ceil(h / oil_substep)``, at least 1."""
+    if not oil_substep > 0 or h <= oil_substep:
+        return 1
+    return max(1, int(math.ceil(h / oil_substep - 1e-9)))
 
 
 @dataclass
@@ -96,6 +111,7 @@ class EffectValues:
     k_oil: float = 0.0  # > 0: series compliance, tau = max(c, 1 N s/m) / k_oil instead of tau_c
     tau_g: float = 0.0  # > 0: gas temperature dynamics with this thermal time constant [s]
     n_h: float = 0.0  # >= 1: Bouc-Wen hysteresis with this exponent instead of the Dahl loop
+    oil_substep: float = OIL_SUBSTEP  # [s] longest sub-step of the oil_compressibility lag
 
 
 class EffectChain:
@@ -134,7 +150,17 @@ class EffectChain:
     def output(self, F_base: float, v: float, q: float, f: float = 0.0) -> float:
         return self.F_hyd + self._static(v, q, f)
 
-    def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0, c: float = 0.0) -> float:
+    def substeps(self, h: float) -> int:
+        """Sub-steps of the compliance lag in a step ``h`` (1 unless ``oil_compressibility`` is on)."""
+        return oil_substeps(h, self.e.oil_substep) if "oil_compressibility" in self.on else 1
+
+    def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0, c: float = 0.0,
+             subs=None) -> float:
+        """Advance ``h`` with the inputs at the end of the step; ``F_base`` [N] and its slope ``c`` [N s/m] there.
+
+        ``subs``: with :meth:`substeps` ``n > 1``, the ``n`` pairs ``(F_base, c)`` at the sub-steps'
+        ends (velocity and setting interpolated from the previous sample), the last one this
+        sample's; the compliance lag then takes ``n`` sub-steps of ``h / n``."""
         e, on = self.e, self.on
         if "hysteresis" in on:
             dq = q - self.q_prev
@@ -151,12 +177,18 @@ class EffectChain:
         self.q_prev = q
         self.acc = (v - self.v_prev) / h if h > 0 else 0.0
         self.v_prev = v
-        F1 = F_base * (1.0 - self.theta) if "thermal_fade" in on else F_base
+        g = (1.0 - self.theta) if "thermal_fade" in on else 1.0
         if "oil_compressibility" in on:
-            a = math.exp(-h / (e.tau_c if e.k_oil <= 0 else max(c, C_FLOOR) / e.k_oil))
-            self.F_hyd = a * self.F_hyd + (1.0 - a) * F1
+            if subs is None:
+                subs = ((F_base, c),)
+            hs = h / len(subs)
+            Fh_ = self.F_hyd
+            for Fb, cj in subs:
+                a = math.exp(-hs / (e.tau_c if e.k_oil <= 0 else max(cj, C_FLOOR) / e.k_oil))
+                Fh_ = a * Fh_ + (1.0 - a) * (Fb * g)
+            self.F_hyd = Fh_
         else:
-            self.F_hyd = F1
+            self.F_hyd = F_base * g
         if "thermal_fade" in on:
             b = math.exp(-h / e.tau_th)
             self.theta = self.theta * b + e.tau_th * (1.0 - b) * e.k_fade * self.F_hyd * v
@@ -215,17 +247,35 @@ def backward_acceleration(v: np.ndarray, h: float) -> np.ndarray:
     return np.concatenate([[0.0], np.diff(v) / h])
 
 
-def lag_varying(X: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """Lag with a coefficient per sample, of each column of ``X`` (n,) or (n, m):
-    ``y[0] = x[0]``, ``y[k] = a[k] y[k-1] + (1 - a[k]) x[k]``."""
-    X = np.asarray(X, float)
-    Y = np.empty_like(X)
-    Y[0] = X[0]
-    b = 1.0 - a
-    y = X[0].copy() if X.ndim > 1 else float(X[0])
-    for k in range(1, len(X)):
-        y = a[k] * y + b[k] * X[k]
-        Y[k] = y
+def substep_points(x: np.ndarray, n_sub: int) -> np.ndarray:
+    """Values at the ends of ``n_sub`` sub-steps of each step, linear from ``x[k-1]`` to ``x[k]``: shape (n-1, n_sub),
+    column ``j`` at fraction ``(j + 1) / n_sub`` (the last column is ``x[1:]``)."""
+    x = np.asarray(x, float)
+    r = np.arange(1, n_sub + 1) / n_sub
+    return x[:-1, None] + (x[1:] - x[:-1])[:, None] * r[None, :]
+
+
+def substep_weights(a_sub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per step, the lag over its sub-steps as one affine map ``y[k] = a_tot[k] y[k-1] + sum_j w[k, j] x[k, j]``.
+
+    ``a_sub`` (n-1, n_sub): each sub-step's ``exp(-h_sub / tau)``. Returns ``(a_tot (n-1,), w (n-1, n_sub))``,
+    ``w[:, j] = (1 - a_j) prod_{l > j} a_l``."""
+    a_sub = np.asarray(a_sub, float)
+    # products of the later sub-steps' factors: tail[:, j] = prod_{l > j} a_l
+    rev = np.cumprod(a_sub[:, ::-1], axis=1)[:, ::-1]
+    tail = np.concatenate([rev[:, 1:], np.ones((len(a_sub), 1))], axis=1)
+    return rev[:, 0], (1.0 - a_sub) * tail
+
+
+def lag_affine(x0, B: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
+    """``y[0] = x0``, ``y[k] = a_tot[k-1] y[k-1] + B[k-1]`` for ``k = 1..n-1``; ``B`` (n-1,) or (n-1, m)."""
+    B = np.asarray(B, float)
+    Y = np.empty((len(B) + 1,) + B.shape[1:])
+    y = np.array(x0, float)
+    Y[0] = y
+    for k in range(len(B)):
+        y = a_tot[k] * y + B[k]
+        Y[k + 1] = y
     return Y
 
 
@@ -235,19 +285,6 @@ def table_slope(v: np.ndarray, v_table, F_table) -> np.ndarray:
     sl = np.diff(Ft) / np.diff(vt)
     i = np.clip(np.searchsorted(vt, v, side="right") - 1, 0, len(vt) - 2)
     return sl[i]
-
-
-def lag_first_order(X: np.ndarray, h: float, tau: float) -> np.ndarray:
-    """First-order lag of each column of ``X`` (shape (n,) or (n, m)) as the FMU's
-    ``oil_compressibility``: ``y[0] = x[0]``, ``y[k] = a y[k-1] + (1 - a) x[k]``, ``a = exp(-h/tau)``."""
-    from scipy.signal import lfilter
-
-    X = np.asarray(X, float)
-    a = math.exp(-h / tau)
-    if X.ndim == 1:
-        return np.concatenate([[X[0]], lfilter([1.0 - a], [1.0, -a], X[1:], zi=[a * X[0]])[0]])
-    zi = (a * X[0])[None, :]
-    return np.vstack([X[:1], lfilter([1.0 - a], [1.0, -a], X[1:], axis=0, zi=zi)[0]])
 
 
 def gas_theta(q: np.ndarray, L_g: float, tau_g: float, h: float) -> np.ndarray:
@@ -337,8 +374,6 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
     a rig in Gauss-Seidel order: the step from ``t[k]`` to ``t[k+1]`` sees the inputs of
     ``t[k+1]``; ``F[0]`` is the initial output in the steady state of ``u[0]``.
     """
-    from scipy.signal import lfilter
-
     t, q, v, u = (np.asarray(a, float) for a in (t, q, v, u))
     n = len(t)
     h = float(t[1] - t[0])
@@ -346,24 +381,26 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
                       f_failsafe=f_failsafe)
     vt = np.asarray(v_table, float)
 
-    def interp(tab):  # linear extrapolation of the end segments, as models.curves.Table
+    def interp(tab, vv):  # linear extrapolation of the end segments, as models.curves.Table
         tab = np.asarray(tab, float)
-        arr = np.interp(v, vt, tab)
-        lo, hi = v < vt[0], v > vt[-1]
-        arr[lo] = tab[0] + (tab[1] - tab[0]) / (vt[1] - vt[0]) * (v[lo] - vt[0])
-        arr[hi] = tab[-1] + (tab[-1] - tab[-2]) / (vt[-1] - vt[-2]) * (v[hi] - vt[-1])
+        arr = np.interp(vv, vt, tab)
+        lo, hi = vv < vt[0], vv > vt[-1]
+        arr[lo] = tab[0] + (tab[1] - tab[0]) / (vt[1] - vt[0]) * (vv[lo] - vt[0])
+        arr[hi] = tab[-1] + (tab[-1] - tab[-2]) / (vt[-1] - vt[-2]) * (vv[hi] - vt[-1])
         return arr
 
-    Fh, Fs = interp(F_hard), interp(F_soft)
-    sh, ss = table_slope(v, vt, F_hard), table_slope(v, vt, F_soft)
-    if F_mid is None:
-        F_base = n_parallel * (f * Fh + (1.0 - f) * Fs)
-        c_loc = n_parallel * (f * sh + (1.0 - f) * ss)
-    else:
-        Fm = interp(F_mid)
-        sm = table_slope(v, vt, F_mid)
-        F_base = n_parallel * np.where(f <= 0.5, Fs + 2 * f * (Fm - Fs), Fm + (2 * f - 1) * (Fh - Fm))
-        c_loc = n_parallel * np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
+    def base(vv, ff):
+        """Force of [39] (or the voltage-indexed family) and its slope dF/dv at velocities ``vv``, settings ``ff``."""
+        Fh, Fs = interp(F_hard, vv), interp(F_soft, vv)
+        sh, ss = table_slope(vv, vt, F_hard), table_slope(vv, vt, F_soft)
+        if F_mid is None:
+            return n_parallel * (ff * Fh + (1.0 - ff) * Fs), n_parallel * (ff * sh + (1.0 - ff) * ss)
+        Fm = interp(F_mid, vv)
+        sm = table_slope(vv, vt, F_mid)
+        return (n_parallel * np.where(ff <= 0.5, Fs + 2 * ff * (Fm - Fs), Fm + (2 * ff - 1) * (Fh - Fm)),
+                n_parallel * np.where(ff <= 0.5, ss + 2 * ff * (sm - ss), sm + (2 * ff - 1) * (sh - sm)))
+
+    F_base, c_loc = base(v, f)
     if effects is None or not (set(effects.on) - set(VALVE_EFFECTS)):
         return F_base
     e, on = effects, set(effects.on)
@@ -380,11 +417,17 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
     if "hysteresis" in on:
         z = bouc_wen_state(q, e.rho_h, e.n_h) if e.n_h >= 1.0 else dahl_state(q, e.rho_h)
         add += (e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f) * z
-    if "oil_compressibility" in on:
-        a_k = (np.full(n, math.exp(-h / e.tau_c)) if e.k_oil <= 0
-               else np.exp(-h * e.k_oil / np.maximum(c_loc, C_FLOOR)))
-    else:
-        a_k = np.zeros(n)
+    oil = "oil_compressibility" in on
+    if oil:  # the lag over each step's sub-steps as one affine map per step: F_hyd[k] = a_tot F_hyd[k-1] + B
+        N = oil_substeps(h, e.oil_substep)
+        if N > 1:
+            Fb_sub, c_sub = base(substep_points(v, N).ravel(), substep_points(f, N).ravel())
+            Fb_sub, c_sub = Fb_sub.reshape(n - 1, N), c_sub.reshape(n - 1, N)
+        else:
+            Fb_sub, c_sub = F_base[1:, None], c_loc[1:, None]
+        tau_sub = np.full(c_sub.shape, e.tau_c) if e.k_oil <= 0 else np.maximum(c_sub, C_FLOOR) / e.k_oil
+        a_tot, w = substep_weights(np.exp(-(h / N) / tau_sub))
+        B = np.sum(w * Fb_sub, axis=1)
     if "thermal_fade" in on:
         F_hyd = np.empty(n)
         F_hyd[0] = F_base[0]
@@ -392,16 +435,11 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         c = e.tau_th * (1.0 - b) * e.k_fade
         th, Fh_ = 0.0, F_base[0]
         for k in range(1, n):
-            F1 = F_base[k] * (1.0 - th)
-            a = a_k[k]
-            Fh_ = a * Fh_ + (1.0 - a) * F1
+            Fh_ = a_tot[k - 1] * Fh_ + (1.0 - th) * B[k - 1] if oil else F_base[k] * (1.0 - th)
             F_hyd[k] = Fh_
             th = th * b + c * Fh_ * v[k]
-    elif "oil_compressibility" in on and e.k_oil > 0:
-        F_hyd = lag_varying(F_base, a_k)
-    elif "oil_compressibility" in on:
-        a = math.exp(-h / e.tau_c)
-        F_hyd = np.concatenate([[F_base[0]], lfilter([1.0 - a], [1.0, -a], F_base[1:], zi=[a * F_base[0]])[0]])
+    elif oil:
+        F_hyd = lag_affine(F_base[0], B, a_tot)
     else:
         F_hyd = F_base
     return F_hyd + add

@@ -171,6 +171,34 @@ def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
     np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
 
 
+def test_calibrated_fmu_reproduces_the_substepped_compliance(records, fmu_dir, tmp_path):
+    """Series compliance (time constant from the tables' own slope) with thermal fade on a 500 Hz record: the
+    fit takes 8 sub-steps per sample (velocity and setting interpolated) and iterates the slope to its fixed
+    point; the written FMU, re-simulated through the master, equals the fitting model to rounding."""
+    from models.effects import oil_substeps
+
+    tr = records(damper="table", effects=("oil_compressibility",), excitation="random", fs=500.0, noise=0.01,
+                 seed=16)
+    prep = prepare(tr.path)
+    assert oil_substeps(prep.rec.h) == 8
+    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    from cosim.baseline import COMPLIANCE_RTOL, FitResult
+
+    for i, (effects, nl) in enumerate([(("oil_compliance",), {"tau": 0.0055, "k_oil": 5e6}),
+                                       (("oil_compliance", "thermal_fade"),
+                                        {"tau": 0.0055, "k_oil": 5e6, "k_fade": 2e-5, "tau_th": 10.0})]):
+        p, F, f, names = model.solve_linear(effects, nl)
+        lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+        fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)
+        (tmp_path / str(i)).mkdir()
+        fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path / str(i))
+        F_fmu = resimulate(fmu, prep.rec, tmp_path / str(i), u=model.u_valve)
+        if len(effects) == 1:  # the force is evaluated with the returned tables' slope: rounding
+            np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
+        else:  # the fade's heat input comes from the last pass: within the fixed point's stop
+            np.testing.assert_allclose(F_fmu, F, rtol=0, atol=COMPLIANCE_RTOL * np.std(F))
+
+
 def test_real_mr_damper_data_end_to_end(tmp_path, fmu_dir):
     """Dyke MR damper (NEES-2012-1158, DOI 10.4231/D3V11VM6X) from its dataset card: the re-simulated
     calibrated FMU reaches nrmse <= 0.12 (issue 9's bar; a public LSTM on this damper reaches about 0.22); the

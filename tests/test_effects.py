@@ -100,3 +100,28 @@ def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
     Fv2 = simulate(t, q, v, u, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.0065, t_d=0.0015, u_lo=0.0,
                    u_hi=2.25, u_failsafe=-1.0, effects=ev2, F_mid=F_mid)
     assert np.max(np.abs(Fv2 - Fv)) > 50.0
+
+
+def test_compliance_substeps_converge_to_the_continuous_lag():
+    """The series compliance at a record rate (2 ms: 8 sub-steps, inputs interpolated) against the same
+    equations at 0.05 ms (one sub-step each): the error is a small fraction of the error with the
+    end-of-step force held over the whole 2 ms step (one sub-step), and falls with the sub-step."""
+    fine_h, coarse = 5e-5, 40
+    n = 40 * 400 + 1
+    t = np.arange(n) * fine_h
+    v = 0.25 * np.sin(2 * np.pi * 4.0 * t) + 0.05 * np.sin(2 * np.pi * 13.0 * t + 0.3)
+    q = np.cumsum(v) * fine_h
+    u = np.where((t % 0.3) < 0.15, 0.5, 3.0)
+
+    def run(tt, qq, vv, uu, substep):
+        ev = EffectValues(("oil_compressibility",), k_oil=2e6, oil_substep=substep)
+        return simulate(tt, qq, vv, uu, F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, effects=ev)
+
+    s = slice(None, None, coarse)
+    # the coarse record's step k -> k+1 sees the voltage of sample k+1: the fine reference holds it so
+    u_c = u[s]
+    ref = run(t, q, v, u_c[(np.arange(n) + coarse - 1) // coarse], 1.0)[::coarse]
+    err = {sub: float(np.std(run(t[s], q[s], v[s], u_c, sub) - ref)) for sub in (1.0, 5e-4, 2.5e-4)}
+    scale = float(np.std(ref))
+    assert err[2.5e-4] < 0.25 * err[1.0], (err, scale)
+    assert err[2.5e-4] < err[5e-4] < err[1.0]

@@ -183,6 +183,74 @@ def dahl(q: np.ndarray, rho: float) -> np.ndarray:
     return dahl_state(q, rho)
 
 
+#: fixed-point passes of the series compliance (time constant from the tables' slope), and their stop: the
+#: largest change of that slope relative to its largest value
+COMPLIANCE_PASSES = 8
+COMPLIANCE_RTOL = 1e-3
+
+
+def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: bool) -> np.ndarray:
+    """Table columns (n, m) from the interpolation rows ``WM`` (n, 1 + 2 N_SIDE) and the settings ``f`` (n,)."""
+    if has_valve and mid:  # voltage-indexed family: soft - mid - hard, piecewise linear in f
+        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
+        wm = 1.0 - ws - wh
+        return np.hstack([WM[:, :1], WM[:, 1:] * ws[:, None], WM[:, 1:] * wh[:, None], WM[:, 1:] * wm[:, None]])
+    if has_valve:
+        return np.hstack([WM[:, :1], WM[:, 1:] * (1.0 - f)[:, None], WM[:, 1:] * f[:, None]])
+    return WM.copy()  # one curve: S = H
+
+
+def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope) -> np.ndarray:
+    """The ``oil_compressibility`` lag of the table columns ``A`` (n, m), as the FMU integrates it.
+
+    Each step takes :func:`models.effects.oil_substeps` sub-steps with velocity and setting
+    linear from the previous sample; the lag over a step is one affine map per step
+    (:func:`models.effects.substep_weights`), applied to the columns at the sub-steps
+    (:func:`models.effects.lag_affine`). ``c_slope``: the tables' slope at the samples
+    (n,) with one sub-step, at the sub-steps (n-1, N) with N; ``g``: the fade factor or None."""
+    from models.effects import C_FLOOR, lag_affine, oil_substeps, substep_points, substep_weights
+
+    h = rec.h
+    N = oil_substeps(h)
+    if "oil_compliance" in effects:
+        c = np.asarray(c_slope, float)
+        c = c[1:, None] if c.ndim == 1 else c
+        tau = np.maximum(c, C_FLOOR) / nl["k_oil"]
+    else:
+        tau = np.full((len(A) - 1, N), nl["tau_c"])
+    a_tot, w = substep_weights(np.exp(-(h / N) / tau))
+    if N == 1:
+        B = w[:, :1] * A[1:]
+    else:
+        # the table columns are linear in the interpolation rows: sum the sub-steps' weighted rows (two
+        # entries each) per column block, then one product with M per block, instead of N full column sets
+        n1 = len(A) - 1
+        v_sub, f_sub = substep_points(rec.v, N), substep_points(f, N)
+        if g is not None:
+            w = w * g[1:, None]
+        K = len(knots)
+        i_seg = np.clip(np.searchsorted(knots, v_sub, side="right") - 1, 0, K - 2)
+        x = (v_sub - knots[i_seg]) / (knots[i_seg + 1] - knots[i_seg])
+        if has_valve and mid:
+            blocks = [np.ones_like(f_sub), np.maximum(1.0 - 2.0 * f_sub, 0.0), np.maximum(2.0 * f_sub - 1.0, 0.0)]
+            blocks.append(1.0 - blocks[1] - blocks[2])
+        elif has_valve:
+            blocks = [np.ones_like(f_sub), 1.0 - f_sub, f_sub]
+        else:
+            blocks = [np.ones_like(f_sub)]
+        flat = (np.arange(n1)[:, None] * K + i_seg).ravel()  # row-major index of (row, segment start)
+        idx = np.concatenate([flat, flat + 1])
+        xr = x.ravel()
+        parts = []
+        for bi, wb in enumerate(blocks):
+            ww = (w * wb).ravel()
+            S = np.bincount(idx, np.concatenate([ww * (1.0 - xr), ww * xr]), minlength=n1 * K).reshape(n1, K)
+            SM = S @ M
+            parts.append(SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:]))
+        B = np.hstack(parts)
+    return lag_affine(A[0], B, a_tot)
+
+
 def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
             has_valve: bool = True, mid: bool = False, WM=None, c_slope=None, u_valve=None):
     """Design matrix ``A`` (n, m) and linear parameter names for ``effects`` at nonlinear values ``nl``.
@@ -194,7 +262,7 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
 
         F_hyd <- lag(F_base (1 - theta), tau_c);  F = F_hyd + F_gas + F_fric + F_hys
     """
-    from models.effects import lag_first_order, thermal_theta, valve_setting
+    from models.effects import thermal_theta, valve_setting
 
     u_lo, u_hi = lo_hi
     if has_valve:
@@ -208,28 +276,20 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
     ns = N_SIDE
     # tables: soft uses c0 and the soft slopes, hard c0 and the hard slopes; c0 is shared
     names = ["c0"] + [f"soft_{i}" for i in range(2 * ns)]
-    if has_valve and mid:  # voltage-indexed family: soft - mid - hard, piecewise linear in f
-        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
-        wm = 1.0 - ws - wh
-        A = np.hstack([WM[:, :1], WM[:, 1:] * ws[:, None], WM[:, 1:] * wh[:, None], WM[:, 1:] * wm[:, None]])
+    if has_valve and mid:
         names += [f"hard_{i}" for i in range(2 * ns)] + [f"mid_{i}" for i in range(2 * ns)]
     elif has_valve:
-        A = np.hstack([WM[:, :1], WM[:, 1:] * (1.0 - f)[:, None], WM[:, 1:] * f[:, None]])
         names += [f"hard_{i}" for i in range(2 * ns)]
-    else:  # one curve: S = H
-        A = WM.copy()
+    A = _table_columns(WM, f, has_valve, mid)
+    g = None  # the thermal fade's factor (1 - theta) per sample
     if "thermal_fade" in effects:
         # theta is driven by the dissipated power of the previous estimate (fixed point, 2 passes in fit)
         Fh = F_prev if F_prev is not None else None
         if Fh is not None:
-            theta = thermal_theta(Fh, rec.v, rec.h, nl["k_fade"], nl["tau_th"])
-            A = A * (1.0 - theta)[:, None]
-    if "oil_compressibility" in effects:
-        A = lag_first_order(A, rec.h, nl["tau_c"])
-    if "oil_compliance" in effects and c_slope is not None:
-        from models.effects import C_FLOOR, lag_varying
-
-        A = lag_varying(A, np.exp(-rec.h * nl["k_oil"] / np.maximum(c_slope, C_FLOOR)))
+            g = 1.0 - thermal_theta(Fh, rec.v, rec.h, nl["k_fade"], nl["tau_th"])
+            A = A * g[:, None]
+    if "oil_compressibility" in effects or ("oil_compliance" in effects and c_slope is not None):
+        A = _lag_columns(rec, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope)
     extra = []
     for e in effects:
         if e == "gas_spring":
@@ -515,23 +575,52 @@ class Model:
             p = self._lsq(A, names)
             ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
             F_prev = A[:, :ntab] @ p[:ntab]
-            c_slope = self.static_slope(p, f)
+            c_slope = self.compliance_slope(p, f)
             passes = self.passes
-        for _ in range(passes):
+        compliance = "oil_compliance" in effects
+        if compliance:
+            # the compliance's time constant follows the tables' own slope: iterate to the fixed point (halfway
+            # steps: the plain iteration oscillates), so that the fitted force is the one the FMU produces;
+            # started from the last fixed point of these effects (the optimiser's next point is close by)
+            passes = COMPLIANCE_PASSES
+        for i in range(passes):
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
             p = self._lsq(A, names)
             if passes > 1:
                 ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
                 F_prev = A[:, :ntab] @ p[:ntab]
-                c_slope = self.static_slope(p, f)
+                c_new = self.compliance_slope(p, f)
+                if compliance:
+                    change = float(np.max(np.abs(c_new - c_slope)) / max(float(np.max(np.abs(c_new))), 1e-9))
+                    c_slope = 0.5 * (c_new + c_slope)
+                    if change < COMPLIANCE_RTOL:
+                        break
+                else:
+                    c_slope = c_new
+        if compliance:  # the force with the slope of the returned tables, as the FMU computes it
+            A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
+                                  has_valve=self.has_valve, mid=self.mid, c_slope=self.compliance_slope(p, f),
+                                  u_valve=self.u_valve)
         return p, A @ p, f, names
 
-    def static_slope(self, p: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """Local damping slope dF/dv [N s/m] of the tables in ``p`` at each sample's velocity and setting."""
+    def compliance_slope(self, p: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The tables' slope where the compliance lag needs it: at the samples (n,) with one sub-step per
+        sample, else at the sub-steps (n-1, N) (velocity and setting linear between samples, as the FMU)."""
+        from models.effects import oil_substeps, substep_points
+
+        N = oil_substeps(self.rec.h)
+        if N == 1:
+            return self.static_slope(p, f)
+        v_sub, f_sub = substep_points(self.rec.v, N), substep_points(f, N)
+        return self.static_slope(p, f_sub.ravel(), v_sub.ravel()).reshape(v_sub.shape)
+
+    def static_slope(self, p: np.ndarray, f: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+        """Local damping slope dF/dv [N s/m] of the tables in ``p`` at each sample's velocity and setting
+        (or at velocities ``v`` with settings ``f`` of the same shape)."""
         ns = N_SIDE
         k = self.knots
-        seg = np.clip(np.searchsorted(k, self.rec.v, side="right") - 1, 0, len(k) - 2)
+        seg = np.clip(np.searchsorted(k, self.rec.v if v is None else v, side="right") - 1, 0, len(k) - 2)
 
         def sl(block):
             T = self.M @ np.concatenate([[p[0]], block])

@@ -34,7 +34,8 @@ calibrated FMU.
    located inside their sample intervals (:meth:`cosim.baseline.Model.locate_switches`)
    after the baseline and after each accepted effect (a dead time is traded against them
    by sub-sample shifts); with the effects chosen, the voltage-indexed family is tried
-   once more (:func:`revisit_family`).
+   once more (:func:`revisit_family`) and, when the final is above 1.15x the floor, the
+   knots are placed again on the final tables (:func:`revisit_knots`).
 6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
    tables and the accepted effects as start values; ``final.nrmse`` comes from
    re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
@@ -187,6 +188,27 @@ def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
                             "(chosen with the effects in place)")
         return m3, f3
     return model, fit
+
+
+def revisit_knots(model: Model, fit: FitResult, family: dict) -> FitResult:
+    """Run when the final held-out nrmse is above ``NO_EFFECT_FACTOR`` x the noise floor. With the effects in
+    place, place the knots again where the fitted tables bend (:meth:`Model.refine_knots`,
+    then :meth:`Model.polish_knots`): the baseline placed them on a curve that a lag or a loop had smeared. Kept
+    when the held-out nrmse falls by at least ``MID_GAIN`` with every effect still physical; returns the fit."""
+    k0, vc0 = model.knots.copy(), model.v_conv
+    try:
+        model.refine_knots(fit)
+        f2 = model.polish_knots(model.fit(fit.effects, dict(fit.nonlinear), max_nfev=15))
+    except (ValueError, np.linalg.LinAlgError):
+        f2 = None
+    family["knots_replaced_with_effects"] = False
+    if f2 is not None and f2.nrmse_held < (1.0 - MID_GAIN) * fit.nrmse_held and all(
+            _physical(f2, e, model.std) is None for e in f2.effects):
+        family["knots_replaced_with_effects"] = True
+        family["knots_final_nrmse_held"] = [fit.nrmse_held, f2.nrmse_held]
+        return f2
+    model.set_knots(k0, vc0)
+    return fit
 
 
 def evidence(model: Model, fit: FitResult, has_valve: bool):
@@ -509,6 +531,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     progress(f"baseline nrmse {model.nrmse(base.F):.4f} (held-out {base.nrmse_held:.4f}, {family['chosen']})")
     final_fit, steps, rounds, floor = select_effects(model, base, prep.has_valve, min_gain, max_effects, progress)
     model, final_fit = revisit_family(prep, model, final_fit, family)
+    if final_fit.effects and final_fit.nrmse_held > NO_EFFECT_FACTOR * floor:  # something left to explain
+        final_fit = revisit_knots(model, final_fit, family)
     params = fmu_parameters(prep, model, final_fit)
     fmu = write_calibrated_fmu(params, out)
     (out / "damper_calibrated.yaml").write_text(
