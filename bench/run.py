@@ -96,6 +96,24 @@ def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: f
     return wall
 
 
+def trivial_twin(insts, n_recorded: int, trivial: Path, stop: float, step: float) -> str:
+    """Scenario text of the same call pattern on trivial FMUs: per component the same numbers of inputs set
+    and outputs read each step (each input fed by an output of another component), the same number of
+    recorded values. Run through our master, it gives the master's own cost over the floor loop."""
+    names = [it.name for it in insts]
+    comps, conns = [], []
+    for i, it in enumerate(insts):
+        pars = ", ".join(f"u{j}: 0" for j in range(it.n_in, 4))
+        comps.append(f"  {it.name}: {{fmu: {str(trivial)!r}, parameters: {{{pars}}}}}")
+        srcs = [n for k, n in enumerate(names) if k != i and insts[k].n_out]
+        conns += [f"  - {srcs[j % len(srcs)]}.y0 -> {it.name}.u{j}" for j in range(it.n_in)]
+    outs = [f"{it.name}.y{j}" for it in insts for j in range(it.n_out)]
+    rec = ", ".join(outs[:n_recorded])
+    return "\n".join(["name: trivial_twin", "components:", *comps, "connections:", *conns,
+                      f"experiment: {{start: 0.0, stop: {stop!r}, step: {step!r}, algorithm: gauss-seidel}}",
+                      f"record: {{variables: [{rec}]}}", ""])
+
+
 def do_step_costs(scenario, n: int = 20000) -> dict:
     """Mean fmi2DoStep time [us] of each component, alone, inputs held at their initial values."""
     from cosim.fmu import raw_functions
@@ -530,6 +548,16 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
     shapes = [(it.n_in, it.n_out) for it in m.insts]
     trivial = build_trivial(ROOT / "build" / "bench")
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
+    # our master on trivial FMUs with the same call pattern: the master's own share over the floor
+    from cosim.scenario import parse_scenario_text
+
+    twin = parse_scenario_text(trivial_twin(m.insts, len(result.data), trivial, e.stop, e.step),
+                               name="trivial_twin.yaml")
+    Master(twin).run()  # warm-up
+    t2 = time.perf_counter()
+    Master(twin).run()
+    master_trivial = time.perf_counter() - t2
+    floor2 = floor_loop(trivial, shapes, e.n_steps, e.step)
     sim_time = e.stop - e.start
     res = {}
     if "scenario" in sections:
@@ -543,6 +571,10 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
             "floor": {"wall_s": floor, "shapes_in_out": shapes, "per_step_us": 1e6 * floor / e.n_steps},
             "ratio_loop_to_floor": loop / floor,
             "ratio_total_to_floor": total / floor,
+            # the master itself: the whole run (with setup) on trivial FMUs of the same call pattern, over a
+            # floor loop measured right after it; the rest of ratio_loop_to_floor is the models' own code
+            "master_on_trivial": {"wall_s": master_trivial, "floor_s": floor2,
+                                  "ratio_to_floor": master_trivial / floor2},
             "do_step_us": do_step_costs(sc),
             "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
         })
