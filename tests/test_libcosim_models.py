@@ -135,3 +135,57 @@ record: {{variables: [damper.F, damper.f]}}
         np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
     dahl = simulate(scenario({**params, "n_h": 0.0}, "dahl"))
     assert np.abs(dahl["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
+
+
+def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_dir, tmp_path):
+    """The calibrated damper with a series compliance (time constant from its own tables' slope, 4 sub-steps
+    per 1 ms step with velocity and setting interpolated from the previous step) and a thermal fade, replayed
+    on the Rig in libcosim from our SSP export: the force matches our Jacobi run to RTOL of its peak; one
+    sub-step per step (``oil_substep`` = 1 s) changes it by far more, so the sub-steps are what both hosts ran."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rigphysics import Spec, generate
+
+    from cosim.baseline import FitResult, Model
+    from cosim.diagnose import fmu_parameters, prepare, write_calibrated_fmu
+    from models.effects import oil_substeps
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0,
+                       noise=0.01, seed=16, duration=2.0), tmp_path / "rec")
+    prep = prepare(tr.path)
+    rec = prep.rec
+    assert oil_substeps(rec.h) == 4
+    model = Model(rec, prep.u_lo, prep.u_hi)
+    effects = ("oil_compliance", "thermal_fade")
+    nl = {"tau": 0.0055, "k_oil": 3e6, "k_fade": 2e-5, "tau_th": 5.0}
+    p, F, f, names = model.solve_linear(effects, nl)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)
+    params = fmu_parameters(prep, model, fit)
+    csv = tmp_path / "replay.csv"
+    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, model.u_valve]), delimiter=",",
+               header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
+
+    def scenario(par, name):
+        (tmp_path / name).mkdir()
+        fmu = write_calibrated_fmu(par, tmp_path / name)
+        text = f"""
+components:
+  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
+  damper: {{fmu: "{fmu}"}}
+connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
+experiment: {{start: 0.0, stop: 1.5, step: {rec.h!r}, algorithm: jacobi}}
+record: {{variables: [damper.F, damper.f]}}
+"""
+        return parse_scenario_text(text, name=f"{name}.yaml")
+
+    s = scenario(params, "calibrated")
+    ours = simulate(s)
+    lib = libcosim_run(export_ssp(s, tmp_path / "calibrated.ssp"), s, 1.5)
+    for name, got in lib.items():
+        ref = ours[name][: len(got)]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
+    one = simulate(scenario({**params, "oil_substep": 1.0}, "one_substep"))
+    assert np.abs(one["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
