@@ -81,6 +81,38 @@ def test_the_compared_case_sees_the_valve_dead_time(fmu_dir):
         assert np.abs(a[sig] - b[sig]).max() > 1000 * RTOL * np.abs(a[sig]).max(), sig
 
 
+
+def _replay(tmp_path, rec, u_valve, params: dict, name: str):
+    """The calibrated damper FMU written from ``params``, replayed on the Rig (csv of the record) at the record's
+    step, Jacobi, recording the force and the setting."""
+    from cosim.diagnose import write_calibrated_fmu
+
+    csv = tmp_path / "replay.csv"
+    if not csv.exists():
+        np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, u_valve]), delimiter=",",
+                   header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
+    (tmp_path / name).mkdir()
+    fmu = write_calibrated_fmu(params, tmp_path / name)
+    text = f"""
+components:
+  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
+  damper: {{fmu: "{fmu}"}}
+connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
+experiment: {{start: 0.0, stop: 1.5, step: {rec.h!r}, algorithm: jacobi}}
+record: {{variables: [damper.F, damper.f]}}
+"""
+    return parse_scenario_text(text, name=f"{name}.yaml")
+
+
+def _assert_libcosim_matches(tmp_path, s):
+    """libcosim from our SSP export against our master: every recorded signal within RTOL of its peak."""
+    ours = simulate(s)
+    lib = libcosim_run(export_ssp(s, tmp_path / "calibrated.ssp"), s, 1.5)
+    for name, got in lib.items():
+        ref = ours[name][: len(got)]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
+    return ours
+
 def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_path):
     """The FMU ``cosim diagnose`` sends out (our damper with fitted start values: voltage-indexed tables, Bouc-Wen
     loop with its exponent, friction, gas spring with gas temperature, fluid inertia, a second-order valve with a
@@ -94,7 +126,7 @@ def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_pa
     from rigphysics import Spec, generate
 
     from cosim.baseline import FitResult, Model
-    from cosim.diagnose import fmu_parameters, prepare, write_calibrated_fmu
+    from cosim.diagnose import fmu_parameters, prepare
 
     tr = generate(Spec(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31, duration=2.0),
                   tmp_path / "rec")
@@ -108,32 +140,8 @@ def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_pa
     lin["F_h"] = max(lin["F_h"], 200.0)
     fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
     params = fmu_parameters(prep, model, fit)
-    rec = prep.rec
-    csv = tmp_path / "replay.csv"
-    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, model.u_valve]), delimiter=",",
-               header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
-
-    def scenario(par, name):
-        (tmp_path / name).mkdir()
-        fmu = write_calibrated_fmu(par, tmp_path / name)
-        text = f"""
-components:
-  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
-  damper: {{fmu: "{fmu}"}}
-connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
-experiment: {{start: 0.0, stop: 1.5, step: {rec.h!r}, algorithm: jacobi}}
-record: {{variables: [damper.F, damper.f]}}
-"""
-        return parse_scenario_text(text, name=f"{name}.yaml")
-
-    s = scenario(params, "calibrated")
-    ours = simulate(s)
-    ssp = export_ssp(s, tmp_path / "calibrated.ssp")
-    lib = libcosim_run(ssp, s, 1.5)
-    for name, got in lib.items():
-        ref = ours[name][: len(got)]
-        np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
-    dahl = simulate(scenario({**params, "n_h": 0.0}, "dahl"))
+    ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, prep.rec, model.u_valve, params, "calibrated"))
+    dahl = simulate(_replay(tmp_path, prep.rec, model.u_valve, {**params, "n_h": 0.0}, "dahl"))
     assert np.abs(dahl["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
 
 
@@ -149,7 +157,7 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     from rigphysics import Spec, generate
 
     from cosim.baseline import FitResult, Model
-    from cosim.diagnose import fmu_parameters, prepare, write_calibrated_fmu
+    from cosim.diagnose import fmu_parameters, prepare
     from models.effects import oil_substeps
 
     tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0,
@@ -164,28 +172,6 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
     fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)
     params = fmu_parameters(prep, model, fit)
-    csv = tmp_path / "replay.csv"
-    np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, model.u_valve]), delimiter=",",
-               header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
-
-    def scenario(par, name):
-        (tmp_path / name).mkdir()
-        fmu = write_calibrated_fmu(par, tmp_path / name)
-        text = f"""
-components:
-  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
-  damper: {{fmu: "{fmu}"}}
-connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
-experiment: {{start: 0.0, stop: 1.5, step: {rec.h!r}, algorithm: jacobi}}
-record: {{variables: [damper.F, damper.f]}}
-"""
-        return parse_scenario_text(text, name=f"{name}.yaml")
-
-    s = scenario(params, "calibrated")
-    ours = simulate(s)
-    lib = libcosim_run(export_ssp(s, tmp_path / "calibrated.ssp"), s, 1.5)
-    for name, got in lib.items():
-        ref = ours[name][: len(got)]
-        np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max(), err_msg=name)
-    one = simulate(scenario({**params, "oil_substep": 1.0}, "one_substep"))
+    ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, rec, model.u_valve, params, "calibrated"))
+    one = simulate(_replay(tmp_path, rec, model.u_valve, {**params, "oil_substep": 1.0}, "one_substep"))
     assert np.abs(one["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()

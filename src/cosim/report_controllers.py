@@ -192,6 +192,12 @@ def _exit_transient(r, window: float = 0.05, dt: float = 0.001) -> tuple[float, 
     return float(np.sqrt(np.mean(np.concatenate(errs) ** 2))), len(exits), jump
 
 
+def _lower_is_reproduced(changed: float, base: float, band: float = 0.02) -> str:
+    """Verdict of a "this change lowers the error" remark: yes below ``(1 - band) base``, no above
+    ``(1 + band) base``, partly in between (changes within 2 % count as no clear effect)."""
+    return "yes" if changed < (1 - band) * base else ("no" if changed > (1 + band) * base else "partly")
+
+
 def _low_velocity(r, v_low: float = 0.1) -> float:
     v, F, F_d = (np.asarray(r[k]) for k in ("vehicle.v", "damper.F", "controller.F_d"))
     lo = np.abs(v) < v_low
@@ -240,7 +246,7 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
                 "measure": "RMS_comp hump nominal [N]: Ziegler-Nichols K_d = 0.125 T_0 vs 0.22 T_0 (the study's step); "
                            "also our optimised gains vs K_d x 2",
                 "value": {"zn": kd_zn[0], "zn_K_d_0.22T0": kd_zn[1], "optimised": kd_opt[0], "optimised_K_d_x2": kd_opt[1]},
-                "reproduced": "yes" if kd_zn[1] < 0.98 * kd_zn[0] else ("no" if kd_zn[1] > 1.02 * kd_zn[0] else "partly")})
+                "reproduced": _lower_is_reproduced(kd_zn[1], kd_zn[0])})
     ki_zn = (manual("stochastic", stop_s, K_p=zp, K_i=zi, K_d=zd),
              manual("stochastic", stop_s, K_p=zp, K_i=zi * 0.35 / 0.5, K_d=zd))
     ki_opt = (manual("stochastic", stop_s), manual("stochastic", stop_s, K_i=0.5 * K_i))
@@ -248,7 +254,7 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
                 "measure": "RMS_comp stochastic nominal [N]: Ziegler-Nichols K_i = 0.5 T_0 vs 0.35 T_0 (the study's "
                            "step); also our optimised gains vs K_i x 0.5",
                 "value": {"zn": ki_zn[0], "zn_K_i_0.35T0": ki_zn[1], "optimised": ki_opt[0], "optimised_K_i_x0.5": ki_opt[1]},
-                "reproduced": "yes" if ki_zn[1] < 0.98 * ki_zn[0] else ("no" if ki_zn[1] > 1.02 * ki_zn[0] else "partly")})
+                "reproduced": _lower_is_reproduced(ki_zn[1], ki_zn[0])})
     # 4. the valve is slow at low velocity: the low-velocity problem
     if ("pid", "stochastic", "appendix_d") in runs and ("pid", "stochastic", "nominal") in runs:
         lo_d = _low_velocity(runs[("pid", "stochastic", "appendix_d")])
