@@ -34,9 +34,9 @@ class ScenarioFile(pytest.File):
 
 class ScenarioItem(pytest.Item):
     def runtest(self):
-        from cosim.expectations import check_expectations
-        from cosim.master import simulate
-        from cosim.scenario import load_scenario
+        from cosim.engine.expectations import check_expectations
+        from cosim.engine.master import simulate
+        from cosim.engine.scenario import load_scenario
 
         scenario = load_scenario(self.path)
         result = simulate(scenario)

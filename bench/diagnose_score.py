@@ -67,7 +67,7 @@ def specs(quick: bool = False):
 def run_one(spec):
     from rigphysics import generate, score
 
-    from cosim.diagnose import diagnose
+    from cosim.workflows.diagnose import diagnose
 
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()

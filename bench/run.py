@@ -68,7 +68,7 @@ def build_trivial(dest: Path) -> Path:
 
 def floor_loop(fmu_path: Path, shapes: list[tuple[int, int]], n_steps: int, h: float) -> float:
     """Seconds for ``n_steps`` of raw set/doStep/get on trivial instances with the given (n_in, n_out)."""
-    from cosim.fmu import LogSink, instantiate, raw_functions, read_fmu
+    from cosim.engine.fmu import LogSink, instantiate, raw_functions, read_fmu
 
     info = read_fmu(fmu_path)
     sink = LogSink.shared()
@@ -116,8 +116,8 @@ def trivial_twin(insts, n_recorded: int, trivial: Path, stop: float, step: float
 
 def do_step_costs(scenario, n: int = 20000) -> dict:
     """Mean fmi2DoStep time [us] of each component, alone, inputs held at their initial values."""
-    from cosim.fmu import raw_functions
-    from cosim.master import Master
+    from cosim.engine.fmu import raw_functions
+    from cosim.engine.master import Master
 
     m = Master(scenario)
     m._instantiate()
@@ -139,10 +139,10 @@ def controllers_bench(stop: float = 8.0, repeats: int = 3) -> dict:
     """Per mode: p50/p99/max of the Controller FMU's fmi2DoStep [us] on recorded closed-loop inputs."""
     import numpy as np
 
-    from cosim.fmu import raw_functions
-    from cosim.master import Master, simulate
-    from cosim.report_controllers import scenario_doc
-    from cosim.scenario import load_scenario
+    from cosim.engine.fmu import raw_functions
+    from cosim.engine.master import Master, simulate
+    from cosim.workflows.report_controllers import scenario_doc
+    from cosim.engine.scenario import load_scenario
     from models.controllers import MODES
 
     out = {"target_p99_us_max": 50.0, "steps_per_mode": None, "repeats": repeats, "step_s": 0.001,
@@ -191,8 +191,8 @@ def controllers_bench(stop: float = 8.0, repeats: int = 3) -> dict:
 
 
 def _warm_worker(base: str) -> None:
-    from cosim.master import simulate
-    from cosim.scenario import load_scenario
+    from cosim.engine.master import simulate
+    from cosim.engine.scenario import load_scenario
 
     simulate(load_scenario(base, overrides={**ONE_MS, "experiment.stop": 0.1}))
 
@@ -208,7 +208,7 @@ def sweep_bench(n_cases: int = 16, stop: float = 10.0, workers: int = 2, repeats
     import statistics
     import tempfile
 
-    from cosim.sweep import Sweep, get_client, run_sweep
+    from cosim.workflows.sweep import Sweep, get_client, run_sweep
 
     base = ROOT / "scenarios" / "stochastic_first_order.yaml"
     cases = [{"controller.scale": round(0.6 + 0.05 * i, 3), "controller.tuning_step": 0.001} for i in range(n_cases)]
@@ -444,8 +444,8 @@ def whole_command(scenario: str, trivial: Path) -> dict:
     import subprocess
     import tempfile
 
-    from cosim.master import Master
-    from cosim.scenario import load_scenario
+    from cosim.engine.master import Master
+    from cosim.engine.scenario import load_scenario
 
     sc = load_scenario(ROOT / scenario)
     e = sc.experiment
@@ -526,8 +526,8 @@ def main(argv=None) -> int:
 
 def _scenario_sections(sections: set, repeats: int) -> dict:
     """``scenario`` (in-process loop, floor, doStep costs) and ``whole_process`` (fresh processes)."""
-    from cosim.master import Master, simulate
-    from cosim.scenario import load_scenario
+    from cosim.engine.master import Master, simulate
+    from cosim.engine.scenario import load_scenario
 
     sc = load_scenario(ROOT / "scenarios" / "stochastic_first_order.yaml", overrides=ONE_MS)
     e = sc.experiment
@@ -549,7 +549,7 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
     trivial = build_trivial(ROOT / "build" / "bench")
     floor = floor_loop(trivial, shapes, e.n_steps, e.step)
     # our master on trivial FMUs with the same call pattern: the master's own share over the floor
-    from cosim.scenario import parse_scenario_text
+    from cosim.engine.scenario import parse_scenario_text
 
     twin = parse_scenario_text(trivial_twin(m.insts, len(result.data), trivial, e.stop, e.step),
                                name="trivial_twin.yaml")

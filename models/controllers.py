@@ -413,7 +413,7 @@ class ValveParameterEKF:
     For identification (not in the FMU's hot loop): numpy, Jacobian by central differences
     of the exact closed-form transition; ``t_d`` is known (given) because a dead time is not
     a differentiable state (``tests/test_controllers.py`` compares the estimates with the
-    least-squares fit [44] of :func:`cosim.identify.fit_valve`, which fits ``t_d`` too).
+    least-squares fit [44] of :func:`cosim.workflows.identify.fit_valve`, which fits ``t_d`` too).
     """
 
     def __init__(self, f0: float, tau0: float, zeta0: float, R: float, q=(0.5, 50.0, 200.0, 0.5), P0=None):

@@ -1,6 +1,6 @@
 # The realistic ECU case: a digital controller sampling v and F every 1 ms and holding u for 1 ms,
 # on the plant (vehicle and damper) exchanging every 0.1 ms; nominal valve [42]; gains optimised
-# for the 1 ms sampled loop (scripts/optimise_gains.py --step 0.001). See cosim.master for what
+# for the 1 ms sampled loop (scripts/optimise_gains.py --step 0.001). See cosim.engine.master for what
 # the multi-rate master samples and holds.
 name: ecu_stochastic_nominal
 description: 1 ms digital controller (ECU) - PID-controlled Öhlins damper (second-order valve [42], nominal set) imitating the passive DAF 95 damper, stochastic 'DAF Bricks' road (first-order filtered white noise, seed 1) at 60 km/h for 60 s.

@@ -31,7 +31,7 @@ BASE = 1e-4
 
 
 def objective_scenario(valve: str, step: float, span: float, gains):
-    from cosim.scenario import load_scenario
+    from cosim.engine.scenario import load_scenario
 
     K_p, K_i, K_d = gains
     mult = int(round(step / BASE))
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     from scipy.optimize import minimize
 
     from cosim.errors import CosimError
-    from cosim.master import simulate
+    from cosim.engine.master import simulate
     from models.controller import pid_gains
     from models.tuning import ultimate_point
     from models.valve import ValveParams

@@ -1,7 +1,7 @@
 """Rig records from damper physics that the discrepancy workflow does NOT contain.
 
 Used to score ``cosim diagnose`` honestly: nothing here imports the fitting code or our
-damper model (``models.damper``, ``models.effects``, ``cosim.baseline``). The equations
+damper model (``models.damper``, ``models.effects``, ``cosim.workflows.baseline``). The equations
 differ on purpose from the catalogue's forms:
 
 * **table damper** - asymmetric bleed / blow-off law per branch whose *parameters* are
@@ -297,8 +297,8 @@ def _table_record(spec: Spec, rng, t, q, v, u):
 
 def _whitebox_record(spec: Spec, rng, t, q, v, out_dir: Path):
     """Our WhiteboxDamper FMU on the Rig FMU through the master at the fine step; q about 0.40 m from full extension."""
-    from cosim.master import simulate
-    from cosim.scenario import parse_scenario_text
+    from cosim.engine.master import simulate
+    from cosim.engine.scenario import parse_scenario_text
 
     k = min(1.0, 0.025 / max(float(np.max(np.abs(q))), 1e-9))  # stay within 0.40 +/- 25 mm (end stop 0.439 m)
     q_abs = 0.40 + k * q

@@ -65,7 +65,7 @@ def test_results_round_trip_exactly(short, tmp_path, fname):
 
 
 def test_csv_precision_setting(short, tmp_path):
-    from cosim.output import write_csv
+    from cosim.engine.output import write_csv
 
     r, _ = short
     p = write_csv(r.run, tmp_path / "r.csv", precision=4)
@@ -78,7 +78,7 @@ def test_csv_precision_setting(short, tmp_path):
 
 
 def test_read_results_of_a_folder_without_results(tmp_path):
-    from cosim.output import ResultsError
+    from cosim.engine.output import ResultsError
 
     with pytest.raises(ResultsError, match=r"no results.parquet, results.mat or results.csv"):
         cosim.read_results(tmp_path)
@@ -127,7 +127,7 @@ cases:
 
 
 def test_sweep_cases_are_all_checked_before_any_runs(fmu_dir, tmp_path):
-    from cosim.sweep import load_sweep, run_sweep
+    from cosim.workflows.sweep import load_sweep, run_sweep
 
     f = tmp_path / "bad.yaml"
     f.write_text(SWEEP.format(base=Path("scenarios/hump_nominal.yaml").resolve()))
@@ -140,7 +140,7 @@ def test_sweep_cases_are_all_checked_before_any_runs(fmu_dir, tmp_path):
 
 
 def test_sweep_warns_about_derived_parameters(fmu_dir, tmp_path):
-    from cosim.sweep import derived_warnings, load_sweep
+    from cosim.workflows.sweep import derived_warnings, load_sweep
 
     f = tmp_path / "s.yaml"
     f.write_text(f"base: {Path('scenarios/stochastic_nominal.yaml').resolve()}\n"
@@ -209,8 +209,8 @@ def test_cli_version_list_info(fmu_dir):
 
 def test_identify_step_on_the_users_rig_csv(fmu_dir, tmp_path):
     """A rig record of a simulated step (first-order valve) written as a native CSV gives back tau and t_d."""
-    from cosim.identify import rig_scenario
-    from cosim.master import simulate
+    from cosim.workflows.identify import rig_scenario
+    from cosim.engine.master import simulate
 
     r = simulate(rig_scenario("controllable", {"mode": "constant_velocity", "v0": -0.26, "ramp": 0.0, "q0": 0.2,
                                                "u0": 0.5, "u1": 3.0, "t_step": 0.1}, 0.18,
@@ -227,7 +227,7 @@ def test_identify_step_on_the_users_rig_csv(fmu_dir, tmp_path):
 
 
 def test_units_table_agrees_with_pint():
-    from cosim.units import _TABLE, convert_string, pint_unit, unit_factor, ureg
+    from cosim.engine.units import _TABLE, convert_string, pint_unit, unit_factor, ureg
 
     u = ureg()
     for name, (factor, _) in _TABLE.items():
@@ -246,7 +246,7 @@ def test_kernel_steps_in_order_and_reports_failures():
     import ctypes
     from types import SimpleNamespace
 
-    from cosim.kernel import compile_block
+    from cosim.engine.kernel import compile_block
 
     log = []
     vals = (ctypes.c_double * 3)(1.0, 2.0, 3.0)
@@ -307,9 +307,9 @@ def test_readme_api_example_runs(fmu_dir, tmp_path, monkeypatch):
 
 
 def test_identify_vda_on_the_users_rig_csv_matches_the_simulated_test(fmu_dir, tmp_path):
-    from cosim.identify import rig_scenario, vda_test
-    from cosim.identify_out import vda_from_data
-    from cosim.master import simulate
+    from cosim.workflows.identify import rig_scenario, vda_test
+    from cosim.workflows.identify_out import vda_from_data
+    from cosim.engine.master import simulate
 
     r = simulate(rig_scenario("whitebox", {"mode": "sine", "hub": 0.05, "rpm": 100, "q0": 0.2, "u0": 3.0}, 3.6))
     csv = tmp_path / "sine.csv"

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import FMUError, ScenarioError
-from cosim.scenario import MAX_YAML_NODES, load_scenario, parse_scenario_text
+from cosim.engine.scenario import MAX_YAML_NODES, load_scenario, parse_scenario_text
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = (ROOT / "scenarios" / "hump_first_order.yaml").read_text()
@@ -160,7 +160,7 @@ def test_non_finite_times_are_located(old, new, msg):
 
 @pytest.fixture(scope="module")
 def ssp(fmu_dir, tmp_path_factory) -> Path:
-    from cosim.ssp import export_ssp
+    from cosim.engine.ssp import export_ssp
 
     return export_ssp(load_scenario(ROOT / "scenarios" / "hump_passive.yaml"),
                       tmp_path_factory.mktemp("ssp") / "hump.ssp")
@@ -179,7 +179,7 @@ def rewrite(src: Path, dst: Path, drop=(), edit=None) -> Path:
 
 
 def test_ssp_missing_parts_and_bad_values(ssp, tmp_path):
-    from cosim.ssp import import_ssp
+    from cosim.engine.ssp import import_ssp
 
     names = zipfile.ZipFile(ssp).namelist()
     first_fmu = next(n for n in names if n.endswith(".fmu"))
@@ -204,7 +204,7 @@ def test_ssp_missing_parts_and_bad_values(ssp, tmp_path):
 
 
 def test_validate_on_a_non_zip(tmp_path):
-    from cosim.validate import validate
+    from cosim.engine.validate import validate
 
     p = tmp_path / "x.fmu"
     p.write_text("not a zip")
@@ -216,7 +216,7 @@ def test_validate_on_a_non_zip(tmp_path):
 
 @pytest.mark.parametrize("rows", [0, 1, 9])
 def test_diagnose_on_too_few_rows(tmp_path, rows):
-    from cosim.data import DataError, load_rig_data
+    from cosim.workflows.data import DataError, load_rig_data
 
     p = tmp_path / "d.csv"
     p.write_text("time,displacement,velocity,voltage,force\n" +
@@ -258,7 +258,7 @@ def test_range_limits_are_inclusive_or_exclusive_as_declared(fmu_dir):
 
 def test_ranges_are_in_the_model_description(fmu_dir):
     """Other tools see FMI min/max; our annotation adds what FMI cannot say."""
-    from cosim.fmu import read_fmu
+    from cosim.engine.fmu import read_fmu
 
     v = read_fmu(fmu_dir / "QuarterTruck.fmu").variables
     assert (v["m_s"].min, v["m_s"].min_exclusive, v["n_sub"].min) == (0.0, True, 1.0)
@@ -297,7 +297,7 @@ def test_duplicate_yaml_keys_are_errors():
 
 
 def test_duplicate_sweep_keys_are_errors(tmp_path):
-    from cosim.sweep import load_sweep
+    from cosim.workflows.sweep import load_sweep
 
     p = tmp_path / "s.yaml"
     p.write_text(f"base: {ROOT / 'scenarios' / 'hump_passive.yaml'}\ngrid: {{damper.scale: [1]}}\n"

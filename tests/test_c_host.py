@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import parse_scenario_text
 
 HERE = Path(__file__).parent / "c_host"
 HUB, RPM, H, N, F = 0.1, 120.0, 1e-3, 400, -500.0

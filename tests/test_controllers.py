@@ -222,7 +222,7 @@ def test_ekf_estimates_the_valve_time_constant():
     tau_ekf = np.mean(est[-5000:])
     assert tau_ekf == pytest.approx(tau_true, rel=0.1)
     # against the least-squares fit [44] of one step response of the same valve (noise 1 % of the step)
-    from cosim.identify import fit_valve
+    from cosim.workflows.identify import fit_valve
     from models.valve import step_response
 
     t = np.arange(0, 0.08, 1e-4)
@@ -351,7 +351,7 @@ def test_ekf_jacobian_is_the_derivative_of_the_closed_form():
 def test_online_tau_zeta_estimate_against_the_least_squares_fit():
     """App. D cell soft->hard, compression, 0.26 m/s: the 4-state EKF [43] on a square-wave record and the
     least-squares fit [44] of one step both find tau and zeta (t_d given to the EKF, fitted by [44])."""
-    from cosim.identify import fit_valve
+    from cosim.workflows.identify import fit_valve
     from models.controllers import ValveParameterEKF
     from models.valve import step_response
 

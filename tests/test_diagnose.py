@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.baseline import Model
-from cosim.data import DataError
-from cosim.diagnose import diagnose, evidence, fit_baseline, prepare, resimulate, write_calibrated_fmu, fmu_parameters
+from cosim.workflows.baseline import Model
+from cosim.workflows.data import DataError
+from cosim.workflows.diagnose import diagnose, evidence, fit_baseline, prepare, resimulate, write_calibrated_fmu, fmu_parameters
 from rigphysics import Spec, generate, score
 
 from conftest import shared_dir
@@ -162,7 +162,7 @@ def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
                "valve_dead_time")
     nl = {"tau": 0.006, "L_g": 0.5, "tau_g": 0.03, "v_s": 0.004, "rho_h": 900.0, "zeta": 0.5, "t_d": 0.0042}
     p, F, f, names = model.solve_linear(effects, nl)
-    from cosim.baseline import FitResult
+    from cosim.workflows.baseline import FitResult
 
     lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
     fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
@@ -182,7 +182,7 @@ def test_calibrated_fmu_reproduces_the_substepped_compliance(records, fmu_dir, t
     prep = prepare(tr.path)
     assert oil_substeps(prep.rec.h) == 8
     model = Model(prep.rec, prep.u_lo, prep.u_hi)
-    from cosim.baseline import COMPLIANCE_RTOL, FitResult
+    from cosim.workflows.baseline import COMPLIANCE_RTOL, FitResult
 
     for i, (effects, nl) in enumerate([(("oil_compliance",), {"tau": 0.0055, "k_oil": 5e6}),
                                        (("oil_compliance", "thermal_fade"),
@@ -217,6 +217,21 @@ def test_real_mr_damper_data_end_to_end(tmp_path, fmu_dir):
     for f in rep["figures"]:
         assert (tmp_path / f).stat().st_size > 5000
     assert "Traceback" not in p.stderr
+    # damper_calibrated.yaml: the FMU's own start values, and a parameters block our scenario checks accept
+    import yaml
+    import zipfile
+
+    from cosim.engine.scenario import load_scenario
+
+    pars = yaml.safe_load((tmp_path / "damper_calibrated.yaml").read_text())
+    with zipfile.ZipFile(tmp_path / "damper_calibrated.fmu") as z:
+        assert pars == json.loads(z.read("resources/start_values.json"))
+    sc = load_scenario({"components": {"rig": {"fmu": "Rig"}, "damper": {"fmu": "ControllableDamper",
+                                                                         "parameters": pars}},
+                        "connections": ["rig.q -> damper.q", "rig.v -> damper.v", "rig.u -> damper.u"],
+                        "experiment": {"start": 0.0, "stop": 0.01, "step": 0.001}})
+    set_names = {pv.var.name.split("[")[0] for pv in sc.components["damper"].params}
+    assert set(pars) <= set_names
 
 
 def _write(path, t, q, v, u, F):
@@ -256,8 +271,8 @@ def test_bad_data_is_a_clear_error_with_exit_2(tmp_path, case, match):
 
 
 def test_unphysical_or_bounded_fit_is_rejected_with_the_reason():
-    from cosim.baseline import FitResult
-    from cosim.diagnose import _physical
+    from cosim.workflows.baseline import FitResult
+    from cosim.workflows.diagnose import _physical
 
     F = np.zeros(10)
     fit = FitResult(("gas_spring",), {"tau": 0.01, "L_g": 0.3}, {"c0": 0.0, "F_g0": 0.0}, F, F, np.zeros(3), 0, 0, [],
@@ -318,7 +333,7 @@ def test_bouc_wen_step_against_the_closed_form():
 def test_calibrated_fmu_reproduces_bouc_wen(records, fmu_dir, tmp_path):
     """The written FMU with a Bouc-Wen loop (``n_h`` = 2.3), re-simulated through the master, equals the
     fitting model to rounding."""
-    from cosim.baseline import FitResult
+    from cosim.workflows.baseline import FitResult
 
     tr = records(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31)
     prep = prepare(tr.path)
@@ -329,7 +344,7 @@ def test_calibrated_fmu_reproduces_bouc_wen(records, fmu_dir, tmp_path):
     lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
     lin["F_h"] = max(lin["F_h"], 200.0)  # a loop worth seeing, whatever the record
     p[names.index("F_h")] = lin["F_h"]
-    A, _, _ = __import__("cosim.baseline", fromlist=["columns"]).columns(
+    A, _, _ = __import__("cosim.workflows.baseline", fromlist=["columns"]).columns(
         prep.rec, model.knots, model.M, model.lo_hi, effects, nl, WM=model.WM, u_valve=model.u_valve)
     F = A @ p
     fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)

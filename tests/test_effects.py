@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from cosim.master import simulate as run
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate as run
+from cosim.engine.scenario import parse_scenario_text
 from models.curves import F_HARD, F_SOFT, V_GRID
 from models.damper import ControllableDamper, DamperParams
 from models.effects import CATALOGUE, EffectChain, EffectValues, simulate

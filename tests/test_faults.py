@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from cosim.errors import MetricError, OutputError
-from cosim.results import RunResult
-from cosim.sweep import case_id, load_sweep, run_sweep
+from cosim.engine.results import RunResult
+from cosim.workflows.sweep import case_id, load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 COSIM = [sys.executable, "-m", "cosim.cli"]
@@ -192,8 +192,8 @@ def test_failing_metric_keeps_the_results(fmu_dir, tmp_path):
 
 
 def test_failing_metric_error_carries_the_result(fmu_dir, tmp_path):
-    from cosim.master import simulate
-    from cosim.scenario import parse_scenario_text
+    from cosim.engine.master import simulate
+    from cosim.engine.scenario import parse_scenario_text
 
     with pytest.raises(MetricError, match=r"s.yaml:\d+: metrics.ecov_flat") as ei:
         simulate(parse_scenario_text(METRIC_FAILS, name="s.yaml"))

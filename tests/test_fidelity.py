@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from cosim.errors import SimulationError
-from cosim.master import simulate
-from cosim.scenario import load_scenario
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario
 from models.controller import Controller, ControllerParams
 from models.curves import F_D_COMPRESSION, F_D_REBOUND, F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table, ohlins_laws
 from models.damper import BesingerDamper

@@ -7,8 +7,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import parse_scenario_text
 from models.controller import Controller, ControllerParams, pid_gains
 from models.damper import ControllableDamper, DamperParams
 from models.road import make_profile

@@ -1,7 +1,7 @@
 """Identification tests (VDA, warming, constant velocity, voltage steps, valve fit, ZN) through our FMUs."""
 import pytest
 
-from cosim.identify import (STUDY_WARMING, constant_velocity_test, fit_valve, vda_test, voltage_step_test,
+from cosim.workflows.identify import (STUDY_WARMING, constant_velocity_test, fit_valve, vda_test, voltage_step_test,
                             warming_table, ziegler_nichols)
 from models.curves import F_HARD, F_SOFT, V_GRID, Table
 from models.damper import BesingerDamper

@@ -9,9 +9,9 @@ loop, and is 1000 times below what the 2.9 ms valve dead time changes (checked b
 import numpy as np
 import pytest
 
-from cosim.master import simulate
-from cosim.scenario import load_scenario, parse_scenario_text
-from cosim.ssp import export_ssp, import_ssp
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario, parse_scenario_text
+from cosim.engine.ssp import export_ssp, import_ssp
 
 STOP = 2.0
 RTOL = 1e-6
@@ -85,7 +85,7 @@ def test_the_compared_case_sees_the_valve_dead_time(fmu_dir):
 def _replay(tmp_path, rec, u_valve, params: dict, name: str):
     """The calibrated damper FMU written from ``params``, replayed on the Rig (csv of the record) at the record's
     step, Jacobi, recording the force and the setting."""
-    from cosim.diagnose import write_calibrated_fmu
+    from cosim.workflows.diagnose import write_calibrated_fmu
 
     csv = tmp_path / "replay.csv"
     if not csv.exists():
@@ -125,8 +125,8 @@ def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_pa
     sys.path.insert(0, str(Path(__file__).parent))
     from rigphysics import Spec, generate
 
-    from cosim.baseline import FitResult, Model
-    from cosim.diagnose import fmu_parameters, prepare
+    from cosim.workflows.baseline import FitResult, Model
+    from cosim.workflows.diagnose import fmu_parameters, prepare
 
     tr = generate(Spec(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31, duration=2.0),
                   tmp_path / "rec")
@@ -156,8 +156,8 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     sys.path.insert(0, str(Path(__file__).parent))
     from rigphysics import Spec, generate
 
-    from cosim.baseline import FitResult, Model
-    from cosim.diagnose import fmu_parameters, prepare
+    from cosim.workflows.baseline import FitResult, Model
+    from cosim.workflows.diagnose import fmu_parameters, prepare
     from models.effects import oil_substeps
 
     tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0,

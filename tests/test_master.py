@@ -8,8 +8,8 @@ import pytest
 from scipy.linalg import expm
 
 from cosim.errors import ScenarioError, SimulationError
-from cosim.master import simulate
-from cosim.scenario import load_scenario, parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario, parse_scenario_text
 
 
 def _s(text, fmu):

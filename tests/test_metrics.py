@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.signal import freqz
 
-from cosim.metrics import (comfort_wk, ecov, iso2631_wk, iso2631_wk_gain, lag_compensated, psd, rms, vdv,
+from cosim.engine.metrics import (comfort_wk, ecov, iso2631_wk, iso2631_wk_gain, lag_compensated, psd, rms, vdv,
                            windowed_average)
 
 DT = 1e-3

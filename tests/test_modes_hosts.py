@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.master import simulate
-from cosim.report_controllers import scenario_doc
-from cosim.scenario import load_scenario, parse_scenario_text
-from cosim.ssp import export_ssp
+from cosim.engine.master import simulate
+from cosim.workflows.report_controllers import scenario_doc
+from cosim.engine.scenario import load_scenario, parse_scenario_text
+from cosim.engine.ssp import export_ssp
 from test_libcosim_models import libcosim_run
 from models.controllers import MODES
 

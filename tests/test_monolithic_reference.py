@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cosim.master import simulate
-from cosim.scenario import load_scenario
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario
 from models.controller import ControllerParams, pid_gains
 from models.curves import F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table
 from models.road import make_profile

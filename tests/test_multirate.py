@@ -2,14 +2,14 @@
 
 A integrates ``x' = 1`` exactly (so ``A.y = t`` at the end of each of its steps); B copies
 its input (``B.yd = u``). The expected staircases follow from the semantics documented in
-:mod:`cosim.master` and are exact (tolerance: rounding of sums of ``h``).
+:mod:`cosim.engine.master` and are exact (tolerance: rounding of sums of ``h``).
 """
 import numpy as np
 import pytest
 
 from cosim.errors import ScenarioError
-from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import parse_scenario_text
 
 H = 1e-3
 
@@ -60,12 +60,12 @@ def test_all_multiples_one_is_the_single_rate_loop(testode_fmu):
 
 
 def test_kernel_all_multiples_one_is_the_single_rate_source_and_decimates_otherwise():
-    """The generated stepping kernel (cosim.kernel): multiples of 1 give the single-rate source itself;
+    """The generated stepping kernel (cosim.engine.kernel): multiples of 1 give the single-rate source itself;
     a multiple m > 1 makes a component step m h at k % m == 0 only, in both algorithms."""
     import ctypes
     from types import SimpleNamespace
 
-    from cosim.kernel import compile_block, source
+    from cosim.engine.kernel import compile_block, source
 
     log = []
 
@@ -119,7 +119,7 @@ experiment: {{start: 0, stop: 0.012, step: {H}, step_multiples: {bad}}}
 
 def test_ssp_export_refuses_a_multi_rate_scenario(testode_fmu, tmp_path):
     from cosim.errors import FMUError
-    from cosim.ssp import export_ssp
+    from cosim.engine.ssp import export_ssp
 
     text = f"""
 components:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cosim.errors import ScenarioError
-from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import parse_scenario_text
 from test_supplier import scenario, supplier_fmu  # noqa: F401  (fixture)
 
 BLOCK = """  damper:

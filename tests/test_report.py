@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from cosim.report import MODELS, ROADS, study_report
+from cosim.workflows.report import MODELS, ROADS, study_report
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def test_report_json_shape(report):
 
 def test_no_typed_numbers_in_the_prose(report):
     """The prose numbers that were once typed by hand are now computed (vehicle modes, white-box blow-off)."""
-    from cosim.report import vehicle_modes
+    from cosim.workflows.report import vehicle_modes
     from models.whitebox import A_ANN, WhiteboxParams
 
     text = (report / "report.md").read_text()

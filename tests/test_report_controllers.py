@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from cosim.report_controllers import (HIL_STUDY, MODELS, controllers_report, hil_table, lag_both, run_doc,
+from cosim.workflows.report_controllers import (HIL_STUDY, MODELS, controllers_report, hil_table, lag_both, run_doc,
                                       scenario_doc)
 from models.road import make_profile
 
@@ -96,7 +96,7 @@ def test_report_json_shape(report):
 
 def test_report_cells_are_computed_from_the_runs(report, fmu_dir):
     """A cell of report.json equals the metric recomputed from a fresh run of the same scenario."""
-    from cosim.report_controllers import QUICK_STOP, run_metrics
+    from cosim.workflows.report_controllers import QUICK_STOP, run_metrics
 
     d = json.loads((report / "report.json").read_text())
     again = run_metrics(run_doc(scenario_doc("hump", "appendix_d", "smith_aw", QUICK_STOP)))
@@ -106,7 +106,7 @@ def test_report_cells_are_computed_from_the_runs(report, fmu_dir):
 def test_skyhook_without_the_chassis_velocity_is_an_error_before_t0(fmu_dir):
     """v_s is optional for the PID, but the skyhook and groundhook modes need it connected."""
     from cosim.errors import ScenarioError
-    from cosim.scenario import load_scenario
+    from cosim.engine.scenario import load_scenario
 
     for mode in ("skyhook", "groundhook"):
         doc = scenario_doc("hump", "nominal", mode, 0.1, step=1e-3, record_interval=1e-3)

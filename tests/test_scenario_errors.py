@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cosim.errors import ScenarioError
-from cosim.scenario import parse_scenario_text
+from cosim.engine.scenario import parse_scenario_text
 
 BASE = open("scenarios/hump_first_order.yaml").read()
 

@@ -6,9 +6,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from cosim.master import simulate
-from cosim.scenario import load_scenario
-from cosim.ssp import export_ssp, import_ssp
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario
+from cosim.engine.ssp import export_ssp, import_ssp
 
 STOP = 2.0
 

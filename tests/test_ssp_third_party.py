@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from cosim.errors import ScenarioError
-from cosim.master import simulate
-from cosim.scenario import load_scenario
-from cosim.ssp import NS, export_ssp, import_ssp, open_ssp
+from cosim.engine.master import simulate
+from cosim.engine.scenario import load_scenario
+from cosim.engine.ssp import NS, export_ssp, import_ssp, open_ssp
 
 OSP = Path(__file__).parent / "data" / "osp_quarter_truck"
 STOP = 0.5
@@ -113,7 +113,7 @@ def test_run_of_an_ssp_leaves_no_temporary_folders(fmu_dir, tmp_path):
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", "scenarios/hump_passive.yaml", "--out",
                         str(tmp_path / "o2"), "--quiet"], capture_output=True, text=True, env=env)
     assert p.returncode == 0, p.stderr
-    p = subprocess.run([sys.executable, "-c", "from cosim.master import simulate; from cosim.scenario import "
+    p = subprocess.run([sys.executable, "-c", "from cosim.engine.master import simulate; from cosim.engine.scenario import "
                         "load_scenario; simulate(load_scenario('scenarios/hump_passive.yaml', "
                         "overrides={'experiment.stop': 0.05}))"], capture_output=True, text=True, env=env)
     assert p.returncode == 0, p.stderr

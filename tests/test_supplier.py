@@ -9,8 +9,8 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from cosim.errors import ScenarioError
-from cosim.master import simulate
-from cosim.scenario import parse_scenario_text
+from cosim.engine.master import simulate
+from cosim.engine.scenario import parse_scenario_text
 
 HERE = Path(__file__).parent / "supplier"
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.sweep import case_id, latin_hypercube, load_sweep, run_sweep
+from cosim.workflows.sweep import case_id, latin_hypercube, load_sweep, run_sweep
 
 SWEEP = """
 name: small
@@ -35,7 +35,7 @@ def sweep_file(tmp_path_factory, fmu_dir):
 
 @pytest.fixture(scope="module")
 def client():
-    from cosim.sweep import get_client
+    from cosim.workflows.sweep import get_client
 
     c = get_client(n_workers=2)
     yield c

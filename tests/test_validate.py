@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.validate import check, validate
+from cosim.engine.validate import check, validate
 
 OURS = ["Road", "QuarterTruck", "ControllableDamper", "PassiveDamper", "Controller", "WhiteboxDamper", "Rig"]
 

@@ -135,8 +135,8 @@ def test_damper_with_appendix_d_valve_and_dead_time_change():
 
 def test_damper_fmu_valve_appendix_d_on_the_hump(fmu_dir):
     """The FMU option: scheduled dead time visible as an output, slower than nominal at low velocity."""
-    from cosim.master import simulate
-    from cosim.scenario import load_scenario
+    from cosim.engine.master import simulate
+    from cosim.engine.scenario import load_scenario
 
     s = load_scenario("scenarios/hump_nominal.yaml", overrides={
         "experiment.stop": 2.0, "damper.valve": "appendix_d",

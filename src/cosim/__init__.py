@@ -8,13 +8,13 @@ Python API (names load lazily, so ``import cosim`` stays fast)::
     cosim.read_results("results/hump_passive")
     cosim.load_scenario("scenarios/hump_passive.yaml")     # or a dict of the YAML schema
     cosim.sweep("sweeps/passive_scale.yaml", serial=True)
-    cosim.diagnose("rig.csv", "results/diagnose")             # cosim.diagnose.diagnose
+    cosim.diagnose("rig.csv", "results/diagnose")             # cosim.workflows.diagnose.diagnose
 
-Layers - the engine: :mod:`cosim.scenario` (YAML -> typed records, validation before
-t=0), :mod:`cosim.fmu` (FMU access), :mod:`cosim.units`, :mod:`cosim.master` (the
-fixed-step master), :mod:`cosim.results` and :mod:`cosim.output` (results and their
-files), :mod:`cosim.ssp`; the workflows: :mod:`cosim.sweep`, :mod:`cosim.identify`,
-:mod:`cosim.diagnose`, :mod:`cosim.report`; around them :mod:`cosim.metrics`,
+Layers - the engine: :mod:`cosim.engine.scenario` (YAML -> typed records, validation before
+t=0), :mod:`cosim.engine.fmu` (FMU access), :mod:`cosim.engine.units`, :mod:`cosim.engine.master` (the
+fixed-step master), :mod:`cosim.engine.results` and :mod:`cosim.engine.output` (results and their
+files), :mod:`cosim.engine.ssp`; the workflows: :mod:`cosim.workflows.sweep`, :mod:`cosim.workflows.identify`,
+:mod:`cosim.workflows.diagnose`, :mod:`cosim.workflows.report`; around them :mod:`cosim.engine.metrics`,
 :mod:`cosim.plots`, :mod:`cosim.api` and :mod:`cosim.cli`.
 """
 __version__ = "0.1.0"
@@ -22,18 +22,17 @@ __version__ = "0.1.0"
 #: public name -> module that defines it (imported on first access)
 _LAZY = {
     "run": "api", "read_results": "api", "load_scenario": "api", "Result": "api", "Value": "api",
-    "Scenario": "scenario", "Check": "expectations", "SweepResult": "sweep", "Case": "sweep",
+    "sweep": "api", "Scenario": "engine.scenario", "Check": "engine.expectations",
+    "SweepResult": "workflows.sweep", "Case": "workflows.sweep",
     "CosimError": "errors", "ScenarioError": "errors", "SimulationError": "errors", "FMUError": "errors",
-    "MetricError": "errors", "diagnose": "diagnose",
+    "MetricError": "errors", "diagnose": "workflows.diagnose",
 }
-__all__ = sorted(_LAZY) + ["sweep", "__version__"]
+__all__ = sorted(_LAZY) + ["__version__"]
 
 
 def __getattr__(name: str):
     import importlib
 
-    if name == "sweep":  # the module cosim.sweep is callable: cosim.sweep(...) runs a sweep
-        return importlib.import_module(".sweep", __name__)
     mod = _LAZY.get(name)
     if mod is None:
         raise AttributeError(f"module 'cosim' has no attribute {name!r}")

@@ -11,13 +11,13 @@
 
 Every route to a run (``set=``, ``stop=``, ``step=``, ``algorithm=``, the CLI's
 ``--set``, sweep cases) applies its values to the scenario document and validates
-the whole document again before t=0 (:func:`cosim.scenario.apply_overrides`).
+the whole document again before t=0 (:func:`cosim.engine.scenario.apply_overrides`).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from .results import RunResult
+from .engine.results import RunResult
 
 
 class Value(float):
@@ -40,7 +40,7 @@ class Result:
     Attributes: ``time`` (ndarray [s], shape (n,)), ``data`` (name -> ndarray),
     ``units`` (name -> unit), ``metadata`` (scenario, FMU GUIDs, step, wall time, ...),
     ``metrics`` (name -> :class:`Value`), ``checks`` (the ``expect:`` bounds checked,
-    :class:`cosim.expectations.Check`), ``folder`` (where it was written, or None).
+    :class:`cosim.engine.expectations.Check`), ``folder`` (where it was written, or None).
     """
 
     def __init__(self, run: RunResult, scenario=None, folder: Path | None = None, checks=None):
@@ -106,7 +106,7 @@ class Result:
     # ---------------------------------------------------------------- output
     def write(self, folder, format="csv", precision: int | None = None) -> list[Path]:
         """Write results (``format``: csv, parquet, mat, or a list) and ``summary.json`` into ``folder``."""
-        from .output import DEFAULT_PRECISION, write_run
+        from .engine.output import DEFAULT_PRECISION, write_run
 
         formats = [format] if isinstance(format, str) else list(format)
         paths = write_run(self.run, Path(folder), formats, precision or DEFAULT_PRECISION, self.checks)
@@ -130,15 +130,15 @@ class Result:
 
 
 def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
-    """A validated :class:`~cosim.scenario.Scenario` from a YAML path, an SSP archive or Python objects.
+    """A validated :class:`~cosim.engine.scenario.Scenario` from a YAML path, an SSP archive or Python objects.
 
     ``scenario`` may be a path (``.yaml``, ``.ssp``), a mapping of the YAML schema
     (components, connections, experiment, ...), or a Scenario (``set`` then re-validates
     its document with the new values). ``set``: ``{"component.parameter": value,
     "experiment.stop": value}``; problems in it are located as ``origin``.
     """
-    from .scenario import Scenario
-    from .scenario import load_scenario as _load
+    from .engine.scenario import Scenario
+    from .engine.scenario import load_scenario as _load
 
     if isinstance(scenario, Scenario):
         return scenario.with_overrides(set, origin=origin) if set else scenario
@@ -146,7 +146,7 @@ def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
         return _load(scenario, overrides=set, origin=origin)
     path = Path(scenario)
     if path.suffix == ".ssp":
-        from .ssp import import_ssp
+        from .engine.ssp import import_ssp
 
         exp = dict(set or {})
         sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None),
@@ -181,8 +181,8 @@ def run(scenario, set: dict | None = None, stop: float | None = None, step: floa
     SimulationError
         A failed run; its ``result`` holds the partial result.
     """
-    from .expectations import check_expectations
-    from .master import simulate
+    from .engine.expectations import check_expectations
+    from .engine.master import simulate
 
     sets = dict(set or {})
     for key, val in (("experiment.stop", stop), ("experiment.step", step), ("experiment.algorithm", algorithm)):
@@ -200,8 +200,8 @@ def run(scenario, set: dict | None = None, stop: float | None = None, step: floa
 
 def read_results(folder) -> Result:
     """Reload a run written by ``cosim run`` or :meth:`Result.write` (Parquet, MAT or CSV + summary.json)."""
-    from .expectations import Check
-    from .output import read_run
+    from .engine.expectations import Check
+    from .engine.output import read_run
 
     run_, summ = read_run(folder)
     checks = [Check(**c) for c in summ.get("expectations", []) if isinstance(c, dict) and "metric" in c]
@@ -210,7 +210,7 @@ def read_results(folder) -> Result:
 
 def sweep(sweep, out=None, serial: bool = False, workers: int | None = None, scheduler: str | None = None,
           progress: bool = False):
-    """Run a sweep file (or a :class:`cosim.sweep.Sweep`) and return its :class:`~cosim.sweep.SweepResult`.
+    """Run a sweep file (or a :class:`cosim.workflows.sweep.Sweep`) and return its :class:`~cosim.workflows.sweep.SweepResult`.
 
     Every case is validated before the first runs. ``serial=True`` runs in this
     process; otherwise on dask.distributed (``scheduler`` address or an embedded
@@ -219,7 +219,7 @@ def sweep(sweep, out=None, serial: bool = False, workers: int | None = None, sch
     """
     import warnings
 
-    from . import sweep as sw_mod
+    from .workflows import sweep as sw_mod
 
     sw = sweep if isinstance(sweep, sw_mod.Sweep) else sw_mod.load_sweep(sweep)
     notes = sw_mod.derived_warnings(sw)

@@ -20,7 +20,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from .errors import CosimError, Interrupted, MetricError, OutputError, SimulationError  # noqa: E402
-from .fmu import REPO_ROOT, locate_fmu, read_fmu
+from .engine.fmu import REPO_ROOT, locate_fmu, read_fmu
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
@@ -44,7 +44,7 @@ def _verbosity(args) -> int:
 
 def _overrides(args) -> dict:
     """``--set k=v`` (repeatable) plus ``--stop``, ``--step``, ``--algorithm`` as one overrides mapping."""
-    from .scenario import parse_override
+    from .engine.scenario import parse_override
 
     sets: dict = {}
     for text in args.set or []:
@@ -61,7 +61,7 @@ def _overrides(args) -> dict:
 
 
 def _formats(args) -> list[str]:
-    from .output import FORMATS
+    from .engine.output import FORMATS
 
     fmts = [f.strip() for text in (args.format or ["csv"]) for f in text.split(",") if f.strip()]
     bad = [f for f in fmts if f not in FORMATS]
@@ -71,7 +71,7 @@ def _formats(args) -> list[str]:
 
 
 def _run(args) -> int:
-    from .fmu import forget_extracted
+    from .engine.fmu import forget_extracted
 
     formats = _formats(args)
     if args.reference and not args.plots:
@@ -83,7 +83,7 @@ def _run(args) -> int:
     sets = _overrides(args)
     try:
         if str(args.scenario).endswith(".ssp"):
-            from .ssp import open_ssp
+            from .engine.ssp import open_ssp
 
             with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
                           algorithm=args.algorithm) as scenario:  # extracted files removed afterwards
@@ -100,12 +100,12 @@ def _run(args) -> int:
 
 
 def _run_scenario(args, scenario, formats) -> int:
-    from . import interrupt
+    from .engine import interrupt
     from .api import Result
-    from .expectations import check_expectations
-    from .master import simulate
-    from .output import DEFAULT_PRECISION, write_run
-    from .results import prepare_out_dir
+    from .engine.expectations import check_expectations
+    from .engine.master import simulate
+    from .engine.output import DEFAULT_PRECISION, write_run
+    from .engine.results import prepare_out_dir
 
     precision = args.precision or DEFAULT_PRECISION
     for w in scenario.warnings:
@@ -171,7 +171,7 @@ def _plot(args) -> int:
 
 def _keep(result, out: Path, formats, precision, what: str) -> None:
     """Write the (partial) result of a run that stopped; a write error is reported, not raised."""
-    from .output import write_run
+    from .engine.output import write_run
 
     try:
         write_run(result, out, formats, precision)
@@ -183,8 +183,8 @@ def _keep(result, out: Path, formats, precision, what: str) -> None:
 
 
 def _export_ssp(args) -> int:
-    from .scenario import load_scenario
-    from .ssp import export_ssp
+    from .engine.scenario import load_scenario
+    from .engine.ssp import export_ssp
 
     path = export_ssp(load_scenario(args.scenario), Path(args.output))
     print(f"ssp        {path}")
@@ -192,8 +192,8 @@ def _export_ssp(args) -> int:
 
 
 def check_expectations(scenario, result) -> list:
-    """Compare metrics with the scenario's ``expect:`` bounds (see :mod:`cosim.expectations`)."""
-    from .expectations import check_expectations as check
+    """Compare metrics with the scenario's ``expect:`` bounds (see :mod:`cosim.engine.expectations`)."""
+    from .engine.expectations import check_expectations as check
 
     return check(scenario, result)
 
@@ -289,7 +289,7 @@ def _info(args) -> int:
 
 
 def _report(args) -> int:
-    from .results import prepare_out_dir
+    from .engine.results import prepare_out_dir
 
     out = Path(args.out or f"results/report{'' if args.what == 'study' else '_' + args.what}")
     if args.quick and args.what != "controllers":
@@ -297,15 +297,15 @@ def _report(args) -> int:
     prepare_out_dir(out)
     progress = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     if args.what == "controllers":
-        from .report_controllers import controllers_report
+        from .workflows.report_controllers import controllers_report
 
         path = controllers_report(out, quick=args.quick, progress=progress)
     elif args.what == "hil":
-        from .report_controllers import hil_report
+        from .workflows.report_controllers import hil_report
 
         path = hil_report(out, progress=progress)
     else:
-        from .report import study_report
+        from .workflows.report import study_report
 
         path = study_report(out, progress=progress)
     print(f"report     {path}")
@@ -325,8 +325,8 @@ _IDENTIFY_FLAGS = {"damper": "--damper", "voltage": "--voltage", "valve": "--val
 
 
 def _identify(args) -> int:
-    from . import identify as idf
-    from . import identify_out as io
+    from .workflows import identify as idf
+    from .workflows import identify_out as io
 
     allowed = IDENTIFY_OPTIONS[args.test]
     bad = [flag for key, flag in _IDENTIFY_FLAGS.items() if getattr(args, key) is not None and key not in allowed]
@@ -378,10 +378,10 @@ def _identify(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .sweep import close_client, get_client, load_sweep, run_sweep
+    from .workflows.sweep import close_client, get_client, load_sweep, run_sweep
 
-    from .results import prepare_out_dir
-    from .sweep import check_cases, derived_warnings
+    from .engine.results import prepare_out_dir
+    from .workflows.sweep import check_cases, derived_warnings
 
     if args.serial and (args.workers is not None or args.scheduler is not None):
         raise UsageError("sweep --serial runs in this process: --workers and --scheduler do not apply")
@@ -409,8 +409,8 @@ def _sweep(args) -> int:
 
 
 def _diagnose(args) -> int:
-    from .diagnose import diagnose
-    from .results import prepare_out_dir
+    from .workflows.diagnose import diagnose
+    from .engine.results import prepare_out_dir
 
     prepare_out_dir(Path(args.out))
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
@@ -430,7 +430,7 @@ def _diagnose(args) -> int:
 
 
 def _validate(args) -> int:
-    from .validate import check
+    from .engine.validate import check
 
     path = locate_fmu(args.fmu, Path.cwd())
     rep = check(path)
@@ -528,7 +528,7 @@ def _plot_kinds() -> list[str]:
 
 
 def main(argv=None) -> int:
-    from . import interrupt
+    from .engine import interrupt
 
     args = build_parser().parse_args(argv)
     interrupt.install()  # SIGINT/SIGTERM: stop at a step boundary, keep partial results, exit 130/143

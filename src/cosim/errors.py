@@ -7,7 +7,7 @@
   component.variable.
 * :class:`SimulationError` (``RuntimeError``) - found during a run: an FMU call that
   failed, an exception in a slave, a non-finite value. Carries the component,
-  variable, time and step, and the partial :class:`~cosim.results.RunResult`.
+  variable, time and step, and the partial :class:`~cosim.engine.results.RunResult`.
 * :class:`FMUError` (``ValueError``) - an FMU that cannot be read or used.
 * :class:`MetricError` (``ValueError``) - a metric that cannot be evaluated after a
   run; the results are written first, then it is reported (exit 3).

@@ -8,7 +8,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .results import RunResult  # noqa: E402
+from .engine.results import RunResult  # noqa: E402
 
 
 def _save(fig, path) -> Path:
@@ -78,7 +78,7 @@ def desired_vs_realised(t, F_d, F, path: Path, title: str = "", window: tuple | 
 
 def fv_windowed(v, F, path: Path, title: str = "", n: int = 50, reference=None) -> Path:
     """Force-velocity scatter with the windowed progressive average and +-1 std band."""
-    from .metrics import windowed_average
+    from .engine.metrics import windowed_average
 
     w = windowed_average(v, F, n)
     fig, ax = plt.subplots(figsize=(6.5, 5))
@@ -147,7 +147,7 @@ def psd_comparison(signals: dict, dt: float, path: Path, unit: str, title: str =
     A signal whose label names the passive reference is drawn black, dashed and on top,
     so the controlled curves (usually close to it) do not hide it.
     """
-    from .metrics import psd
+    from .engine.metrics import psd
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, x in signals.items():

@@ -241,7 +241,7 @@ def plot_events(run, out: Path, sig: dict, reference=None) -> list[Path]:
 
 
 def _wk_psd(run, name):
-    from .metrics import psd, rms, wk_filter
+    from .engine.metrics import psd, rms, wk_filter
 
     dt = float(run.time[1] - run.time[0])
     aw = wk_filter(run[name], dt)
@@ -328,7 +328,7 @@ _FUNCS = {"time": plot_time, "tracking": plot_tracking, "events": plot_events, "
 
 
 def run_plots(run, out: Path, kinds=None, reference=None) -> list[Path]:
-    """Draw ``kinds`` (default all of :data:`KINDS`) of a :class:`~cosim.results.RunResult` into ``out``.
+    """Draw ``kinds`` (default all of :data:`KINDS`) of a :class:`~cosim.engine.results.RunResult` into ``out``.
 
     ``reference`` is a passive run's RunResult for the comfort PSD. Kinds whose signals
     were not recorded are skipped. Raises :class:`PlotError` for an unknown kind.

@@ -39,7 +39,7 @@ def run_plain(fmu: Path, n_steps: int = 1000, timeout: float = 300.0, prefix=())
 
 def run_master(scenario: Path, stop: float, timeout: float = 300.0) -> dict:
     """A plain Python script running ``scenario`` with our master (all its FMUs in one process), normal exit."""
-    code = ("import sys; from cosim.master import simulate; from cosim.scenario import load_scenario; "
+    code = ("import sys; from cosim.engine.master import simulate; from cosim.engine.scenario import load_scenario; "
             f"r = simulate(load_scenario({str(scenario)!r}, overrides={{'experiment.stop': {stop!r}}})); print('ok')")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=ENV)
     out = p.stdout + p.stderr

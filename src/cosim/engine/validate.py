@@ -34,7 +34,7 @@ def check(path: str | Path) -> Report:
 
     path = Path(path)
     if not zipfile.is_zipfile(path):
-        from .errors import FMUError
+        from ..errors import FMUError
 
         raise FMUError(f"{path}: not an FMU: not a zip archive")
     r = Report([f"fmpy: {p}" for p in validate_fmu(str(path))])

@@ -18,7 +18,7 @@ import signal
 import threading
 from contextlib import contextmanager
 
-from .errors import Interrupted
+from ..errors import Interrupted
 
 _pending: list[int] = []  # signal numbers received and not yet acted on
 _depth = [0]  # nesting of deferred()

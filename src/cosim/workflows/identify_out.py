@@ -1,15 +1,15 @@
 """Outputs of ``cosim identify --out`` (CSV, JSON, plots) and identification on a user's rig data.
 
-* :func:`vda_from_data` - the VDA evaluation of :func:`cosim.identify.vda_test` on a
+* :func:`vda_from_data` - the VDA evaluation of :func:`cosim.workflows.identify.vda_test` on a
   measured sine test: the last full stroke cycle gives peak compression and rebound
   forces, the peak velocity and the dissipated work ``sum F v dt``.
 * :func:`step_from_data` - the normalised response to the first voltage step in a
-  measured constant-velocity record, for :func:`cosim.identify.fit_valve`:
+  measured constant-velocity record, for :func:`cosim.workflows.identify.fit_valve`:
   ``y = (F - F_before) / (F_after - F_before)`` with ``F_before`` the mean force over
   the 20 ms before the step and ``F_after`` the mean over the last 25 % after it.
 
-The data are read with :func:`cosim.data.load_rig_data` (native CSV in SI or a dataset
-card; every problem is a located :class:`~cosim.data.DataError`).
+The data are read with :func:`cosim.workflows.data.load_rig_data` (native CSV in SI or a dataset
+card; every problem is a located :class:`~cosim.workflows.data.DataError`).
 """
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def _write_csv(path: Path, header: list[str], rows) -> Path:
 
 
 def write_vda(r: VDAResult, out: Path) -> list[Path]:
-    from . import plots
+    from .. import plots
 
     out = Path(out)
     paths = [_write_csv(out / "vda.csv", ["hub [m]", "rpm [1/min]", "v_peak [m/s]", "F_compression [N]",
@@ -107,7 +107,7 @@ def write_vda(r: VDAResult, out: Path) -> list[Path]:
 
 
 def _fv_points(r: VDAResult, path: Path) -> Path:
-    from .plots import _save, plt
+    from ..plots import _save, plt
 
     fig, ax = plt.subplots(figsize=(6.5, 5))
     v = [p.v_peak for p in r.points]
@@ -130,7 +130,7 @@ def write_warming(w, out: Path) -> list[Path]:
 
 
 def write_constant_velocity(pts, out: Path) -> list[Path]:
-    from .plots import _save, plt
+    from ..plots import _save, plt
 
     out = Path(out)
     paths = [_write_csv(out / "constant_velocity.csv", ["v [m/s]", "F [N]"], pts)]
@@ -147,7 +147,7 @@ def write_constant_velocity(pts, out: Path) -> list[Path]:
 def write_step(st: StepTest, fit, out: Path) -> list[Path]:
     from models.valve import ValveParams, step_response
 
-    from .plots import _save, plt
+    from ..plots import _save, plt
 
     out = Path(out)
     p = ValveParams(fit.model, fit.values["tau"], fit.values.get("zeta", 1.0), fit.values["t_d"])

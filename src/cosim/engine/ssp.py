@@ -40,7 +40,7 @@ import zlib
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .errors import Problem, ScenarioError
+from ..errors import Problem, ScenarioError
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -60,11 +60,11 @@ def _q(prefix: str, tag: str) -> str:
 
 
 def export_ssp(scenario, out: Path) -> Path:
-    """Write ``scenario`` (a :class:`~cosim.scenario.Scenario`) as an SSP archive at ``out``."""
+    """Write ``scenario`` (a :class:`~cosim.engine.scenario.Scenario`) as an SSP archive at ``out``."""
     out = Path(out)
     e = scenario.experiment
     if getattr(e, "step_multiples", None):
-        from .errors import FMUError
+        from ..errors import FMUError
 
         raise FMUError(f"{scenario.name}: experiment.step_multiples {dict(e.step_multiples)}: SSP 1.0 has no "
                        "per-component communication step; export a single-rate scenario (override "
@@ -224,7 +224,7 @@ def _value(el):
 
 def import_ssp(path: Path, step: float | None = None, stop: float | None = None, algorithm: str | None = None,
                tmp_dir: Path | None = None):
-    """Read an SSP archive into a validated :class:`~cosim.scenario.Scenario`.
+    """Read an SSP archive into a validated :class:`~cosim.engine.scenario.Scenario`.
 
     Parameters
     ----------

@@ -75,15 +75,15 @@ def scenario_doc(road: str, valve: str, mode: str, stop: float, controller: dict
 
 
 def run_doc(doc: dict):
-    from .master import simulate
-    from .scenario import load_scenario
+    from ..engine.master import simulate
+    from ..engine.scenario import load_scenario
 
     return simulate(load_scenario(doc))
 
 
 def run_metrics(r, dt: float = 0.001) -> dict:
     """The comparison's columns from a recorded run."""
-    from .metrics import comfort_wk, lag_compensated
+    from ..engine.metrics import comfort_wk, lag_compensated
 
     F, F_d, a_d = (np.asarray(r[k], float) for k in ("damper.F", "controller.F_d", "vehicle.a_d"))
     lc = lag_compensated(F, F_d, dt, 0.02, 0.001)
@@ -94,7 +94,7 @@ def run_metrics(r, dt: float = 0.001) -> dict:
 # -- HIL -----------------------------------------------------------------------------------
 def lag_both(model: np.ndarray, hw: np.ndarray, dt: float, max_lag: float = 0.02) -> tuple[float, int]:
     """Lowest RMS_comp [51] of ``model`` against ``hw`` over lags both ways; ``n`` > 0: the model lags."""
-    from .metrics import lag_compensated
+    from ..engine.metrics import lag_compensated
 
     lagging = lag_compensated(model, hw, dt, max_lag, dt)  # model(t) vs hw(t - tau)
     leading = lag_compensated(hw, model, dt, max_lag, dt)  # hw(t) vs model(t - tau)

@@ -14,7 +14,7 @@ One folder per run::
   ``comp_var`` (dots are not allowed in MATLAB names), ``time``, plus ``names`` and
   ``units`` cell arrays giving the original names and units (exact).
 
-:func:`read_run` reads any of them back into a :class:`~cosim.results.RunResult`.
+:func:`read_run` reads any of them back into a :class:`~cosim.engine.results.RunResult`.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CosimError, OutputError
+from ..errors import CosimError, OutputError
 from .results import RunResult, atomic_write
 
 FORMATS = ("csv", "parquet", "mat")
@@ -87,7 +87,7 @@ def write_run(result: RunResult, folder: Path, formats=("csv",), precision: int 
               checks=None) -> list[Path]:
     """Write ``result`` into ``folder`` in each of ``formats``, then ``summary.json``; returns the paths.
 
-    Every file is written all or nothing (:func:`cosim.results.atomic_write`); a folder
+    Every file is written all or nothing (:func:`cosim.engine.results.atomic_write`); a folder
     or file that cannot be written raises :class:`~cosim.errors.OutputError` naming it.
     """
     folder = Path(folder)

@@ -112,7 +112,7 @@ KINDS: dict[str, Kind] = {
 
 
 def evaluate(metric, result) -> float:
-    """Value of a scenario :class:`~cosim.scenario.Metric` on a :class:`~cosim.results.RunResult`."""
+    """Value of a scenario :class:`~cosim.engine.scenario.Metric` on a :class:`~cosim.engine.results.RunResult`."""
     t = result.time
     sel = np.ones(len(t), bool)
     if metric.options.get("t_from") is not None:

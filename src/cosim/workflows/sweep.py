@@ -26,7 +26,7 @@ times (they go to ``OUT/timings.csv``), so the same sweep file gives the same ta
 Engine: a ``dask.distributed`` client. By default an embedded ``LocalCluster`` with one
 single-threaded worker process per core; ``scheduler="tcp://HOST:PORT"`` (or
 ``$COSIM_DASK_SCHEDULER``) uses an existing cluster. FMUs are extracted once per worker
-process (``cosim.fmu.extracted_dir`` caches per process).
+process (``cosim.engine.fmu.extracted_dir`` caches per process).
 """
 from __future__ import annotations
 
@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from . import interrupt
-from .errors import CosimError, Interrupted, Problem, ScenarioError
-from .results import atomic_write
+from ..engine import interrupt
+from ..errors import CosimError, Interrupted, Problem, ScenarioError
+from ..engine.results import atomic_write
 
 
 class LHSSpec(BaseModel):
@@ -111,7 +111,7 @@ def load_sweep(path: str | Path) -> Sweep:
     """Parse a sweep file (errors as :class:`ScenarioError` naming the file and field)."""
     path = Path(path)
     fname = str(path)
-    from .scenario import read_yaml_text
+    from ..engine.scenario import read_yaml_text
 
     try:
         text = path.read_bytes()
@@ -148,14 +148,14 @@ def case_overrides(experiment: dict, params: dict) -> dict:
 def check_cases(sweep: Sweep, indices=None) -> dict[int, list[Problem]]:
     """Validate every case (or those at ``indices``) like a scenario file, before anything runs.
 
-    Each case's overrides go through :func:`cosim.scenario.load_scenario`, so a typo
+    Each case's overrides go through :func:`cosim.engine.scenario.load_scenario`, so a typo
     (``experiment.stp``), a bad value (``experiment.algorithm: rk4``, ``step: abc``,
     ``damper.valve: bogus``) or an unknown parameter is found for all cases at once,
     located as ``<sweep file> case N``. Returns ``{case index: problems}`` of the invalid
     cases; raises :class:`ScenarioError` with all problems when no case is valid (a
     sweep-level mistake), since then nothing could run.
     """
-    from .scenario import load_scenario
+    from ..engine.scenario import load_scenario
 
     idx = list(range(len(sweep.cases)) if indices is None else indices)
     invalid: dict[int, list[Problem]] = {}
@@ -183,7 +183,7 @@ def derived_warnings(sweep: Sweep) -> list[str]:
     Sweeping ``damper.valve`` leaves ``controller.tuning_valve`` (the valve the PID was
     tuned for) at its base value unless the sweep sets it too.
     """
-    from .scenario import load_scenario
+    from ..engine.scenario import load_scenario
 
     swept = {k for c in sweep.cases for k in c if not k.startswith("experiment.")}
     varied = {k for k in swept if len({json.dumps(c.get(k), default=str) for c in sweep.cases}) > 1}
@@ -224,11 +224,11 @@ def run_case(base: str, experiment: dict, params: dict, out_dir: str) -> dict:
     Raises only :class:`~cosim.errors.Interrupted` (a signal in a serial sweep): the partial
     results are kept in ``out_dir`` but no ``case.json``, so a resume runs the case again.
     """
-    from .errors import MetricError, SimulationError
-    from .expectations import check_expectations
-    from .master import simulate
-    from .output import write_run
-    from .scenario import load_scenario
+    from ..errors import MetricError, SimulationError
+    from ..engine.expectations import check_expectations
+    from ..engine.master import simulate
+    from ..engine.output import write_run
+    from ..engine.scenario import load_scenario
 
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -479,7 +479,7 @@ def _run_cases(sweep: Sweep, out: Path, todo: list, rows: list, client, serial: 
 
 
 def _metric_units(sweep: Sweep) -> dict:
-    from .scenario import load_scenario
+    from ..engine.scenario import load_scenario
 
     try:
         return {n: m.unit for n, m in load_scenario(sweep.base).metrics.items()}
@@ -515,7 +515,7 @@ def write_table(sweep: Sweep, rows: list[dict], out: Path) -> Path:
 
 def _units(sweep: Sweep) -> tuple[dict, dict]:
     """(parameter -> unit, metric -> unit) from the base scenario's FMUs and metric definitions."""
-    from .scenario import load_scenario
+    from ..engine.scenario import load_scenario
 
     try:
         base = load_scenario(sweep.base)
@@ -626,15 +626,3 @@ def sweep_plots(sweep: Sweep, rows: list[dict], out: Path) -> list[Path]:
         fig.savefig(paths[-1], dpi=100, bbox_inches="tight")
         plt.close(fig)
     return paths
-
-
-class _CallableModule(__import__("types").ModuleType):
-    """Makes ``cosim.sweep(...)`` (:func:`cosim.api.sweep`) work although ``cosim.sweep`` is this module."""
-
-    def __call__(self, *args, **kwargs):
-        from .api import sweep
-
-        return sweep(*args, **kwargs)
-
-
-__import__("sys").modules[__name__].__class__ = _CallableModule

@@ -1,6 +1,6 @@
 """Fixed-step co-simulation master on fmpy's FMI 2.0 API.
 
-Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
+Algorithm, for a validated :class:`~cosim.engine.scenario.Scenario`:
 
 1. instantiate every component (several instances of one FMU are allowed), call
    ``setupExperiment``, set parameter and start values;
@@ -11,7 +11,7 @@ Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
    no accumulated time):
 
    * **Gauss-Seidel** (default): in the order of
-     :func:`~cosim.scenario.gauss_seidel_order`, each component gets its inputs from
+     :func:`~cosim.engine.scenario.gauss_seidel_order`, each component gets its inputs from
      the latest outputs (``t_{k+1}`` for components already stepped, ``t_k`` for the
      rest), then ``doStep(t_k, h)``, then its outputs are read;
    * **Jacobi**: every component gets its inputs from the outputs at ``t_k``, then all
@@ -40,7 +40,7 @@ Algorithm, for a validated :class:`~cosim.scenario.Scenario`:
      as staircases).
 
    With every ``m_i = 1`` this is exactly the single-rate loop: the generated kernel
-   (:mod:`cosim.kernel`) has the same source, so single-rate speed is unchanged.
+   (:mod:`cosim.engine.kernel`) has the same source, so single-rate speed is unchanged.
 4. Every step, all connected and recorded values are copied into a block buffer; at
    the end of each block they are checked for NaN/Inf and the recorded columns are
    kept at the output interval.
@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import interrupt
-from .errors import FMUError, Interrupted, SimulationError
+from ..errors import FMUError, Interrupted, SimulationError
 from .fmu import LogSink, instantiate, raw_functions
 from .kernel import compile_block
 from .results import RunResult
@@ -254,7 +254,7 @@ class Master:
         block = np.empty((BLOCK, len(self.cols) or 1))
         vals_np, insts = self.vals_np, self.insts
         # multi-rate (experiment.step_multiples): decimated components guarded by k % m == 0;
-        # all multiples 1 gives the single-rate kernel unchanged (see cosim.kernel)
+        # all multiples 1 gives the single-rate kernel unchanged (see cosim.engine.kernel)
         mult = [int(e.step_multiples.get(it.name, 1)) for it in insts]
         step_block = compile_block(insts, self.vals, e.algorithm == "jacobi", mult)
         bar = None  # a tqdm bar, created (and tqdm imported) only once a run has lasted 2 s
@@ -341,7 +341,7 @@ class Master:
     def _metadata(self, wall: float, last_step: int, error) -> dict:
         import fmpy
 
-        from . import __version__
+        from .. import __version__
 
         s, e = self.s, self.s.experiment
         comps = {}
@@ -365,7 +365,7 @@ def simulate(scenario: Scenario, progress: bool = False) -> RunResult:
     """Run ``scenario`` and evaluate its metrics; see :class:`Master`."""
     from .metrics import evaluate
 
-    from .errors import MetricError
+    from ..errors import MetricError
 
     result = Master(scenario, progress=progress).run()
     result.metadata["metric_units"] = {name: m.unit for name, m in scenario.metrics.items()}

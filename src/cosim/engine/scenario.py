@@ -12,7 +12,7 @@ A scenario YAML (see ``scenarios/`` for complete examples)::
     experiment: {start: 0, stop: 60, step: 0.001, algorithm: gauss-seidel}   # or jacobi
                                            # multi-rate: step_multiples: {controller: 10}
     record: {variables: [vehicle.a_d], interval: 0.001}
-    metrics:                               # name -> definition (see cosim.metrics.KINDS)
+    metrics:                               # name -> definition (see cosim.engine.metrics.KINDS)
       rms_a_d: {kind: rms, signal: vehicle.a_d}
     expect:                                # metric bounds; makes the file a pytest test
       rms_a_d: {min: 0.3, max: 0.9}
@@ -38,7 +38,7 @@ from typing import Any, Literal, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .errors import FMUError, Problem, ScenarioError
+from ..errors import FMUError, Problem, ScenarioError
 from .fmu import FMUInfo, VarInfo, locate_fmu, read_fmu
 from .units import UnitSyntaxError, convert_string, unit_factor
 
@@ -184,7 +184,7 @@ class Metric:
     signal: str
     reference: str | None
     options: dict
-    unit: str = "1"  # of the metric's value (see cosim.metrics.metric_unit)
+    unit: str = "1"  # of the metric's value (see cosim.engine.metrics.metric_unit)
     where: str | None = None  # file:line of its definition, for errors found after the run
 
 
@@ -198,7 +198,7 @@ class Bound:
 
 @dataclass
 class Scenario:
-    """A validated scenario, ready for :class:`cosim.master.Master`."""
+    """A validated scenario, ready for :class:`cosim.engine.master.Master`."""
 
     name: str
     description: str

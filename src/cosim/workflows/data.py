@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .errors import CosimError
+from ..errors import CosimError
 
 #: fewest data rows a record may have: a filter, a fit and a held-out part need more than a few
 MIN_ROWS = 10
@@ -130,7 +130,7 @@ def load_rig_data(path: str | Path) -> RigData:
         units = {**QUANTITIES, **OPTIONAL}
         meta = {}
     names, arr = _read_csv(csv_path)
-    from .units import unit_factor
+    from ..engine.units import unit_factor
 
     out = {}
     for qty, si in {**QUANTITIES, **OPTIONAL}.items():

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OutputError
+from ..errors import OutputError
 
 
 def atomic_write(path: Path, write, mode: str = "w", **open_kw) -> Path:

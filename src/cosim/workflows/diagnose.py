@@ -6,7 +6,7 @@ model, the disagreement is located, the missing physical effect is named from
 evidence, added to the model, and the gap is shown to shrink in a re-simulation of the
 calibrated FMU.
 
-1. **Baseline first** (:mod:`cosim.baseline`): monotone soft/hard force-velocity tables
+1. **Baseline first** (:mod:`cosim.workflows.baseline`): monotone soft/hard force-velocity tables
    with free compression and rebound branches, a convex bleed zone and a common value at
    rest, interpolated by a fitted first-order valve on the scaled voltage - any real
    damper's static characteristic, on a grid refined where the fitted curves bend. A
@@ -14,7 +14,7 @@ calibrated FMU.
 2. **Disagreement**: ``nrmse = rms(F_model - F_meas) / std(F_meas)`` over the fit part
    (first ``fit_fraction`` = 70 % of the record) and the held-out part (last 30 %), which
    the fit never sees.
-3. **Evidence** (:mod:`cosim.signatures`): each catalogue effect has a signature test on
+3. **Evidence** (:mod:`cosim.workflows.signatures`): each catalogue effect has a signature test on
    the current residual (friction: a jump across v = 0; gas spring: correlation with
    stroke; hysteresis: loop opening; oil compressibility: a velocity-driven lag, checked
    against a resonance by band; valve dead time / second order: residual after voltage
@@ -27,11 +27,11 @@ calibrated FMU.
    at a search bound; otherwise the report says which rule rejected it. When no candidate
    with evidence (t >= 5) is accepted, those with weak evidence (3 <= t < 5) are tried with
    twice the gain required. Repeat on the new residual.
-5. **Noise floor** (:func:`cosim.signatures.noise_floor`): the measurement noise from the
+5. **Noise floor** (:func:`cosim.workflows.signatures.noise_floor`): the measurement noise from the
    best model's residual (robust spread of its first difference), as nrmse. Within 1.15x
    of it only candidates with strong evidence (``t >= T_NEAR_FLOOR``) are tried; a final
    nrmse above 1.5x of it is **unexplained**. With a step voltage the switch instants are
-   located inside their sample intervals (:meth:`cosim.baseline.Model.locate_switches`)
+   located inside their sample intervals (:meth:`cosim.workflows.baseline.Model.locate_switches`)
    after the baseline and after each accepted effect (a dead time is traded against them
    by sub-sample shifts); with the effects chosen, the voltage-indexed family is tried
    once more (:func:`revisit_family`) and, when the final is above 1.15x the floor, the
@@ -54,7 +54,7 @@ import numpy as np
 
 from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record
 from .data import DataError, RigData, load_rig_data
-from .fmu import REPO_ROOT
+from ..engine.fmu import REPO_ROOT
 from .signatures import T_EVIDENCE, noise_floor, signatures
 
 #: samples analysed at most (after decimation): 60 s at 1 kHz; longer records are cut (the report says so)
@@ -212,7 +212,7 @@ def revisit_knots(model: Model, fit: FitResult, family: dict) -> FitResult:
 
 
 def evidence(model: Model, fit: FitResult, has_valve: bool):
-    """Signature tests on the residual of ``fit`` (:func:`cosim.signatures.signatures`)."""
+    """Signature tests on the residual of ``fit`` (:func:`cosim.workflows.signatures.signatures`)."""
     rec = model.rec
     soft, hard = fit.tables(model.M)
     dF_valve = (model.W @ (hard - soft)) * fit.f
@@ -384,6 +384,21 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
     return current, steps, rounds, floor
 
 
+def write_parameters_yaml(params: dict, path: Path) -> Path:
+    """Write the fitted parameters as a scenario component's ``parameters:`` mapping (YAML, SI units).
+
+    Dumped from the mapping with :func:`yaml.safe_dump` (not text formatting), so the file
+    reads back as the same values: ``load_scenario`` with ``{"fmu": "ControllableDamper",
+    "parameters": yaml.safe_load(path)}`` builds the calibrated damper."""
+    import yaml
+
+    clean = {k: (list(map(float, v)) if isinstance(v, (list, tuple)) else
+                 float(v) if isinstance(v, float) else v) for k, v in params.items()}
+    path.write_text("# Parameters of our ControllableDamper FMU fitted by cosim diagnose (SI units; use under a "
+                    "component's parameters)\n" + yaml.safe_dump(clean, sort_keys=False, width=100))
+    return path
+
+
 def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     """Start values of our ControllableDamper FMU that reproduce ``fit`` (names as in the FMU).
 
@@ -465,30 +480,30 @@ def resimulate(fmu: Path, rec: Record, out: Path, u: np.ndarray | None = None) -
     """Replay the measured inputs into the written FMU through the master; return the simulated force [N].
 
     ``u`` [V], shape (n,), replaces the measured voltage: the step voltage with each switch sample set
-    to the zero-order-hold equivalent of its located instant (:meth:`cosim.baseline.Model.locate_switches`)."""
-    from .master import simulate
-    from .scenario import parse_scenario_text
+    to the zero-order-hold equivalent of its located instant (:meth:`cosim.workflows.baseline.Model.locate_switches`)."""
+    from ..engine.master import simulate
+    from ..engine.scenario import load_scenario
 
     csv = out / "replay.csv"
     np.savetxt(csv, np.column_stack([rec.t, rec.q, rec.v, rec.u if u is None else u]), delimiter=",",
                header="time,displacement,velocity,voltage", comments="", fmt="%.17g")
     h = rec.h
     n = len(rec.t) - 1
-    text = f"""
-components:
-  rig: {{fmu: Rig, parameters: {{mode: csv, csv_file: "{csv}"}}}}
-  damper: {{fmu: "{fmu}"}}
-connections: [rig.q -> damper.q, rig.v -> damper.v, rig.u -> damper.u]
-experiment: {{start: 0.0, stop: {n * h!r}, step: {h!r}, algorithm: gauss-seidel, order: [rig, damper]}}
-record: {{variables: [damper.F]}}
-"""
-    r = simulate(parse_scenario_text(text, name="replay.yaml"))
+    # the same typed records and checks as a scenario file (cosim.engine.scenario), built from a mapping
+    doc = {"name": "replay",
+           "components": {"rig": {"fmu": "Rig", "parameters": {"mode": "csv", "csv_file": str(csv)}},
+                          "damper": {"fmu": str(fmu)}},
+           "connections": ["rig.q -> damper.q", "rig.v -> damper.v", "rig.u -> damper.u"],
+           "experiment": {"start": 0.0, "stop": n * h, "step": h, "algorithm": "gauss-seidel",
+                          "order": ["rig", "damper"]},
+           "record": {"variables": ["damper.F"]}}
+    r = simulate(load_scenario(doc))
     return np.asarray(r["damper.F"])
 
 
 def localise(rec: Record, F_model: np.ndarray, std: float, n_fit: int) -> dict:
     """Where ``F_model - F_meas`` concentrates: velocity bands (accelerating vs decelerating), 1 s windows, PSD peaks."""
-    from .metrics import psd
+    from ..engine.metrics import psd
 
     r = F_model - rec.F
     fs = 1.0 / rec.h
@@ -535,9 +550,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         final_fit = revisit_knots(model, final_fit, family)
     params = fmu_parameters(prep, model, final_fit)
     fmu = write_calibrated_fmu(params, out)
-    (out / "damper_calibrated.yaml").write_text(
-        "# Parameters of our ControllableDamper FMU fitted by cosim diagnose (use under a component's parameters)\n"
-        + json.dumps(params, indent=1) + "\n")
+    write_parameters_yaml(params, out / "damper_calibrated.yaml")
     if resimulate_fmu:
         progress("re-simulating damper_calibrated.fmu through the master")
         F_final = resimulate(fmu, rec, out, u=model.u_valve)

@@ -8,14 +8,14 @@ import numpy as np
 
 
 def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
-    """Write the figures into ``out``; return their paths. ``rec`` a :class:`cosim.baseline.Record`,
+    """Write the figures into ``out``; return their paths. ``rec`` a :class:`cosim.workflows.baseline.Record`,
     ``F_base``/``F_final`` [N], shape (n,)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .metrics import psd
+    from ..engine.metrics import psd
 
     paths = []
     n_fit = model.n_fit

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fmu import REPO_ROOT
+from ..engine.fmu import REPO_ROOT
 
 ROADS = ("brick", "hump", "stochastic")
 MODELS = ("first_order", "minimal", "nominal", "maximal")
@@ -47,7 +47,7 @@ SPREAD = 1.5  # widening of the hard-soft spread (same f_d) for the curve sensit
 
 def _ring_share(err, dt, f_u):
     """Share of the error's power within 0.7-1.4 times the loop's ultimate frequency ``f_u`` [Hz]."""
-    from .metrics import psd
+    from ..engine.metrics import psd
 
     sp = psd(np.asarray(err), dt, segment=1.0)
     band = (sp.f >= 0.7 * f_u) & (sp.f <= 1.4 * f_u)
@@ -116,11 +116,11 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
     ``quick`` shortens every controlled run to 2 s (for the test suite; the numbers are
     then not the study's comparison).
     """
-    from . import plots
+    from .. import plots
     from .identify import fit_valve, vda_test, voltage_step_test, warming_table, ziegler_nichols
-    from .master import simulate
-    from .metrics import lag_compensated, rms
-    from .scenario import load_scenario
+    from ..engine.master import simulate
+    from ..engine.metrics import lag_compensated, rms
+    from ..engine.scenario import load_scenario
     from models.curves import (F_D_COMPRESSION, F_D_REBOUND, F_PASSIVE, HARD_COMPRESSION_FRACTION,
                                SOFT_REBOUND_FRACTION, V_GRID, ohlins_laws)
     from models.optimised_gains import GAINS, INFO
@@ -175,7 +175,7 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
          "numbers are compared, not expected to match." + (" **Quick mode: 2-s runs, not a comparison.**" if quick
                                                            else ""), "",
          "Setup as the study has it: the study's continuous SIMULINK loop is reproduced by vehicle, damper and "
-         "controller exchanging every 0.1 ms (road every 1 ms; multi-rate master, `cosim.master`); the PID [55] on "
+         "controller exchanging every 0.1 ms (road every 1 ms; multi-rate master, `cosim.engine.master`); the PID [55] on "
          "the error only; one tuning, made on the nominal valve, for all four valve models; Öhlins curves with the "
          f"study's §6.5 polarity (desired setting {F_D_REBOUND} in rebound, {F_D_COMPRESSION} in compression, "
          "`models/curves.py`)." + (f" Optimised gains (`models/optimised_gains.py`): K_p = {K_opt[0]:.4g}, "
@@ -264,7 +264,7 @@ def study_report(out: Path, scenario_dir: Path | None = None, progress=print, qu
     slope_ours = (drv["fast"][5] - drv["fast"][2]) / 0.003
     slope_study = (STUDY["driver_fast"][5] - STUDY["driver_fast"][2]) / 0.003
     jerk = np.diff(a_p) / dt
-    from .metrics import psd as _psd
+    from ..engine.metrics import psd as _psd
 
     sp = _psd(jerk, dt)
     hi = float(np.sum(sp.psd[sp.f > 10.0]) / np.sum(sp.psd))

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .master import simulate
-from .scenario import load_scenario
+from ..engine.master import simulate
+from ..engine.scenario import load_scenario
 
 DAMPERS = {
     "controllable": "ControllableDamper",
@@ -47,7 +47,7 @@ def _damper_component(damper: str, params: dict) -> tuple[dict, list[str]]:
 
 
 def rig_scenario(damper: str, rig: dict, stop: float, step: float = 1e-3, damper_params: dict | None = None):
-    """The validated rig + damper :class:`~cosim.scenario.Scenario`, built from Python objects (no YAML text)."""
+    """The validated rig + damper :class:`~cosim.engine.scenario.Scenario`, built from Python objects (no YAML text)."""
     comp, conns = _damper_component(damper, damper_params or {})
     data = {"name": f"rig-{damper}", "components": {"rig": {"fmu": "Rig", "parameters": dict(rig)}, "damper": comp},
             "connections": conns,
@@ -57,7 +57,7 @@ def rig_scenario(damper: str, rig: dict, stop: float, step: float = 1e-3, damper
 
 
 def run_rig(damper: str, rig: dict, stop: float, step: float = 1e-3, damper_params: dict | None = None):
-    """Run the rig + damper scenario; returns the :class:`~cosim.results.RunResult`."""
+    """Run the rig + damper scenario; returns the :class:`~cosim.engine.results.RunResult`."""
     return simulate(rig_scenario(damper, rig, stop, step, damper_params))
 
 

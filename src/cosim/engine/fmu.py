@@ -16,9 +16,9 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from .errors import FMUError
+from ..errors import FMUError
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 def fmu_search_path() -> list[Path]:
@@ -264,5 +264,5 @@ def raw_functions(fmu: FMU2Slave) -> dict:
     return fmu._functions
 
 
-# Unit conversion lives in cosim.units (the one place); these names stay importable from here.
+# Unit conversion lives in cosim.engine.units (the one place); these names stay importable from here.
 from .units import pint_unit, unit_factor, ureg  # noqa: E402,F401

@@ -1,6 +1,6 @@
 """The stepping kernel: one block of fixed macro steps as generated straight-line Python.
 
-:class:`~cosim.master.Master` binds, for each component, the raw ctypes functions
+:class:`~cosim.engine.master.Master` binds, for each component, the raw ctypes functions
 (``fmi2SetReal``, ``fmi2DoStep``, ``fmi2GetReal``), preallocated value-reference and
 value arrays, and which value columns feed which inputs (a plain copy or
 ``sum(gain * src + offset)``). :func:`compile_block` turns that into the source of one
@@ -89,6 +89,6 @@ def compile_block(insts, vals, jacobi: bool, mult=None):
     for i, it in enumerate(insts):
         env.update({f"c{i}": it.c, f"sr{i}": it.set_real, f"ds{i}": it.do_step, f"gr{i}": it.get_real,
                     f"iv{i}": it.in_vrs, f"ib{i}": it.in_buf, f"ov{i}": it.out_vrs, f"op{i}": it.out_ptr})
-    code = compile(source(insts, jacobi, mult), "<cosim.kernel>", "exec")
+    code = compile(source(insts, jacobi, mult), "<cosim.engine.kernel>", "exec")
     exec(code, env)
     return env["block"]
