@@ -351,3 +351,26 @@ def test_calibrated_fmu_reproduces_bouc_wen(records, fmu_dir, tmp_path):
     fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
     F_fmu = resimulate(fmu, prep.rec, tmp_path, u=model.u_valve)
     np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
+
+
+def test_diagnose_returns_a_typed_result_over_its_report_json(reports):
+    """``cosim.diagnose`` returns :class:`DiagnoseResult`: a read-only mapping equal to report.json, typed views
+    of the headline numbers, and the files it names exist."""
+    import cosim
+    from cosim.workflows.diagnose import DiagnoseResult, _json_default
+
+    assert cosim.diagnose is diagnose
+    _, rep = reports("none")
+    assert isinstance(rep, DiagnoseResult)
+    on_disk = json.loads((rep.folder / "report.json").read_text())
+    assert json.loads(json.dumps(dict(rep), default=_json_default)) == on_disk
+    assert rep.effects == tuple(on_disk["effects_added"])
+    assert rep.final_nrmse == on_disk["final"]["nrmse"] and rep.baseline_nrmse == on_disk["baseline"]["nrmse"]
+    assert rep.noise_floor_nrmse == on_disk["noise_floor_nrmse"] and rep.unexplained is on_disk["unexplained"]
+    assert rep.fmu.is_file() and rep.fmu.name == "damper_calibrated.fmu"
+    assert rep.figures and all(p.is_file() for p in rep.figures)
+    import yaml
+
+    assert yaml.safe_load((rep.folder / "damper_calibrated.yaml").read_text()) == rep.parameters
+    with pytest.raises(TypeError):
+        rep["final"] = {}  # read-only

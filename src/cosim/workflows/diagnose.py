@@ -47,7 +47,8 @@ import json
 import time
 import uuid
 import zipfile
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +67,67 @@ VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
 EXCESS_SHARE = 0.25
+
+
+@dataclass(frozen=True, eq=False)
+class DiagnoseResult(Mapping):
+    """What :func:`diagnose` (and ``cosim.diagnose``) returns: the report, typed, and its files.
+
+    A read-only mapping over the content of ``report.json`` (``result["final"]["nrmse"]``),
+    with typed views of what an engineer asks first. nrmse = rms(F_model - F_meas) /
+    std(F_meas), dimensionless; force in N, positive when it resists compression.
+
+    * ``folder``: where ``report.json``, ``report.md``, the plots, ``damper_calibrated.fmu``
+      and ``damper_calibrated.yaml`` were written;
+    * ``parameters``: the calibrated ControllableDamper FMU's parameter values (SI), as in
+      ``damper_calibrated.yaml``;
+    * ``effects``, ``baseline_nrmse``, ``final_nrmse``, ``noise_floor_nrmse``,
+      ``unexplained``, ``fmu``, ``figures``: from the report.
+    """
+
+    report: dict
+    folder: Path
+    parameters: dict = field(default_factory=dict)
+
+    def __getitem__(self, key):
+        return self.report[key]
+
+    def __iter__(self):
+        return iter(self.report)
+
+    def __len__(self):
+        return len(self.report)
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """The catalogue effects added, in the order they were added."""
+        return tuple(self.report["effects_added"])
+
+    @property
+    def baseline_nrmse(self) -> float:
+        return float(self.report["baseline"]["nrmse"])
+
+    @property
+    def final_nrmse(self) -> float:
+        """Of the re-simulated calibrated FMU (or of the fitting model when re-simulation is off)."""
+        return float(self.report["final"]["nrmse"])
+
+    @property
+    def noise_floor_nrmse(self) -> float:
+        return float(self.report["noise_floor_nrmse"])
+
+    @property
+    def unexplained(self) -> bool:
+        """Final nrmse above ``UNEXPLAINED_FACTOR`` times the noise floor."""
+        return bool(self.report["unexplained"])
+
+    @property
+    def fmu(self) -> Path:
+        return Path(self.report["final"]["fmu"])
+
+    @property
+    def figures(self) -> list[Path]:
+        return [self.folder / f for f in self.report.get("figures", [])]
 
 
 @dataclass
@@ -530,10 +592,10 @@ def localise(rec: Record, F_model: np.ndarray, std: float, n_fit: int) -> dict:
 
 def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, min_gain: float = 0.05,
              max_effects: int = 3, duration: float | None = None, progress=print,
-             resimulate_fmu: bool = True) -> dict:
+             resimulate_fmu: bool = True) -> DiagnoseResult:
     """Run the whole workflow (module docstring); write ``report.json``, ``report.md``, plots and the FMU.
 
-    Returns the report as a dict (the content of ``report.json``)."""
+    Returns a :class:`DiagnoseResult` (a read-only mapping over the content of ``report.json``)."""
     from . import plots_diagnose
 
     t_start = time.perf_counter()
@@ -596,7 +658,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     report["figures"] = [p.name for p in figs]
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
     (out / "report.md").write_text(markdown(report))
-    return report
+    return DiagnoseResult(report, out, params)
 
 
 def _json_default(x):
