@@ -472,12 +472,86 @@ def whole_command(scenario: str, trivial: Path) -> dict:
         floor += floor_loop(trivial, group, e.n_steps // k, e.step * k)
     sim = e.stop - e.start
     loop = summ.get("metadata", summ).get("wall_time_s") if summ else None
+    plain = plain_slaves_loop(sc)
+    plain_trivial = plain_slaves_loop(sc, trivial=True)
+    models_s = plain - plain_trivial
     return {"file": scenario, "exit_code": p.returncode, "base_step_s": e.step, "step_multiples": mult,
             "simulated_s": sim, "wall_command_s": wall, "real_time_factor_command": sim / wall,
             "wall_master_s": loop, "floor_s": floor, "ratio_command_to_floor": wall / floor,
             "ratio_master_to_floor": (loop / floor) if loop else None,
             "load_average_before_after": [round(load0[0], 2), round(load1[0], 2)],
+            # the models' own Python cost (plain_slaves_loop): floor + models is the least any run of these
+            # pythonfmu FMUs can take, before start-up, master and writing
+            "plain_slaves_s": plain, "plain_trivial_slaves_s": plain_trivial, "models_s": models_s,
+            "lower_bound_floor_plus_models_s": floor + models_s,
             "targets": {"wall_command_s_max": 12.0} if "ecu" not in scenario else {}}
+
+
+#: our FMUs' slave classes by FMU name (fmus/*_slave.py), for :func:`plain_slaves_loop`
+SLAVES = {"Road": ("road_slave", "Road"), "QuarterTruck": ("vehicle_slave", "QuarterTruck"),
+          "Controller": ("controller_slave", "Controller"), "ControllableDamper": ("damper_slave", "ControllableDamper")}
+
+
+def plain_slaves_loop(scenario, trivial: bool = False) -> float:
+    """Seconds for the scenario's stepping loop with the FMUs' own slave objects called in plain Python.
+
+    No FMI, no ctypes, no pythonfmu C++ layer: each component's slave class (``fmus/*_slave.py``) is
+    instantiated with the scenario's parameter values and called exactly as the master's kernel calls
+    the FMU (``set_real`` with the connected inputs, ``do_step``, ``get_real``), with the scenario's
+    step multiples. ``trivial``: the same calls on :class:`Trivial` slaves (what the floor loop's FMUs
+    run in Python). ``plain - plain(trivial)`` is the models' own Python cost, which no master and no
+    FMI layer can remove: ``floor + that`` is a lower bound of any run of these FMUs by pythonfmu."""
+    import importlib
+
+    from cosim.engine.master import Master
+
+    e = scenario.experiment
+    m = Master(scenario)
+    m._instantiate()
+    m._initialise()
+    m._bind()
+    offsets = {}
+    for i, (name, _) in enumerate(m.cols):
+        offsets.setdefault(name, i)
+    comps = []
+    for it in m.insts:
+        if trivial:
+            cls = getattr(importlib.import_module("trivial_slave"), "Trivial")
+        else:
+            mod, cname = SLAVES[scenario.components[it.name].info.model_identifier]
+            cls = getattr(importlib.import_module(mod), cname)
+        sl = cls(instance_name=it.name, resources=None)
+        if not trivial:
+            for pv in scenario.components[it.name].params:
+                name = pv.var.name
+                if "[" in name:
+                    base, idx = name[:-1].split("[")
+                    getattr(sl, base)[int(idx) - 1] = pv.value
+                else:
+                    setattr(sl, name, pv.value)
+        sl.setup_experiment(e.start, e.stop, None)
+        sl.enter_initialization_mode()
+        sl.exit_initialization_mode()
+        in_vrs = list(range(it.n_in)) if trivial else list(it.in_vrs)[:it.n_in]
+        out_vrs = list(range(4, 4 + it.n_out)) if trivial else list(it.out_vrs)[:it.n_out]
+        cols = [col for _, col in sorted(it.ident)] if not it.linear else None
+        comps.append((sl, in_vrs, out_vrs, cols, offsets.get(it.name, 0), int(e.step_multiples.get(it.name, 1))))
+    for fmu in m.fmus.values():
+        fmu.fmi2FreeInstance(fmu.component)
+    v = [0.0] * max(1, len(m.cols))
+    h, N = e.step, e.n_steps
+    t0 = time.perf_counter()
+    for k in range(N):
+        t = e.start + k * h
+        for sl, iv, ov, cols, off, mult in comps:
+            if k % mult:
+                continue
+            if iv:
+                sl.set_real(iv, [v[c] for c in cols])
+            sl.do_step(t, h * mult)
+            if ov:
+                v[off:off + len(ov)] = sl.get_real(ov)
+    return time.perf_counter() - t0
 
 
 def main(argv=None) -> int:

@@ -48,6 +48,7 @@ RMS_comp on the stochastic road (``scripts/optimise_gains.py``, cached in
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 from .curves import F_HARD, F_PASSIVE, F_SOFT, V_GRID, Table
@@ -111,6 +112,8 @@ class Controller:
         self.hard = Table(p.v_table, p.F_hard)
         self.soft = Table(p.v_table, p.F_soft)
         self._shared = self.passive.v == self.hard.v == self.soft.v
+        self._last = len(self.passive.v) - 2  # last segment index (end segments extended)
+        self._h_exp, self._Tf, self._decay = None, None, 1.0  # the cached derivative-filter decay exp(-h / Tf)
         self.reset()
 
     def reset(self) -> None:
@@ -127,14 +130,57 @@ class Controller:
 
         ``v_s`` (chassis velocity) is not used by the PID; the modes of
         :mod:`models.controllers` that need it share this signature.
+
+        This is :meth:`_targets`, :meth:`_pid` and :meth:`_out` in one frame (the same
+        expressions in the same order, so bit for bit the same numbers; no calls, for the
+        0.1 ms loop); the modes call the three parts.
         """
         p = self.p
-        F_d, F_s, D, den = self._targets(v)
+        # _targets
+        if self._shared:
+            ps = self.passive
+            xs = ps.v
+            i = bisect_right(xs, v) - 1
+            i = 0 if i < 0 else (self._last if i > self._last else i)
+            dv = v - xs[i]
+            F_d = p.scale * (ps.F[i] + ps._slope[i] * dv)
+            n = p.n_parallel
+            so, ha = self.soft, self.hard
+            F_s = n * (so.F[i] + so._slope[i] * dv)
+            D = n * (ha.F[i] + ha._slope[i] * dv) - F_s
+        else:
+            F_d = p.scale * self.passive(v)
+            n = p.n_parallel
+            F_s = n * self.soft(v)
+            D = n * self.hard(v) - F_s
+        den = D * D + p.dF_eps * p.dF_eps
         f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
         e = (F_d - F) * D / den
-        f_c = self._pid(e, f_d if p.feedforward else 0.0, h, p.K_p, p.K_i, p.K_d)
-        self._out(F_d, f_d, e, f_c)
-        return self.u
+        # _pid
+        offset = f_d if p.feedforward else 0.0
+        Kp, Ki, Kd = p.K_p, p.K_i, p.K_d
+        if self._first:
+            self.xD = e
+            self._first = False
+        if Kd > 0.0:
+            Tf = Kd / p.N_d
+            D_out = Kp * Kd * (e - self.xD) / Tf
+            if h != self._h_exp or Tf != self._Tf:
+                self._h_exp, self._Tf, self._decay = h, Tf, math.exp(-h / Tf)
+            self.xD = e + (self.xD - e) * self._decay
+        else:
+            D_out = 0.0
+        raw = Kp * e + self.xi + D_out + offset
+        f_c = 1.0 if raw > 1.0 else (0.0 if raw < 0.0 else raw)
+        if -math.inf < Ki < math.inf and not ((raw > 1.0 and e > 0.0) or (raw < 0.0 and e < 0.0)):
+            self.xi += Kp / Ki * e * h
+        self.raw = raw
+        self.sat = 1.0 if raw != f_c else 0.0
+        # _out
+        u = U_SOFT + (U_HARD - U_SOFT) * f_c
+        u = p.u_max if u > p.u_max else (p.u_min if u < p.u_min else u)
+        self.F_d, self.f_d, self.e, self.f_c, self.u = F_d, f_d, e, f_c, u
+        return u
 
     def _targets(self, v: float) -> tuple[float, float, float, float]:
         """``F_d`` (passive target), ``F_s``, ``D = F_h - F_s`` [N] and ``D^2 + eps^2`` at ``v``."""

@@ -32,6 +32,7 @@ zero.
 """
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field
 
 from .curves import F_HARD, F_SOFT, V_GRID, Table
@@ -110,6 +111,8 @@ class ControllableDamper:
         self.mid = Table(self.p.v_table, self.p.F_mid) if self.p.F_mid is not None else None
         self.valve = make_valve(self.p.valve)
         self._sched = getattr(self.valve, "needs_velocity", False)
+        self._last = len(self.hard.v) - 2  # last segment index (end segments extended)
+        self._extra = type(self).extra_force is not ControllableDamper.extra_force  # a subclass adds a force
         self.effects = None  # an models.effects.EffectChain, switched on by the discrepancy workflow
         self.F = 0.0
         self.f = 0.0
@@ -160,7 +163,34 @@ class ControllableDamper:
         return 0.0
 
     def step(self, v: float, q: float, u: float, h: float) -> float:
-        """Advance ``h`` [s] with inputs held; return the force [N] at the end of the step."""
+        """Advance ``h`` [s] with inputs held; return the force [N] at the end of the step.
+
+        Without a mid curve, extra force or effects, [40], the valve and [39] are written out
+        in one frame (the same expressions as :func:`scaled_voltage` and :meth:`force`, so the
+        same numbers; fewer calls for the 0.1 ms loop)."""
+        p = self.p
+        if self._plain:
+            # scaled_voltage, inline
+            if u < p.u_failsafe:
+                v_sc = p.f_failsafe
+            elif u <= p.u_lo:
+                v_sc = 0.0
+            elif u >= p.u_hi:
+                v_sc = 1.0
+            else:
+                v_sc = (u - p.u_lo) / (p.u_hi - p.u_lo)
+            self.v_sc = v_sc
+            if self._sched:
+                self.valve.v = v
+            f = self.f = self.valve.step(v_sc, h)
+            # force, inline: hard and soft share the grid v_table
+            ha, so = self.hard, self.soft
+            xs = ha.v
+            i = bisect_right(xs, v) - 1
+            i = 0 if i < 0 else (self._last if i > self._last else i)
+            dv = v - xs[i]
+            self.F = p.n_parallel * (f * (ha.F[i] + ha._slope[i] * dv) + (1.0 - f) * (so.F[i] + so._slope[i] * dv))
+            return self.F
         self.v_sc = self.scaled(u)
         if self._sched:
             self.valve.v = v
@@ -172,6 +202,17 @@ class ControllableDamper:
             subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
             self.F = self.effects.step(self.F, v, q, h, self.f, self.slope(v), subs)
         return self.F
+
+    @property
+    def effects(self):
+        """The switched-on :class:`models.effects.EffectChain`, or None (the core model)."""
+        return self._effects
+
+    @effects.setter
+    def effects(self, chain) -> None:
+        self._effects = chain
+        # no mid curve, no extra force, no effect chain: the inline path of step() applies
+        self._plain = self.mid is None and chain is None and not self._extra
 
     def _substeps(self, n_sub: int, f0: float, v: float, q: float) -> list:
         """``(F_base, slope)`` at the ends of ``n_sub`` sub-steps, velocity and setting linear from the

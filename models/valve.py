@@ -214,7 +214,8 @@ class Valve:
 
     def step(self, v_sc: float, h: float) -> float:
         """Advance by ``h`` [s] with scaled voltage ``v_sc`` [-] held; return ``f``."""
-        if not same_step(h, self._h):
+        hr = self._h
+        if hr is None or abs(h - hr) > STEP_RTOL * abs(hr):  # not same_step(h, self._h), inline
             self._prepare(h)
         hist = self._hist
         hist.append(v_sc)

@@ -86,3 +86,26 @@ def test_params_are_checked():
 def test_passive_damper_scale():
     p = PassiveDamper(scale=1.5)
     assert p.step(-0.1) == pytest.approx(-3750.0)
+
+
+@pytest.mark.parametrize("valve", ["first_order", "nominal", "maximal"])
+def test_inline_damper_step_equals_the_general_path(valve):
+    """``ControllableDamper.step`` without mid curve or effects ([40], valve, [39] in one frame) gives the
+    same F, f and v_sc as the general path through ``scaled`` and ``force``: voltages below the fail-safe
+    threshold, in and beyond the linear range, velocities beyond both table ends, a change of step size."""
+    import random
+
+    p = DamperParams(valve=ValveParams.preset(valve))
+    fast, general = ControllableDamper(p), ControllableDamper(p)
+    assert fast._plain
+    general._plain = False  # the general path, as with a mid curve or effects
+    fast.reset(1.0)
+    general.reset(1.0)
+    rng = random.Random(3)
+    for k in range(3000):
+        h = 1e-4 if k < 1500 else 1e-3
+        v = rng.uniform(-1.5 * V_GRID[-1], 1.5 * V_GRID[-1])
+        q = rng.uniform(-0.05, 0.05)
+        u = rng.choice([rng.uniform(0.0, 0.5), rng.uniform(0.5, 3.0), rng.uniform(3.0, 3.3)])
+        assert fast.step(v, q, u, h) == general.step(v, q, u, h)
+        assert (fast.F, fast.f, fast.v_sc) == (general.F, general.f, general.v_sc), k

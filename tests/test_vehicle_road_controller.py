@@ -225,3 +225,33 @@ def test_ultimate_point_is_where_the_loop_oscillates():
 
     assert amplitude(0.97 * up.g_0) < 1e-3
     assert amplitude(1.03 * up.g_0) > 1e-1
+
+
+@pytest.mark.parametrize("feedforward,K_d", [(False, 0.002), (True, 0.002), (False, 0.0)])
+def test_inline_controller_step_equals_its_parts(feedforward, K_d):
+    """``Controller.step`` (targets, PID and output in one frame, the derivative decay cached per step) gives
+    bit for bit what ``_targets``, ``_pid`` and ``_out`` give called in turn, as the modes call them; across a
+    change of step size, with clipping at both ends and the anti-windup in play."""
+    import random
+
+    from models.controller import Controller, ControllerParams
+
+    p = ControllerParams(K_p=3.0, K_i=0.004, K_d=K_d, feedforward=feedforward)
+    fast, parts = Controller(p), Controller(p)
+    rng = random.Random(5)
+    sat = 0
+    for k in range(4000):
+        h = 1e-4 if k < 2000 else 1e-3
+        v = rng.uniform(-1.2, 1.2) if k % 7 else rng.uniform(-0.02, 0.02)
+        F = rng.uniform(-9000.0, 9000.0)
+        u = fast.step(v, F, h)
+        F_d, F_s, D, den = parts._targets(v)
+        f_d = ((F_d - F_s) * D + p.f_0 * p.dF_eps * p.dF_eps) / den
+        e = (F_d - F) * D / den
+        f_c = parts._pid(e, f_d if feedforward else 0.0, h, p.K_p, p.K_i, p.K_d)
+        parts._out(F_d, f_d, e, f_c)
+        sat += parts.sat == 1.0
+        for name in ("u", "F_d", "f_d", "e", "f_c", "raw", "sat", "xi", "xD"):
+            assert getattr(fast, name) == getattr(parts, name), (k, name)
+        assert u == parts.u
+    assert sat > 100  # the clip and the anti-windup were exercised
