@@ -55,8 +55,7 @@ class Road(CosimSlave):
         xa = V * (t - t0)
         xb = V * (t + h - t0)
         prof = self._prof
-        Ib = prof.integral(xb)
+        Ib, self.z_point = prof.integral_height(xb)
         Ia = self._I_prev if self._x_prev == xa else prof.integral(xa)
-        self.z_point = prof.height(xb)
         self.z = (Ib - Ia) / (xb - xa) if xb - xa > 1e-15 else self.z_point
         self.x, self._x_prev, self._I_prev = xb, xb, Ib

@@ -113,6 +113,10 @@ class Profile:
         dx = xs[i + 1] - xs[i]
         return self.c[i] + zs[i] * s + 0.5 * (zs[i + 1] - zs[i]) / dx * s * s
 
+    def integral_height(self, x: float) -> tuple[float, float]:
+        """``(integral(x), height(x))`` [m^2, m] in one call (the road FMU needs both every step)."""
+        return self.integral(x), self.height(x)
+
     def mean(self, xa: float, xb: float) -> float:
         """Mean height [m] over ``[xa, xb]``; the point height when ``xb == xa``."""
         if xb - xa <= 1e-15:
@@ -182,6 +186,19 @@ class StochasticProfile(Profile):
         i = int((x - self.x[0]) / self.dx)
         s = x - self.x[i]
         return self.c[i] + self.z[i] * s + 0.5 * (self.z[i + 1] - self.z[i]) / self.dx * s * s
+
+    def integral_height(self, x: float) -> tuple[float, float]:
+        """:meth:`integral` and :meth:`height` at ``x`` with one segment search (the same expressions)."""
+        xs = self.x
+        while x >= xs[-1]:
+            self._extend(x)
+        if x <= xs[0]:
+            return self.z[0] * (x - xs[0]), self.z[0]
+        i = int((x - xs[0]) / self.dx)
+        s = x - xs[i]
+        zs, dx = self.z, self.dx
+        z0, z1 = zs[i], zs[i + 1]
+        return self.c[i] + z0 * s + 0.5 * (z1 - z0) / dx * s * s, z0 + (z1 - z0) * s / dx
 
 
 def brick(x1: float, x2: float, height: float = 0.105, length: float = 0.065) -> Profile:

@@ -255,3 +255,17 @@ def test_inline_controller_step_equals_its_parts(feedforward, K_d):
             assert getattr(fast, name) == getattr(parts, name), (k, name)
         assert u == parts.u
     assert sat > 100  # the clip and the anti-windup were exercised
+
+
+def test_integral_height_equals_integral_and_height():
+    """``integral_height`` (one segment search, for the road FMU) is bit for bit ``(integral, height)``, also
+    where it extends the stochastic profile and before its start."""
+    import random
+
+    rng = random.Random(2)
+    for prof, again in ((StochasticProfile(0.005, 0.5, 4), StochasticProfile(0.005, 0.5, 4)),
+                        (brick(1.0, 2.0), brick(1.0, 2.0))):
+        x = -0.5
+        for _ in range(3000):
+            x += rng.uniform(0.0, 0.05)
+            assert prof.integral_height(x) == (again.integral(x), again.height(x))
