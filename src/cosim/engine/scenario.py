@@ -282,39 +282,72 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
         finally:
             loader.dispose()
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark else None
-        if isinstance(exc, yaml.reader.ReaderError):  # e.g. control characters of a binary file
-            line = text.count("\n", 0, exc.position) + 1
-            msg = f"not a text {what} file: character #x{exc.character:04x} at line {line} ({exc.reason})" \
-                if isinstance(exc.character, int) else f"malformed YAML: {exc.reason}"
-        else:
-            msg = f"malformed YAML: {getattr(exc, 'problem', None) or exc}"
-        raise ScenarioError([Problem(msg, fname, line)]) from None
+        raise ScenarioError([_syntax_problem(exc, text, fname, what)]) from None
     except RecursionError:
         raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
-    problems: list[Problem] = []
-    count = [0]
-    seen: set[int] = set()
+    check = _NodeCheck(fname)
+    if node is not None:
+        try:
+            check.walk(node, set())
+        except RecursionError:
+            raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
+    if check.problems:
+        raise ScenarioError(sorted(check.problems, key=lambda p: p.line or 0))
+    lines = _Lines(node)
+    try:
+        data = yaml.SafeLoader("").construct_document(node) if node is not None else None
+    except yaml.YAMLError as exc:  # e.g. a bad merge key, an unknown tag
+        mark = getattr(exc, "problem_mark", None)
+        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
+                                     mark.line + 1 if mark else None)]) from None
+    return data, lines
 
-    def walk(n, stack):
-        count[0] += 1
-        if count[0] > MAX_YAML_NODES:
+
+def _syntax_problem(exc: yaml.YAMLError, text: str, fname: str, what: str) -> Problem:
+    """The problem of a YAML error while composing ``text``: a reader error (e.g. control characters of a
+    binary file) located by its position, any other at its mark."""
+    mark = getattr(exc, "problem_mark", None)
+    line = mark.line + 1 if mark else None
+    if isinstance(exc, yaml.reader.ReaderError):  # e.g. control characters of a binary file
+        line = text.count("\n", 0, exc.position) + 1
+        msg = f"not a text {what} file: character #x{exc.character:04x} at line {line} ({exc.reason})" \
+            if isinstance(exc.character, int) else f"malformed YAML: {exc.reason}"
+    else:
+        msg = f"malformed YAML: {getattr(exc, 'problem', None) or exc}"
+    return Problem(msg, fname, line)
+
+
+class _NodeCheck:
+    """Walks a composed YAML node graph (aliases followed at every use): counts the nodes against
+    :data:`MAX_YAML_NODES` and rejects recursive aliases (both at once, as :class:`ScenarioError`), and
+    collects every duplicate mapping key in ``problems``."""
+
+    def __init__(self, fname: str):
+        self.fname = fname
+        self.problems: list[Problem] = []
+        self.count = 0
+        self.seen: set[int] = set()
+
+    def walk(self, n, stack):
+        fname = self.fname
+        self.count += 1
+        if self.count > MAX_YAML_NODES:
             raise ScenarioError([Problem(f"YAML expands to more than {MAX_YAML_NODES} nodes through aliases "
                                          "(an alias bomb?)", fname, n.start_mark.line + 1)])
         if id(n) in stack:
             raise ScenarioError([Problem("recursive YAML alias: a node contains itself", fname,
                                          n.start_mark.line + 1)])
-        first = id(n) not in seen
-        seen.add(id(n))
+        first = id(n) not in self.seen
+        self.seen.add(id(n))
         if isinstance(n, yaml.MappingNode):
             if first:
                 keys: dict = {}
                 for k, _ in n.value:
                     if isinstance(k, yaml.ScalarNode) and k.value != "<<":
                         if k.value in keys:
-                            problems.append(Problem(f"duplicate key {k.value!r} (first at line {keys[k.value]}); "
-                                                    "YAML would keep only the last", fname, k.start_mark.line + 1))
+                            self.problems.append(Problem(f"duplicate key {k.value!r} (first at line "
+                                                         f"{keys[k.value]}); YAML would keep only the last",
+                                                         fname, k.start_mark.line + 1))
                         else:
                             keys[k.value] = k.start_mark.line + 1
             children = [c for kv in n.value for c in kv]
@@ -324,24 +357,8 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
             return
         stack.add(id(n))
         for c in children:
-            walk(c, stack)
+            self.walk(c, stack)
         stack.discard(id(n))
-
-    if node is not None:
-        try:
-            walk(node, set())
-        except RecursionError:
-            raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
-    if problems:
-        raise ScenarioError(sorted(problems, key=lambda p: p.line or 0))
-    lines = _Lines(node)
-    try:
-        data = yaml.SafeLoader("").construct_document(node) if node is not None else None
-    except yaml.YAMLError as exc:  # e.g. a bad merge key, an unknown tag
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
-                                     mark.line + 1 if mark else None)]) from None
-    return data, lines
 
 
 def _read_yaml(path: Path) -> tuple[Any, _Lines]:

@@ -276,9 +276,36 @@ def open_ssp(path: Path, step: float | None = None, stop: float | None = None, a
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
-    from fmpy import read_model_description
+class _SspReader:
+    """Reads the parts of one extracted archive ``tmp`` (shown as ``fname``), collecting every problem found in
+    ``problems``, in the order found, to be reported at once."""
 
+    def __init__(self, tmp: Path, fname: str):
+        self.tmp = tmp
+        self.fname = fname
+        self.problems: list[Problem] = []
+
+    def bad(self, msg, where=None):
+        self.problems.append(Problem(msg, self.fname, None, where))
+
+    def number(self, text, what, where, default=None):
+        if text is None or not text.strip():  # an empty attribute counts as absent
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            self.bad(f"{what} is not a number: {text!r}", where)
+            return default
+
+    def inside(self, src, where):
+        try:
+            return _inside(self.tmp, src, self.fname, where)
+        except ScenarioError as exc:
+            self.problems.extend(exc.problems)
+            return None
+
+
+def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
     from .scenario import _Lines, build_scenario
 
     step_given = step is not None
@@ -289,99 +316,20 @@ def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
     system = root.find("ssd:System", NS)
     if system is None:
         raise ScenarioError([Problem("SystemStructure.ssd has no <ssd:System> element", fname)])
-    problems: list[Problem] = []  # every problem of the archive, reported at once
-
-    def bad(msg, where=None):
-        problems.append(Problem(msg, fname, None, where))
-
-    def number(text, what, where, default=None):
-        if text is None or not text.strip():  # an empty attribute counts as absent
-            return default
-        try:
-            return float(text)
-        except ValueError:
-            bad(f"{what} is not a number: {text!r}", where)
-            return default
-
-    def inside(src, where):
-        try:
-            return _inside(tmp, src, fname, where)
-        except ScenarioError as exc:
-            problems.extend(exc.problems)
-            return None
-
-    comps = {}
-    for c in system.findall("ssd:Elements/ssd:Component", NS):
-        name, src = c.get("name"), c.get("source")
-        fmu = inside(src, name)
-        if fmu is not None and not fmu.is_file():
-            bad(f"component FMU {src!r} is missing from the archive", name)
-        params = {}
-        for pb in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
-            if pb.get("source"):
-                psrc = pb.get("source")
-                ssv = inside(psrc, name)
-                if ssv is None:
-                    continue
-                if not ssv.is_file():
-                    bad(f"parameter set {psrc!r} is missing from the archive", name)
-                    continue
-                try:
-                    ps = _parse_xml(ssv, fname, f"parameter set {psrc!r}")
-                except ScenarioError as exc:
-                    problems.extend(Problem(p.message, p.file, p.line, p.where or name) for p in exc.problems)
-                    continue
-            else:
-                ps = pb.find("ssd:ParameterValues/ssv:ParameterSet", NS)
-                if ps is None:
-                    bad("parameter binding with neither a source nor inline ParameterValues", name)
-                    continue
-            prefix = pb.get("prefix", "")
-            for p in ps.findall("ssv:Parameters/ssv:Parameter", NS):
-                pname = p.get("name")
-                if prefix and pname.startswith(prefix):
-                    pname = pname[len(prefix):]
-                try:
-                    params[pname] = _value(p)
-                except (TypeError, ValueError) as exc:
-                    bad(f"bad value: {exc}", f"{name}.{pname}")
-        comps[name] = {"fmu": str(fmu) if fmu is not None else "", "parameters": params}
-    conns = []
-    for c in system.findall("ssd:Connections/ssd:Connection", NS):
-        item = {"from": f"{c.get('startElement')}.{c.get('startConnector')}",
-                "to": f"{c.get('endElement')}.{c.get('endConnector')}"}
-        lt = c.find("ssc:LinearTransformation", NS)
-        if lt is not None:
-            item["gain"] = number(lt.get("factor"), "LinearTransformation factor", item["to"], 1.0)
-            item["offset"] = number(lt.get("offset"), "LinearTransformation offset", item["to"], 0.0)
-            item["convert_units"] = False  # the transformation is the whole conversion
-        conns.append(item)
+    rd = _SspReader(tmp, fname)  # every problem of the archive, reported at once
+    comps = _components(rd, system)
+    conns = _connections(rd, system)
     de = root.find("ssd:DefaultExperiment", NS)
     ours = de.find(f"ssd:Annotations/ssc:Annotation[@type='{COSIM_ANNOTATION}']/{{{COSIM_NS}}}Experiment", NS) \
         if de is not None else None
-    start = number(de.get("startTime"), "DefaultExperiment startTime", "experiment.start", 0.0) if de is not None \
-        else 0.0
-    stop_ = stop if stop is not None else (number(de.get("stopTime"), "DefaultExperiment stopTime", "experiment.stop")
-                                           if de is not None else None)
-    if step is None and ours is not None and ours.get("step"):
-        step = number(ours.get("step"), f"{COSIM_ANNOTATION} annotation step", "experiment.step")
-    if step is None:  # OSP/libcosim's annotation of the default experiment
-        fixed = next((el for el in root.iter() if str(el.tag).endswith("}FixedStepAlgorithm")), None)
-        if fixed is not None and fixed.get("baseStepSize"):
-            step = number(fixed.get("baseStepSize"), "FixedStepAlgorithm baseStepSize", "experiment.step")
+    start, stop_, step = _experiment_times(rd, root, de, ours, step, stop)
     rec = ours.find(f"{{{COSIM_NS}}}Record", NS) if ours is not None else None
-    interval = number(rec.get("interval"), f"{COSIM_ANNOTATION} annotation record interval", "record.interval") \
+    interval = rd.number(rec.get("interval"), f"{COSIM_ANNOTATION} annotation record interval", "record.interval") \
         if rec is not None and not step_given else None
-    if problems:
-        raise ScenarioError(problems)
+    if rd.problems:
+        raise ScenarioError(rd.problems)
     if step is None and comps:
-        try:
-            first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
-        except Exception as exc:  # fmpy raises plain exceptions for unreadable FMUs
-            raise ScenarioError([Problem(f"cannot read the first FMU for its step size: {exc}", fname,
-                                         None, next(iter(comps)))]) from None
-        if first.defaultExperiment is not None and first.defaultExperiment.stepSize:
-            step = float(first.defaultExperiment.stepSize)
+        step = _first_fmu_step(comps, fname)
     if step is None or stop_ is None:
         raise ScenarioError([Problem("SSP gives no step size or stop time: pass --step/--stop", fname)])
     experiment = {"start": start, "stop": stop_, "step": step}
@@ -395,3 +343,98 @@ def _scenario_from(tmp: Path, path: Path, fname: str, step, stop, algorithm):
         if interval is not None:
             data["record"]["interval"] = interval
     return build_scenario(data, _Lines(None), path, display=fname)
+
+
+def _components(rd: _SspReader, system: ET.Element) -> dict:
+    """The scenario's components (``{name: {"fmu", "parameters"}}``) from the ``<ssd:Component>`` elements."""
+    comps = {}
+    for c in system.findall("ssd:Elements/ssd:Component", NS):
+        name, src = c.get("name"), c.get("source")
+        fmu = rd.inside(src, name)
+        if fmu is not None and not fmu.is_file():
+            rd.bad(f"component FMU {src!r} is missing from the archive", name)
+        params = {}
+        for pb in c.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+            ps = _parameter_set(rd, pb, name)
+            if ps is None:
+                continue
+            prefix = pb.get("prefix", "")
+            for p in ps.findall("ssv:Parameters/ssv:Parameter", NS):
+                pname = p.get("name")
+                if prefix and pname.startswith(prefix):
+                    pname = pname[len(prefix):]
+                try:
+                    params[pname] = _value(p)
+                except (TypeError, ValueError) as exc:
+                    rd.bad(f"bad value: {exc}", f"{name}.{pname}")
+        comps[name] = {"fmu": str(fmu) if fmu is not None else "", "parameters": params}
+    return comps
+
+
+def _parameter_set(rd: _SspReader, pb: ET.Element, name: str) -> ET.Element | None:
+    """The ``<ssv:ParameterSet>`` of one parameter binding of component ``name``: its ``.ssv`` file or the
+    inline ``ParameterValues``; None (the problem recorded) if there is none."""
+    if pb.get("source"):
+        psrc = pb.get("source")
+        ssv = rd.inside(psrc, name)
+        if ssv is None:
+            return None
+        if not ssv.is_file():
+            rd.bad(f"parameter set {psrc!r} is missing from the archive", name)
+            return None
+        try:
+            return _parse_xml(ssv, rd.fname, f"parameter set {psrc!r}")
+        except ScenarioError as exc:
+            rd.problems.extend(Problem(p.message, p.file, p.line, p.where or name) for p in exc.problems)
+            return None
+    ps = pb.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+    if ps is None:
+        rd.bad("parameter binding with neither a source nor inline ParameterValues", name)
+    return ps
+
+
+def _connections(rd: _SspReader, system: ET.Element) -> list[dict]:
+    """The scenario's connections from the ``<ssd:Connection>`` elements; a ``LinearTransformation`` gives the
+    gain and offset and is the whole unit conversion."""
+    conns = []
+    for c in system.findall("ssd:Connections/ssd:Connection", NS):
+        item = {"from": f"{c.get('startElement')}.{c.get('startConnector')}",
+                "to": f"{c.get('endElement')}.{c.get('endConnector')}"}
+        lt = c.find("ssc:LinearTransformation", NS)
+        if lt is not None:
+            item["gain"] = rd.number(lt.get("factor"), "LinearTransformation factor", item["to"], 1.0)
+            item["offset"] = rd.number(lt.get("offset"), "LinearTransformation offset", item["to"], 0.0)
+            item["convert_units"] = False  # the transformation is the whole conversion
+        conns.append(item)
+    return conns
+
+
+def _experiment_times(rd: _SspReader, root: ET.Element, de: ET.Element | None, ours: ET.Element | None, step,
+                      stop) -> tuple:
+    """``(start, stop, step)`` [s] from the caller's ``step``/``stop``, else the ``DefaultExperiment`` ``de``,
+    our annotation ``ours`` and OSP's ``FixedStepAlgorithm``; ``stop`` and ``step`` may still be None."""
+    start = rd.number(de.get("startTime"), "DefaultExperiment startTime", "experiment.start", 0.0) \
+        if de is not None else 0.0
+    stop_ = stop if stop is not None else (rd.number(de.get("stopTime"), "DefaultExperiment stopTime",
+                                                     "experiment.stop") if de is not None else None)
+    if step is None and ours is not None and ours.get("step"):
+        step = rd.number(ours.get("step"), f"{COSIM_ANNOTATION} annotation step", "experiment.step")
+    if step is None:  # OSP/libcosim's annotation of the default experiment
+        fixed = next((el for el in root.iter() if str(el.tag).endswith("}FixedStepAlgorithm")), None)
+        if fixed is not None and fixed.get("baseStepSize"):
+            step = rd.number(fixed.get("baseStepSize"), "FixedStepAlgorithm baseStepSize", "experiment.step")
+    return start, stop_, step
+
+
+def _first_fmu_step(comps: dict, fname: str) -> float | None:
+    """The default step size [s] of the first component's FMU, or None if it gives none."""
+    from fmpy import read_model_description
+
+    try:
+        first = read_model_description(next(iter(comps.values()))["fmu"], validate=False)
+    except Exception as exc:  # fmpy raises plain exceptions for unreadable FMUs
+        raise ScenarioError([Problem(f"cannot read the first FMU for its step size: {exc}", fname,
+                                     None, next(iter(comps)))]) from None
+    if first.defaultExperiment is not None and first.defaultExperiment.stepSize:
+        return float(first.defaultExperiment.stepSize)
+    return None

@@ -13,12 +13,29 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
+
+    n_fit = model.n_fit
+    return [_residual_velocity(rec, n_fit, F_base, F_final, out / "residual_velocity.png"),
+            _residual_time(rec, n_fit, F_base, F_final, out / "residual_time.png"),
+            _fv_loops(rec, n_fit, F_base, F_final, out / "fv_loops.png"),
+            _residual_psd(rec, F_base, F_final, out / "residual_psd.png")]
+
+
+def _save(fig, path: Path) -> Path:
+    """Lay out ``fig``, write it to ``path`` (PNG, 110 dpi) and close it."""
     import matplotlib.pyplot as plt
 
-    from ..engine.metrics import psd
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
-    paths = []
-    n_fit = model.n_fit
+
+def _residual_velocity(rec, n_fit: int, F_base, F_final, path: Path) -> Path:
+    """Residual [N] against velocity, per band: fit part against held-out part (the samples from ``n_fit`` on),
+    baseline beside calibrated."""
+    import matplotlib.pyplot as plt
+
     held = slice(n_fit, None)
     # residual against velocity, per band: fit part vs held-out part, baseline vs calibrated
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
@@ -38,10 +55,12 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("residual [N]")
     axes[0].legend(markerscale=8, fontsize=8, loc="best")
-    fig.tight_layout()
-    paths.append(out / "residual_velocity.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
+
+
+def _residual_time(rec, n_fit: int, F_base, F_final, path: Path) -> Path:
+    """Residual [N] and voltage [V] against time, the held-out span (from sample ``n_fit``) shaded."""
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
     ax[0].plot(rec.t, F_base - rec.F, lw=0.4, label="baseline")
@@ -53,10 +72,12 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
     ax[1].axvspan(rec.t[n_fit], rec.t[-1], color="tab:orange", alpha=0.12)
     ax[1].set_ylabel("voltage u [V]")
     ax[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    paths.append(out / "residual_time.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
+
+
+def _fv_loops(rec, n_fit: int, F_base, F_final, path: Path) -> Path:
+    """Force-velocity loops over 1 s of the held-out part (from sample ``n_fit``): measured, baseline, calibrated."""
+    import matplotlib.pyplot as plt
 
     t0 = rec.t[n_fit] + 0.1 * (rec.t[-1] - rec.t[n_fit])
     sel = (rec.t >= t0) & (rec.t <= t0 + 1.0)
@@ -69,10 +90,14 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
     ax.legend()
     ax.grid(alpha=0.3)
     ax.set_title(f"force-velocity loops, held-out 1 s from t = {t0:.1f} s")
-    fig.tight_layout()
-    paths.append(out / "fv_loops.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return _save(fig, path)
+
+
+def _residual_psd(rec, F_base, F_final, path: Path) -> Path:
+    """Residual PSD [N^2/Hz] of the baseline and the calibrated FMU on a log frequency axis."""
+    import matplotlib.pyplot as plt
+
+    from ..engine.metrics import psd
 
     fig, ax = plt.subplots(figsize=(7, 4))
     seg = min(2.0, 0.25 * rec.t[-1])
@@ -83,8 +108,4 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
     ax.set_ylabel("residual PSD [N$^2$/Hz]")
     ax.legend()
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    paths.append(out / "residual_psd.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
-    return paths
+    return _save(fig, path)

@@ -210,15 +210,19 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
     from models.optimised_gains import GAINS
 
     K_p, K_i, K_d = GAINS[("nominal", 0.0001)]
-    out = []
     stop_h = QUICK_STOP if quick else STOP["hump"]
     stop_s = QUICK_STOP if quick else STOP["stochastic"]
+    out = [_remark_smith(table, stop_h, progress)]
+    out += _remarks_tuning((K_p, K_i, K_d), stop_h, stop_s, progress)
+    out += _remark_low_velocity(runs)
+    out += _remarks_zone_exit(runs)
+    out += _remark_overshoot(table)
+    out += _remark_hil(hil)
+    return out
 
-    def manual(road, stop, **g):
-        gains = {"tuning": "manual", "K_p": K_p, "K_i": K_i, "K_d": K_d}
-        gains.update(g)
-        return run_metrics(run_doc(scenario_doc(road, "nominal", "pid", stop, gains)))["rms_comp"]
 
+def _remark_smith(table: dict, stop_h: float, progress) -> dict:
+    """Remark 1: the Smith predictor under saturation, on the hump (``stop_h`` [s]), without and with anti-windup."""
     # 1. Smith predictor wrecked by saturation
     progress("remarks: Smith predictor under saturation (demand 1.3 x passive, beyond the hard curve)")
     sat_runs = {m: run_metrics(run_doc(scenario_doc("hump", "nominal", m, stop_h, {"scale": 1.3})))
@@ -226,11 +230,24 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
     r_sat = sat_runs["smith"]["rms_comp"] / sat_runs["smith_aw"]["rms_comp"]
     ratios = [table["smith"][rd][vl]["rms_comp"] / table["smith_aw"][rd][vl]["rms_comp"]
               for rd in table.get("smith", {}) for vl in table["smith"][rd]] if "smith" in table and "smith_aw" in table else []
-    out.append({"remark": "The Smith predictor is wrecked by the valve's saturation (§6.6)",
-                "measure": "RMS_comp smith / smith_aw, hump, nominal valve, desired force 1.3 x passive (saturating)",
-                "value": r_sat, "also": {"median ratio over the comparison": float(np.median(ratios)) if ratios else None,
-                                         "smith": sat_runs["smith"], "smith_aw": sat_runs["smith_aw"]},
-                "reproduced": "yes" if r_sat > 1.5 else ("partly" if r_sat > 1.1 else "no")})
+    return {"remark": "The Smith predictor is wrecked by the valve's saturation (§6.6)",
+            "measure": "RMS_comp smith / smith_aw, hump, nominal valve, desired force 1.3 x passive (saturating)",
+            "value": r_sat, "also": {"median ratio over the comparison": float(np.median(ratios)) if ratios else None,
+                                     "smith": sat_runs["smith"], "smith_aw": sat_runs["smith_aw"]},
+            "reproduced": "yes" if r_sat > 1.5 else ("partly" if r_sat > 1.1 else "no")}
+
+
+def _remarks_tuning(optimised: tuple, stop_h: float, stop_s: float, progress) -> list[dict]:
+    """Remarks 2 and 3: K_d up on the hump (``stop_h`` [s]), K_i down on the stochastic road (``stop_s`` [s]),
+    from the Ziegler-Nichols tuning and from the ``optimised`` gains ``(K_p, K_i [s], K_d [s])``."""
+    K_p, K_i, K_d = optimised
+
+    def manual(road, stop, **g):
+        gains = {"tuning": "manual", "K_p": K_p, "K_i": K_i, "K_d": K_d}
+        gains.update(g)
+        return run_metrics(run_doc(scenario_doc(road, "nominal", "pid", stop, gains)))["rms_comp"]
+
+    out = []
     # 2./3. the study's tuning remarks, from its Ziegler-Nichols start (the study went from ZN to its optimised
     # ratios K_i 0.5 -> 0.35 T_0, K_d 0.125 -> 0.22 T_0) and, as extra information, around our optimum
     from models.controller import pid_gains
@@ -255,6 +272,13 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
                            "step); also our optimised gains vs K_i x 0.5",
                 "value": {"zn": ki_zn[0], "zn_K_i_0.35T0": ki_zn[1], "optimised": ki_opt[0], "optimised_K_i_x0.5": ki_opt[1]},
                 "reproduced": _lower_is_reproduced(ki_zn[1], ki_zn[0])})
+    return out
+
+
+def _remark_low_velocity(runs: dict) -> list[dict]:
+    """Remark 4 (when both PID stochastic runs, App. D and nominal valve, are in ``runs``): the low-velocity
+    problem."""
+    out = []
     # 4. the valve is slow at low velocity: the low-velocity problem
     if ("pid", "stochastic", "appendix_d") in runs and ("pid", "stochastic", "nominal") in runs:
         lo_d = _low_velocity(runs[("pid", "stochastic", "appendix_d")])
@@ -267,6 +291,12 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
                     # partly: worse at low velocity with both valves, not more with App. D
                     "reproduced": ("yes" if lo_d > 1.2 * lo_n and lo_d > 1.0 else
                                    "partly" if lo_d > 1.0 and lo_n > 1.0 else "no")})
+    return out
+
+
+def _remarks_zone_exit(runs: dict) -> list[dict]:
+    """Remark 5, per road and valve with both overshoot runs in ``runs``: the transient on leaving the zone."""
+    out = []
     # 5. overshoot compensator: transient on leaving the zone, removed by the smoothed exit
     for road in ("hump", "stochastic"):
         for valve in ("nominal", "appendix_d"):
@@ -285,6 +315,12 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
                                       "exits_abrupt": na, "exits_smooth": nb},
                             "reproduced": ("yes" if n_ok == 2 else "partly" if n_ok == 1 else "no") if ok else
                             "not exercised (no zone exit)"})
+    return out
+
+
+def _remark_overshoot(table: dict) -> list[dict]:
+    """Remark 6 (with the overshoot and PID modes in ``table``): the overshoot compensator against the PID."""
+    out = []
     # 6. overshoot compensator vs the PID overall
     if "overshoot" in table and "pid" in table:
         gain = [table["overshoot_smooth"][rd]["appendix_d"]["rms_comp"] / table["pid"][rd]["appendix_d"]["rms_comp"]
@@ -292,6 +328,12 @@ def remarks(table: dict, runs: dict, hil: dict | None, quick: bool, progress=pri
         out.append({"remark": "The overshoot compensator improves the force at velocity reversals (§6.6)",
                     "measure": "RMS_comp overshoot_smooth / pid, App. D valve, per road", "value": gain,
                     "reproduced": "yes" if gain and max(gain) < 0.98 else ("partly" if gain and min(gain) < 0.98 else "no")})
+    return out
+
+
+def _remark_hil(hil: dict | None) -> list[dict]:
+    """Remark 7 (with a HIL table): the first-order model fits best overall."""
+    out = []
     # 7. HIL: first order best overall fit
     if hil is not None:
         v = hil_verdict(hil)

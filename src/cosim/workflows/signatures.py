@@ -145,7 +145,22 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
     h = float(t[1] - t[0])
     fs = 1.0 / h
     n = len(r)
-    out: list[Signature] = []
+    out, c, ts = _regression_signatures(r, h, q, v, F_model, dF_valve, has_valve)
+    out.append(_compressibility_signature(c["oil_compressibility"], ts["oil_compressibility"], F_model, F_meas,
+                                          fs, n))
+    out.append(_friction_signature(r, v, v_band, n))
+    if has_valve:
+        out += _valve_signatures(r, t, u, fs, n, ts)
+    out.append(_thermal_fade_signature(r, t, v, F_model, h, n))
+    return out
+
+
+def _regression_signatures(r: np.ndarray, h: float, q: np.ndarray, v: np.ndarray, F_model: np.ndarray,
+                           dF_valve: np.ndarray, has_valve: bool) -> tuple[list[Signature], dict, dict]:
+    """The joint block regression of ``r`` [N] on stroke, loop opening, velocity-driven lag and acceleration
+    (with ``has_valve`` also the valve-driven force's first and second derivative); ``h`` the sample step [s].
+    Returns the gas spring, hysteresis and fluid inertia signatures, and the mean coefficient and the t
+    statistic of every regressor by name."""
     dF = np.gradient(F_model, h)
     dFv = np.gradient(dF_valve, h)
     # joint regression: stroke, loop opening, velocity-driven lag, valve-driven first and second derivative
@@ -164,12 +179,19 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
     coef, tt = block_regression(r, X)
     c = dict(zip(names, coef))
     ts = dict(zip(names, tt))
-    out.append(Signature("gas_spring", "correlation with stroke (coefficient of q - mean q)", c["gas_spring"], "N/m",
-                         ts["gas_spring"], ts["gas_spring"] >= T_EVIDENCE))
-    out.append(Signature("hysteresis", "loop opening (coefficient of the velocity-free part of a Dahl state)",
-                         c["hysteresis"], "N", ts["hysteresis"], ts["hysteresis"] >= T_EVIDENCE))
-    out.append(Signature("fluid_inertia", "force in phase with acceleration (coefficient of dv/dt)",
-                         c["fluid_inertia"], "kg", ts["fluid_inertia"], ts["fluid_inertia"] >= T_EVIDENCE))
+    out = [Signature("gas_spring", "correlation with stroke (coefficient of q - mean q)", c["gas_spring"], "N/m",
+                     ts["gas_spring"], ts["gas_spring"] >= T_EVIDENCE),
+           Signature("hysteresis", "loop opening (coefficient of the velocity-free part of a Dahl state)",
+                     c["hysteresis"], "N", ts["hysteresis"], ts["hysteresis"] >= T_EVIDENCE),
+           Signature("fluid_inertia", "force in phase with acceleration (coefficient of dv/dt)",
+                     c["fluid_inertia"], "kg", ts["fluid_inertia"], ts["fluid_inertia"] >= T_EVIDENCE)]
+    return out, c, ts
+
+
+def _compressibility_signature(coef: float, t_stat: float, F_model: np.ndarray, F_meas: np.ndarray, fs: float,
+                               n: int) -> Signature:
+    """``oil_compressibility`` from its regression coefficient [s] and t, noted with the apparent lag by band
+    (:func:`apparent_lag`); a gain rising above 1 at higher frequency (a resonance) is not evidence."""
     lags = apparent_lag(F_model, F_meas, fs)
     gains = [b["gain"] for b in lags if np.isfinite(b["gain"])]
     resonant = len(gains) >= 2 and max(gains) > 1.0 + 4 * _gain_se(n, fs) and np.argmax(gains) > 0
@@ -177,41 +199,53 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
                                        f"{b['gain']:.3f}" for b in lags if np.isfinite(b["lag_s"]))
     if resonant:
         note += "; the gain rises above 1 at higher frequency: a resonance, not a compressible column"
-    out.append(Signature("oil_compressibility", "lag of the velocity-driven force (coefficient of -dF/dt)",
-                         c["oil_compressibility"], "s", ts["oil_compressibility"],
-                         ts["oil_compressibility"] >= T_EVIDENCE and not resonant, note))
-    # friction: jump across v = 0
-    band = v_band
+    return Signature("oil_compressibility", "lag of the velocity-driven force (coefficient of -dF/dt)",
+                     coef, "s", t_stat, t_stat >= T_EVIDENCE and not resonant, note)
+
+
+def _friction_signature(r: np.ndarray, v: np.ndarray, band: float, n: int) -> Signature:
+    """``coulomb_friction``: the jump of ``r`` [N] across v = 0, mean residual in ``0..band`` [m/s] minus that in
+    ``-band..0``, per block."""
     est = []
     for sl in _blocks(n):
         vb, rb = v[sl], r[sl]
         up, dn = (vb > 0) & (vb < band), (vb < 0) & (vb > -band)
         est.append(np.mean(rb[up]) - np.mean(rb[dn]) if up.sum() > 3 and dn.sum() > 3 else np.nan)
     m, tj = _t(np.array(est))
-    out.append(Signature("coulomb_friction", f"jump across v = 0 (mean residual in 0..{band:.3g} m/s minus "
-                         f"-{band:.3g}..0 m/s)", m, "N", tj, bool(tj >= T_EVIDENCE)))
-    # valve: residual concentrated after voltage steps
-    if has_valve:
-        jump = max(0.2 * (np.percentile(u, 95) - np.percentile(u, 5)), 1e-6)
-        steps = step_times(u, t, jump)
-        after = np.zeros(n, bool)
-        w = max(1, int(round(0.03 * fs)))
-        for k in steps:
-            after[k:k + w] = True
-        ratio = float(np.mean(r[after] ** 2) / np.mean(r[~after] ** 2)) if after.any() and (~after).any() else np.nan
-        base_ms = float(np.mean(r[~after] ** 2)) if (~after).any() else np.nan
-        # per step (the independent events): log of the mean square residual in its window over the level
-        # elsewhere (a log ratio: near 0 for noise, and not ruled by the few largest steps)
-        est = [np.log(max(np.mean(r[k:k + w] ** 2), 1e-300) / max(base_ms, 1e-300)) for k in steps if k + w <= n]
-        m_c, t_c = _t(np.array(est)) if len(est) >= 4 else (float("nan"), 0.0)
-        ev = bool(len(steps) >= 4 and ratio > 1.5 and t_c >= T_EVIDENCE)
-        note = (f"{len(steps)} voltage steps; residual power in the 30 ms after steps / elsewhere = {ratio:.2f} "
-                f"(t over the steps = {t_c:.1f}); t(valve lag) = {ts['valve_lag']:.1f}, "
-                f"t(valve overshoot) = {ts['valve_overshoot']:.1f}")
-        out.append(Signature("valve_dead_time", "residual concentrated after voltage steps (excess residual power "
-                             "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
-        out.append(Signature("valve_second_order", "residual concentrated after voltage steps (excess residual power "
-                             "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note))
+    return Signature("coulomb_friction", f"jump across v = 0 (mean residual in 0..{band:.3g} m/s minus "
+                     f"-{band:.3g}..0 m/s)", m, "N", tj, bool(tj >= T_EVIDENCE))
+
+
+def _valve_signatures(r: np.ndarray, t: np.ndarray, u: np.ndarray, fs: float, n: int,
+                      ts: dict[str, float]) -> list[Signature]:
+    """``valve_dead_time`` and ``valve_second_order``: the residual concentrated in the 30 ms after voltage steps
+    of ``u`` [V] (t over the steps); ``ts`` the regression t statistics, for the note."""
+    jump = max(0.2 * (np.percentile(u, 95) - np.percentile(u, 5)), 1e-6)
+    steps = step_times(u, t, jump)
+    after = np.zeros(n, bool)
+    w = max(1, int(round(0.03 * fs)))
+    for k in steps:
+        after[k:k + w] = True
+    ratio = float(np.mean(r[after] ** 2) / np.mean(r[~after] ** 2)) if after.any() and (~after).any() else np.nan
+    base_ms = float(np.mean(r[~after] ** 2)) if (~after).any() else np.nan
+    # per step (the independent events): log of the mean square residual in its window over the level
+    # elsewhere (a log ratio: near 0 for noise, and not ruled by the few largest steps)
+    est = [np.log(max(np.mean(r[k:k + w] ** 2), 1e-300) / max(base_ms, 1e-300)) for k in steps if k + w <= n]
+    m_c, t_c = _t(np.array(est)) if len(est) >= 4 else (float("nan"), 0.0)
+    ev = bool(len(steps) >= 4 and ratio > 1.5 and t_c >= T_EVIDENCE)
+    note = (f"{len(steps)} voltage steps; residual power in the 30 ms after steps / elsewhere = {ratio:.2f} "
+            f"(t over the steps = {t_c:.1f}); t(valve lag) = {ts['valve_lag']:.1f}, "
+            f"t(valve overshoot) = {ts['valve_overshoot']:.1f}")
+    return [Signature("valve_dead_time", "residual concentrated after voltage steps (excess residual power "
+                      "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note),
+            Signature("valve_second_order", "residual concentrated after voltage steps (excess residual power "
+                      "in the 30 ms after a step, mean log ratio)", m_c, "1", t_c, ev, note)]
+
+
+def _thermal_fade_signature(r: np.ndarray, t: np.ndarray, v: np.ndarray, F_model: np.ndarray, h: float,
+                            n: int) -> Signature:
+    """``thermal_fade``: the per-block relative gain ``<r, F> / <F, F>`` regressed on the block mean of the
+    dissipated power ``|F v|`` [W] low-passed with each of :data:`FADE_TAUS`; the most negative t is kept."""
     # thermal fade: the per-block relative gain against the oil's heat, a first-order lowpass of the dissipated
     # power |F v| with a trial thermal time constant (a damper cools again after a hard stretch, so the gain
     # need not fall monotonically in time); the time constant giving the strongest negative t is reported
@@ -240,10 +274,9 @@ def signatures(r: np.ndarray, *, t: np.ndarray, q: np.ndarray, v: np.ndarray, u:
         if best is None or tf < best[0]:
             best = (tf, float(cf[0]), tau_th)
     tf, slope, tau_best = best
-    out.append(Signature("thermal_fade", f"relative gain <r,F>/<F,F> per block falls with the oil's heat (dissipated "
-                         f"power low-passed with {tau_best:g} s; slope per W)", slope, "1/W", tf,
-                         bool(-tf >= T_EVIDENCE)))
-    return out
+    return Signature("thermal_fade", f"relative gain <r,F>/<F,F> per block falls with the oil's heat (dissipated "
+                     f"power low-passed with {tau_best:g} s; slope per W)", slope, "1/W", tf,
+                     bool(-tf >= T_EVIDENCE))
 
 
 def _gain_se(n: int, fs: float) -> float:
