@@ -1,0 +1,34 @@
+"""The layout shows the architecture (issue 12): the engine does not depend on the workflows, and no
+function in ``src/cosim`` grows past 80 lines."""
+import ast
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "cosim"
+
+
+def _trees():
+    for p in sorted(SRC.rglob("*.py")):
+        yield p, ast.parse(p.read_text(), filename=str(p))
+
+
+def test_the_engine_imports_nothing_from_the_workflows():
+    bad = []
+    for p, tree in _trees():
+        if p.parent.name != "engine":
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                mod = ("." * node.level) + (node.module or "")
+                if "workflows" in mod or (node.level >= 2 and node.module is None
+                                          and any(a.name == "workflows" for a in node.names)):
+                    bad.append(f"{p.name}:{node.lineno} {mod}")
+            elif isinstance(node, ast.Import):
+                bad += [f"{p.name}:{node.lineno} {a.name}" for a in node.names if "cosim.workflows" in a.name]
+    assert not bad, bad
+
+
+def test_no_function_is_longer_than_80_lines():
+    long_ = [f"{p.relative_to(SRC)}:{n.lineno} {n.name} ({n.end_lineno - n.lineno + 1} lines)"
+             for p, tree in _trees() for n in ast.walk(tree)
+             if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and n.end_lineno - n.lineno + 1 > 80]
+    assert not long_, long_
