@@ -14,6 +14,10 @@ Measured in one process, one run:
   pythonfmu FMUs that do nothing: the cost of this architecture (ctypes -> C++ ->
   Python) without physics or master logic;
 * ``ratio_loop_to_floor``: our stepping loop over the floor (target <= 2);
+* ``models``: the same loop with the FMUs' slave objects called in plain Python (no FMI, see
+  :func:`plain_slaves_loop`) minus the same calls on trivial slaves: the models' own Python cost;
+  ``floor + models`` is the least any run of these pythonfmu FMUs can take (the ``faithful`` and
+  ``ecu`` results carry the same figures);
 * ``do_step_us``: each of our FMUs' mean ``fmi2DoStep`` cost, timed on its own with the
   inputs held at typical values;
 * ``whole_process``: the whole command ``cosim run scenarios/stochastic_first_order.yaml
@@ -632,6 +636,8 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
     Master(twin).run()
     master_trivial = time.perf_counter() - t2
     floor2 = floor_loop(trivial, shapes, e.n_steps, e.step)
+    # the models' own Python cost (plain_slaves_loop): floor + models is the least any run of these FMUs takes
+    plain, plain_trivial = plain_slaves_loop(sc), plain_slaves_loop(sc, trivial=True)
     sim_time = e.stop - e.start
     res = {}
     if "scenario" in sections:
@@ -650,6 +656,9 @@ def _scenario_sections(sections: set, repeats: int) -> dict:
             "master_on_trivial": {"wall_s": master_trivial, "floor_s": floor2,
                                   "ratio_to_floor": master_trivial / floor2},
             "do_step_us": do_step_costs(sc),
+            "models": {"plain_slaves_s": plain, "plain_trivial_slaves_s": plain_trivial,
+                       "models_s": plain - plain_trivial, "lower_bound_loop_s": floor + plain - plain_trivial,
+                       "lower_bound_loop_over_floor": (floor + plain - plain_trivial) / floor},
             "targets": {"real_time_factor_min": 20.0, "ratio_loop_to_floor_max": 2.0},
         })
     if "whole_process" in sections:
