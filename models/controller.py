@@ -89,6 +89,10 @@ class ControllerParams:
     feedforward: bool = False
 
     def __post_init__(self):
+        if not self.K_p >= 0:
+            raise ValueError(f"K_p: must be >= 0 (0: no PID action), got {self.K_p}")
+        if not self.N_d > 0:
+            raise ValueError(f"N_d: must be > 0, got {self.N_d}")
         if not self.K_i > 0:
             raise ValueError(f"K_i: must be > 0 s (inf switches the integral off), got {self.K_i}")
         if not self.K_d >= 0:

@@ -199,6 +199,8 @@ def test_cli_version_list_info(fmu_dir):
     line = next(ln for ln in p.stdout.splitlines() if "stochastic_passive.yaml" in ln)
     assert "Passive DAF 95 damper, stochastic 'DAF Bricks' road" in line
     assert "sweeps/passive_scale.yaml" in p.stdout
+    hil = next(ln for ln in p.stdout.splitlines() if "hil_hump_skyhook.yaml" in ln)
+    assert "on the App. D valve damper" in hil  # an abbreviation does not end the sentence
     p = subprocess.run(CLI + ["info", "ControllableDamper"], capture_output=True, text=True)
     lines = p.stdout.splitlines()
     assert len(lines) < 60  # arrays on one line each (was ~130 lines)
@@ -331,3 +333,23 @@ def test_unwritable_results_folder_is_a_clear_error(short, tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match=r"file/run: cannot create the results folder"):
         r.write(tmp_path / "file" / "run")
+
+
+def test_sweep_counts_invalid_cases_apart_from_run_ones(fmu_dir, tmp_path):
+    """One valid, one invalid case: 1 run, 1 invalid (not run), 0 resumed; the CLI summary says so and shows the
+    invalid case's first problem, not the 'scenario has N problems:' header."""
+    import subprocess
+    import sys
+
+    from cosim.workflows.sweep import load_sweep, run_sweep
+
+    f = tmp_path / "mixed.yaml"
+    f.write_text(SWEEP.format(base=Path("scenarios/hump_nominal.yaml").resolve())
+                 .replace(", algorithm: rk4", ""))
+    res = run_sweep(load_sweep(f), tmp_path / "out", serial=True, progress=False)
+    assert (res.ran, res.invalid, res.skipped) == (1, 1, 0)
+    assert [r["status"] for r in res.rows][0] == "ok" and res.rows[1]["status"] != "ok"
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "sweep", str(f), "--out", str(tmp_path / "o2"), "--serial",
+                        "--quiet"], capture_output=True, text=True, timeout=600)
+    assert "2 cases, 1 run, 0 resumed, 1 invalid (not run), 1 failed" in p.stdout, p.stdout + p.stderr
+    assert "failed     case 1" in p.stdout and "experiment.step" in p.stdout.split("failed     case 1")[1]

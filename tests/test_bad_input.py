@@ -315,3 +315,49 @@ def test_duplicated_connection_is_an_error(fmu_dir):
     # the mapping form is the same connection
     text = BASE.replace("  - vehicle.v -> damper.v\n", "  - vehicle.v -> damper.v\n  - {from: vehicle.v, to: damper.v}\n")
     assert len(problems(text)) == 1
+
+
+def test_controller_gains_out_of_range_exit_2_before_t0(fmu_dir, tmp_path):
+    """A negative proportional gain (manual or Smith's) and a zero derivative-filter ratio are located input errors
+    before t=0 (the FMU declares the ranges), not a run that goes ahead or fails at initialisation."""
+    r = cli("run", ROOT / "scenarios" / "stochastic_first_order.yaml", "--set", "controller.tuning=manual",
+            "--set", "controller.K_p=-1", "--set", "controller.N_d=0", "--set", "controller.K_p_smith=-1",
+            "--stop", "1", "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 2, r.stderr
+    for needle in ("controller.K_p: K_p = -1 is out of range: must be >= 0",
+                   "controller.N_d: N_d = 0 is out of range: must be > 0",
+                   "controller.K_p_smith: K_p_smith = -1 is out of range: must be > 0"):
+        assert needle in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_flag_values_are_located_under_their_own_flag(fmu_dir, tmp_path):
+    """``--stop`` (and ``--step``) problems name the flag, not ``--set``; a ``--set`` problem still names ``--set``."""
+    r = cli("run", ROOT / "scenarios" / "hump_passive.yaml", "--stop", "-1", "--set", "road.sped=3",
+            "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert "--stop: experiment.stop: stop must be > start" in r.stderr
+    assert "--set: road.sped: unknown variable 'sped'" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_unknown_fmu_is_one_problem_with_a_hint(fmu_dir, tmp_path):
+    """A misspelt FMU name is reported once, with the nearest FMU we have; its recorded signals and metrics are not
+    reported again as 'not recorded' (they are recorded; the FMU is the problem)."""
+    p = tmp_path / "typo.yaml"
+    p.write_text((ROOT / "scenarios" / "hump_first_order.yaml").read_text()
+                 .replace("fmu: ControllableDamper", "fmu: ControlableDamper"))
+    r = cli("run", p, "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert "scenario has 1 problem:" in r.stderr, r.stderr
+    assert "unknown FMU 'ControlableDamper'" in r.stderr and "did you mean 'ControllableDamper'?" in r.stderr
+    assert "not recorded" not in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bad_reference_folder_is_a_usage_error_before_t0(fmu_dir, tmp_path):
+    """``--plots --reference`` with a folder that holds no run: exit 2 naming --reference, nothing run or written."""
+    r = cli("run", ROOT / "scenarios" / "hump_passive.yaml", "--stop", "2", "--plots", "--reference", tmp_path / "nope",
+            "--out", tmp_path / "o", "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert f"--reference {tmp_path / 'nope'}:" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()

@@ -75,7 +75,7 @@ def test_first_order_fit(fmu_dir):
 def test_ziegler_nichols_tunings():
     z = ziegler_nichols("nominal")
     assert z.ziegler_nichols == pytest.approx((0.6 * z.g_0, 0.5 * z.T_0, 0.125 * z.T_0))
-    assert z.optimised == pytest.approx((0.6 * z.g_0, 0.35 * z.T_0, 0.22 * z.T_0))
+    assert z.study_optimised == pytest.approx((0.6 * z.g_0, 0.35 * z.T_0, 0.22 * z.T_0))
     slow, fast = ziegler_nichols("maximal"), ziegler_nichols("minimal")
     assert fast.T_0 < z.T_0 < slow.T_0  # slower valves oscillate slower
 
@@ -88,3 +88,19 @@ def test_besinger_is_linear_and_delayed():
     assert BesingerDamper().c_hard > BesingerDamper().c_soft > 0
     with pytest.raises(ValueError, match="t_delay: must be >= 0 s, got -1"):
         BesingerDamper(t_delay=-1)
+
+
+def test_cli_tune_names_the_study_rule_not_our_optimised_gains(tmp_path):
+    """``cosim identify tune`` prints and writes the study's K_i = 0.35 T_0, K_d = 0.22 T_0 rule under its own name
+    (``study_optimised``): ``optimised`` is the scipy-optimised cached gains, a different thing."""
+    import json
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "identify", "tune", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "study_optimised:" in p.stdout and "\noptimised:" not in p.stdout
+    z = json.loads((tmp_path / "tune.json").read_text())
+    assert "study_optimised" in z and "optimised" not in z
+    assert z["study_optimised"][1] == pytest.approx(0.35 * z["T_0"])

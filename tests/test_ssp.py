@@ -118,3 +118,23 @@ def test_foreign_ssp_with_inline_parameters_and_linear_transformation(fmu_dir, t
     ref = simulate(load_scenario("scenarios/hump_passive.yaml", overrides={"experiment.stop": STOP}))
     np.testing.assert_allclose(r["vehicle.v"], ref["vehicle.v"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(2 * r["damper.F"], ref["damper.F"], rtol=1e-12, atol=1e-9)
+
+
+def test_export_ssp_of_a_multi_rate_scenario_says_how_and_set_makes_it_single_rate(fmu_dir, tmp_path):
+    """SSP 1.0 has no per-component step: the multi-rate study scenario is refused with the command that works, and
+    ``export-ssp --set 'experiment.step_multiples={}'`` (the same overrides and checks as run --set) exports it."""
+    import subprocess
+    import sys
+    import zipfile
+
+    cmd = [sys.executable, "-m", "cosim.cli", "export-ssp", "scenarios/stochastic_first_order.yaml",
+           "-o", str(tmp_path / "s.ssp")]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 2 and "--set 'experiment.step_multiples={}'" in p.stderr, p.stderr
+    p = subprocess.run(cmd + ["--set", "experiment.step_multiples={}", "--set", "road.speed=30 km/h"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    road = zipfile.ZipFile(tmp_path / "s.ssp").read("resources/road.ssv").decode()
+    assert '<ssv:Parameter name="speed"><ssv:Real value="8.333333333333334" unit="m/s" />' in road  # 30 km/h
+    p = subprocess.run(cmd + ["--set", "road.sped=3"], capture_output=True, text=True)
+    assert p.returncode == 2 and "--set: road.sped: unknown variable 'sped'" in p.stderr

@@ -54,7 +54,7 @@ def serial_table(sweep_file, tmp_path_factory):
 def test_local_cluster_sweep_complete_with_failure(sweep_file, client, tmp_path, serial_table):
     sw = load_sweep(sweep_file)
     res = run_sweep(sw, tmp_path, client=client, progress=False)
-    assert res.ran == 4 and res.skipped == 0
+    assert (res.ran, res.invalid, res.skipped) == (3, 1, 0)  # the bogus case is checked before t=0, not run
     status = [r["status"] for r in res.rows]
     assert status == ["ok", "ok", "failed", "ok"]
     assert "damper.valve: valve = 'bogus' is not one of first_order, minimal, nominal, maximal, custom" in res.rows[2]["error"]

@@ -25,7 +25,7 @@ _LAZY = {
     "sweep": "api", "Scenario": "engine.scenario", "Check": "engine.expectations",
     "SweepResult": "workflows.sweep", "Case": "workflows.sweep",
     "CosimError": "errors", "ScenarioError": "errors", "SimulationError": "errors", "FMUError": "errors",
-    "MetricError": "errors", "diagnose": "workflows.diagnose",
+    "MetricError": "errors", "diagnose": "workflows.diagnose", "DiagnoseResult": "workflows.diagnose",
 }
 __all__ = sorted(_LAZY) + ["__version__"]
 

@@ -94,7 +94,10 @@ def _run(args) -> int:
                 return _run_scenario(args, scenario, formats)
         from .api import load_scenario
 
-        return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin="--set"), formats)
+        origin = {"experiment.stop": "--stop", "experiment.step": "--step", "experiment.algorithm": "--algorithm",
+                  "": "--set"}  # each flag's value located under its own name
+        origin = {k: v for k, v in origin.items() if k == "" or getattr(args, k.split(".")[1]) is not None}
+        return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin=origin), formats)
     finally:
         forget_extracted()  # the FMUs' extraction folders (main() leaves with os._exit: no atexit handlers)
 
@@ -108,6 +111,7 @@ def _run_scenario(args, scenario, formats) -> int:
     from .engine.results import prepare_out_dir
 
     precision = args.precision or DEFAULT_PRECISION
+    reference = _reference(args)  # read before t=0: a bad --reference folder costs no run
     for w in scenario.warnings:
         print(f"cosim: warning: {w}", file=sys.stderr)
     out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
@@ -120,7 +124,7 @@ def _run_scenario(args, scenario, formats) -> int:
     checks = check_expectations(scenario, result)
     paths = write_run(result, out, formats, precision, checks)
     try:
-        plots = Result(result, scenario, out).plot(out=out, reference=_reference(args)) if args.plots else []
+        plots = Result(result, scenario, out).plot(out=out, reference=reference) if args.plots else []
     except OSError as exc:
         raise OutputError(f"plots in {out}: {exc.strerror or exc} (results and summary.json are written)") from None
     _report_run(args, scenario, result, checks, paths, plots)
@@ -129,11 +133,15 @@ def _run_scenario(args, scenario, formats) -> int:
 
 
 def _reference(args):
+    """The ``--reference`` results folder, read; a folder it cannot read is a usage error naming the option."""
     if not getattr(args, "reference", None):
         return None
     from .api import read_results
 
-    return read_results(args.reference)
+    try:
+        return read_results(args.reference)
+    except (CosimError, OSError, ValueError) as exc:
+        raise UsageError(f"--reference {args.reference}: {exc}") from None
 
 
 def _report_run(args, scenario, result, checks, paths, plots) -> None:
@@ -183,10 +191,17 @@ def _keep(result, out: Path, formats, precision, what: str) -> None:
 
 
 def _export_ssp(args) -> int:
-    from .engine.scenario import load_scenario
+    from .engine.scenario import load_scenario, parse_override
     from .engine.ssp import export_ssp
 
-    path = export_ssp(load_scenario(args.scenario), Path(args.output))
+    sets: dict = {}
+    for text in args.set or []:  # the same overrides and checks as run --set
+        try:
+            k, v = parse_override(text)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        sets[k] = v
+    path = export_ssp(load_scenario(args.scenario, overrides=sets or None, origin="--set"), Path(args.output))
     print(f"ssp        {path}")
     return 0
 
@@ -212,8 +227,11 @@ def _describe(path: Path) -> str:
         first = text.lstrip().splitlines()[0] if text.strip() else ""
         desc = first.lstrip("# ").strip() if first.startswith("#") else ""
     desc = " ".join(str(desc).split())
-    m = desc.find(". ")
-    desc = desc[: m + 1] if m > 0 else desc
+    import re
+
+    # a sentence ends at ". " before a capital letter, not after an abbreviation (App. D, e.g., cf., Fig. 3)
+    m = re.search(r"(?<!\bApp)(?<!\bFig)(?<!\be\.g)(?<!\bi\.e)(?<!\bcf)(?<!\bEq)\.\s+(?=[A-Z(])", desc)
+    desc = desc[: m.start() + 1] if m else desc
     return desc if len(desc) <= 110 else desc[:107] + "..."
 
 
@@ -370,7 +388,8 @@ def _identify(args) -> int:
         z = idf.ziegler_nichols(valve)
         print(f"g_0 = {z.g_0:.4f}, T_0 = {1000 * z.T_0:.3f} ms (valve {z.valve}, h = {z.step} s)")
         print(f"Ziegler-Nichols: K_p = {z.ziegler_nichols[0]:.4f}, K_i = {z.ziegler_nichols[1]:.5f} s, K_d = {z.ziegler_nichols[2]:.5f} s")
-        print(f"optimised:       K_p = {z.optimised[0]:.4f}, K_i = {z.optimised[1]:.5f} s, K_d = {z.optimised[2]:.5f} s")
+        print(f"study_optimised: K_p = {z.study_optimised[0]:.4f}, K_i = {z.study_optimised[1]:.5f} s, "
+              f"K_d = {z.study_optimised[2]:.5f} s (the study's rule; tuning = optimised uses cached scipy gains)")
         paths = io.write_json(z, out / "tune.json") if out else []
     for p in paths:
         print(f"{'plot' if p.suffix == '.png' else 'written':<10} {p}")
@@ -397,11 +416,14 @@ def _sweep(args) -> int:
     finally:
         close_client(client)
     failed = [r for r in res.rows if r["status"] != "ok"]
-    print(f"sweep      {sw.name}: {len(res.rows)} cases, {res.ran} run, {res.skipped} resumed, {len(failed)} failed, "
-          f"{res.wall_s:.1f} s")
+    print(f"sweep      {sw.name}: {len(res.rows)} cases, {res.ran} run, {res.skipped} resumed, "
+          f"{res.invalid} invalid (not run), {len(failed)} failed, {res.wall_s:.1f} s")
     for i, r in enumerate(res.rows):
         if r["status"] != "ok":
-            print(f"failed     case {i} {r['params']}: {r['error'].splitlines()[0][:200]}")
+            lines = [ln.strip() for ln in r["error"].splitlines() if ln.strip()] or [""]
+            # "scenario has N problems:" is a header: show the first problem itself
+            first = lines[1] if len(lines) > 1 and lines[0].endswith(":") else lines[0]
+            print(f"failed     case {i} {r['params']}: {first[:200]}")
     print(f"table      {res.table}")
     for p in res.plots:
         print(f"plot       {p}")
@@ -476,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex = cmd("export-ssp", "write a scenario as an SSP 1.0 archive", _export_ssp)
     ex.add_argument("scenario")
     ex.add_argument("-o", "--output", required=True)
+    ex.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE",
+                    help="override a parameter or experiment field before export, as run --set (e.g. "
+                         "'experiment.step_multiples={}' for a multi-rate scenario, which SSP 1.0 cannot hold)")
     cmd("list", "list the shipped scenarios and sweeps with one-line descriptions", _list)
     i = cmd("info", "show an FMU's variables (arrays on one line)", _info)
     i.add_argument("fmu", help="FMU file or name of a built FMU")

@@ -54,7 +54,12 @@ def locate_fmu(ref: str, base_dir: Path | None = None) -> Path:
         tried.append(str(d))
         if p.is_file():
             return p.resolve()
-    raise FMUError(f"unknown FMU {ref!r}: no {ref}.fmu in {', '.join(tried)} (run 'make fmus' to build ours)")
+    import difflib
+
+    have = sorted({f.stem for d in fmu_search_path() if d.is_dir() for f in d.glob("*.fmu")})
+    near = difflib.get_close_matches(ref, have, n=1)
+    hint = f"did you mean {near[0]!r}? " if near else ""
+    raise FMUError(f"unknown FMU {ref!r}: no {ref}.fmu in {', '.join(tried)} ({hint}run 'make fmus' to build ours)")
 
 
 @dataclass(frozen=True)

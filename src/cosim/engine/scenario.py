@@ -215,7 +215,7 @@ class Scenario:
     #: the parsed document the scenario was built from (overrides applied), for re-building
     source: Any = field(default=None, repr=False, compare=False)
 
-    def with_overrides(self, overrides: dict, origin: str = "override") -> "Scenario":
+    def with_overrides(self, overrides: dict, origin: str | dict = "override") -> "Scenario":
         """A new scenario: this one's document with ``overrides`` (validated like the file)."""
         if self.source is None:
             raise ScenarioError([Problem("this scenario cannot take overrides (not built from a document)", self.name)])
@@ -376,7 +376,7 @@ def _read_yaml(path: Path) -> tuple[Any, _Lines]:
 _CONN_RE = re.compile(r"^\s*([A-Za-z_][\w]*)\.(\S+)\s*->\s*([A-Za-z_][\w]*)\.(\S+)\s*$")
 
 
-def load_scenario(path: str | Path | dict, overrides: dict | None = None, origin: str = "override") -> Scenario:
+def load_scenario(path: str | Path | dict, overrides: dict | None = None, origin: str | dict = "override") -> Scenario:
     """Read, parse and validate a scenario file (or a mapping of the same schema).
 
     Parameters
@@ -389,8 +389,9 @@ def load_scenario(path: str | Path | dict, overrides: dict | None = None, origin
         ``{"experiment.stop": value}`` (any experiment or record field) over the
         experiment; applied to the parsed document *before* validation, so they pass
         every check the file does (see :func:`apply_overrides`).
-    origin : str
-        How problems in ``overrides`` are located (``--set``, ``set=``, ``sweep case 3``).
+    origin : str or dict
+        How problems in ``overrides`` are located (``--set``, ``set=``, ``sweep case 3``), or a mapping
+        of keys to their origin (see :func:`apply_overrides`).
 
     Raises
     ------
@@ -417,8 +418,11 @@ def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None
 _OVERRIDE_SECTIONS = ("experiment", "record")
 
 
-def apply_overrides(data: Any, overrides: dict | None, origin: str = "override") -> tuple[Any, dict, list[Problem]]:
+def apply_overrides(data: Any, overrides: dict | None, origin: str | dict = "override") -> tuple[Any, dict, list[Problem]]:
     """Apply ``{"component.parameter" | "experiment.field" | "record.field": value}`` to parsed YAML.
+
+    ``origin`` names where the overrides came from in problem messages (``"--set"``), or maps
+    keys to their own origin with ``""`` as the default (``{"experiment.stop": "--stop", "": "--set"}``).
 
     Returns ``(data, marks, problems)``: a copy of ``data`` with the values put in place,
     ``marks`` mapping each overridden document path to ``"origin: key"`` (so a later
@@ -437,7 +441,9 @@ def apply_overrides(data: Any, overrides: dict | None, origin: str = "override")
     marks: dict[tuple, str] = {}
     problems: list[Problem] = []
     comps = data.get("components") if isinstance(data.get("components"), dict) else {}
+    origins = origin if isinstance(origin, dict) else {"": origin}
     for key, value in overrides.items():
+        origin = origins.get(key, origins.get("", "override"))
         head, dot, tail = str(key).partition(".")
         if not dot or not tail:
             problems.append(Problem(f"expected component.parameter or experiment.field, got {key!r}", origin,
@@ -498,7 +504,7 @@ class _Ctx:
 
 
 def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None = None,
-                   display: str | None = None, origin: str = "override") -> Scenario:
+                   display: str | None = None, origin: str | dict = "override") -> Scenario:
     """Validate parsed YAML ``data`` (plus ``overrides``) into a :class:`Scenario` (see :func:`load_scenario`).
 
     The checks run section by section (schema, components, parameters, connections,
@@ -518,7 +524,8 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     _check_inputs(ctx, comps, attempted, fixed_inputs)
     exp = _check_experiment(ctx, comps)
     rec, record_every = _check_record(ctx, comps, conns, exp)
-    metrics = _check_metrics(ctx, rec, exp, record_every)
+    failed = set(spec.components) - set(comps) if spec is not None else set()  # FMUs that could not be read
+    metrics = _check_metrics(ctx, rec, exp, record_every, failed)
     expect = _check_expect(ctx)
     _check_loops(ctx, comps, conns, exp)
     if ctx.problems:
@@ -919,14 +926,20 @@ def _check_metric(ctx: _Ctx, mname: str, m: MetricSpec, rec_names: set, exp: Exp
     return ok
 
 
-def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: int) -> dict[str, Metric]:
-    """Metric kinds are known, their signals recorded, lag settings consistent with the record."""
+def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: int,
+                   failed: set = frozenset()) -> dict[str, Metric]:
+    """Metric kinds are known, their signals recorded, lag settings consistent with the record.
+
+    ``failed``: components whose FMU could not be read (already reported); a signal of theirs is
+    not reported again as "not recorded"."""
     rec_names = {r.name for r in rec}
     units = {r.name: r.our_unit or "1" for r in rec}
     metrics: dict[str, Metric] = {}
     if "record" in ctx.bad:  # no cascade of "not recorded" problems
         return metrics
     for mname, m in ctx.spec.metrics.items():
+        if {str(x).partition('.')[0] for x in (m.signal, m.reference) if x} & failed:
+            continue  # its component's FMU is the problem, reported once
         if _check_metric(ctx, mname, m, rec_names, exp, record_every):
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (exp.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}

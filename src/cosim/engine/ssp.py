@@ -67,8 +67,8 @@ def export_ssp(scenario, out: Path) -> Path:
         from ..errors import FMUError
 
         raise FMUError(f"{scenario.name}: experiment.step_multiples {dict(e.step_multiples)}: SSP 1.0 has no "
-                       "per-component communication step; export a single-rate scenario (override "
-                       "experiment.step_multiples to {}) or run the multi-rate one with cosim run")
+                       "per-component communication step; export it single-rate (cosim export-ssp ... --set "
+                       "'experiment.step_multiples={}', or set= in Python) or run the multi-rate one with cosim run")
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=scenario.name)
     system = ET.SubElement(root, _q("ssd", "System"), name=scenario.name)
     elements = ET.SubElement(system, _q("ssd", "Elements"))
@@ -241,6 +241,8 @@ def import_ssp(path: Path, step: float | None = None, stop: float | None = None,
     """
     path = Path(path)
     fname = str(path)
+    if not path.is_file():
+        raise ScenarioError([Problem("no such file" if not path.exists() else "not a file", fname)])
     try:
         z = zipfile.ZipFile(path)
     except (OSError, zipfile.BadZipFile) as exc:

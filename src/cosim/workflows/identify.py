@@ -256,7 +256,8 @@ class Tuning:
     g_0: float
     T_0: float
     ziegler_nichols: tuple
-    optimised: tuple
+    #: the study's rule K_i = 0.35 T_0, K_d = 0.22 T_0 (tuning = study_optimised), not our scipy-optimised gains
+    study_optimised: tuple
 
 
 def ziegler_nichols(valve: str = "nominal", step: float = 1e-3) -> Tuning:

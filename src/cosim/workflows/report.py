@@ -475,10 +475,10 @@ def _zn_tuning_lines() -> list[str]:
     for m in ("minimal", "nominal", "maximal"):
         z = ziegler_nichols(m)
         zrows.append([m, z.g_0, 1000 * z.T_0, z.ziegler_nichols[0], 1000 * z.ziegler_nichols[1],
-                      1000 * z.ziegler_nichols[2], 1000 * z.optimised[1], 1000 * z.optimised[2]])
+                      1000 * z.ziegler_nichols[2], 1000 * z.study_optimised[1], 1000 * z.study_optimised[2]])
     return ["Automated Ziegler-Nichols: ultimate point of the sampled loop (h = 1 ms) and the study's tunings [55]:",
-            "", _table(["valve", "g_0", "T_0 (ms)", "K_p", "K_i ZN (ms)", "K_d ZN (ms)", "K_i opt (ms)",
-                        "K_d opt (ms)"], zrows), ""]
+            "", _table(["valve", "g_0", "T_0 (ms)", "K_p", "K_i ZN (ms)", "K_d ZN (ms)", "K_i study rule (ms)",
+                        "K_d study rule (ms)"], zrows), ""]
 
 
 def _identification_section(fig: Path, progress) -> list[str]:

@@ -310,7 +310,8 @@ class Case:
 
 @dataclass
 class SweepResult:
-    """Rows in sweep order; ``ran`` and ``skipped`` count cases run now and resumed from disk.
+    """Rows in sweep order; ``ran`` and ``skipped`` count cases run now and resumed from disk, ``invalid``
+    the cases that failed the checks before t=0 and did not run (their rows say why).
 
     ``cases`` gives the rows as typed :class:`Case` records, ``to_pandas()`` as a table
     (one row per case: parameters, status, error, metrics; metric units in ``attrs``).
@@ -324,6 +325,7 @@ class SweepResult:
     plots: list[Path] = field(default_factory=list)
     metric_units: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    invalid: int = 0
 
     @property
     def cases(self) -> list[Case]:
@@ -404,8 +406,9 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     for i, params, cid in todo:
         if i in invalid:
             rows[i] = {"params": params, **_record_invalid(out / "cases" / cid, params, invalid[i])}
-    ran = len(todo)
+    skipped = len(sweep.cases) - len(todo)  # resumed from disk
     todo = [t for t in todo if t[0] not in invalid]
+    ran = len(todo)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -428,8 +431,8 @@ def run_sweep(sweep: Sweep, out: Path, client=None, serial: bool = False, progre
     if bar is not None:
         bar.close()
     table = write_table(sweep, rows, out)
-    res = SweepResult(rows, table, ran, len(sweep.cases) - ran, time.perf_counter() - t0,
-                      metric_units=_metric_units(sweep))
+    res = SweepResult(rows, table, ran, skipped, time.perf_counter() - t0,
+                      metric_units=_metric_units(sweep), invalid=len(invalid))
     try:
         res.plots = sweep_plots(sweep, rows, out)
     except Exception as exc:  # plots are a convenience; the table is the result
