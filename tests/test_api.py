@@ -134,7 +134,9 @@ def test_sweep_cases_are_all_checked_before_any_runs(fmu_dir, tmp_path):
     with pytest.raises(ScenarioError) as ei:
         run_sweep(load_sweep(f), tmp_path / "out", serial=True, progress=False)
     text = str(ei.value)
-    assert "case 0: experiment.algorithm: Input should be 'gauss-seidel' or 'jacobi'" in text
+    # the sweep's own experiment: field is located there, once (not once per case); the case's field in the case
+    assert text.count("experiment.algorithm: Input should be 'gauss-seidel' or 'jacobi'") == 1
+    assert "bad.yaml experiment: experiment.algorithm: Input should be 'gauss-seidel' or 'jacobi'" in text
     assert "case 1: experiment.step: Input should be a valid number" in text
     assert not (tmp_path / "out" / "cases").exists()  # nothing ran
 

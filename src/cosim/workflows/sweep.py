@@ -151,7 +151,8 @@ def check_cases(sweep: Sweep, indices=None) -> dict[int, list[Problem]]:
     Each case's overrides go through :func:`cosim.engine.scenario.load_scenario`, so a typo
     (``experiment.stp``), a bad value (``experiment.algorithm: rk4``, ``step: abc``,
     ``damper.valve: bogus``) or an unknown parameter is found for all cases at once,
-    located as ``<sweep file> case N``. Returns ``{case index: problems}`` of the invalid
+    located as ``<sweep file> case N`` (a field of the sweep's ``experiment:`` as ``<sweep file>
+    experiment``). Returns ``{case index: problems}`` of the invalid
     cases; raises :class:`ScenarioError` with all problems when no case is valid (a
     sweep-level mistake), since then nothing could run.
     """
@@ -160,13 +161,16 @@ def check_cases(sweep: Sweep, indices=None) -> dict[int, list[Problem]]:
     idx = list(range(len(sweep.cases)) if indices is None else indices)
     invalid: dict[int, list[Problem]] = {}
     for i in idx:
+        # a field of the sweep's experiment: (not set again by the case) is located there, not in the case
+        origin = {"": f"{sweep.file} case {i}",
+                  **{f"experiment.{k}": f"{sweep.file} experiment" for k in sweep.experiment
+                     if f"experiment.{k}" not in sweep.cases[i]}}
         try:
-            load_scenario(sweep.base, overrides=case_overrides(sweep.experiment, sweep.cases[i]),
-                          origin=f"{sweep.file} case {i}")
+            load_scenario(sweep.base, overrides=case_overrides(sweep.experiment, sweep.cases[i]), origin=origin)
         except ScenarioError as exc:
             invalid[i] = exc.problems
-    if idx and len(invalid) == len(idx):
-        raise ScenarioError([p for i in idx for p in invalid[i]])
+    if idx and len(invalid) == len(idx):  # each problem once: a sweep-level mistake is the same in every case
+        raise ScenarioError(list(dict.fromkeys(p for i in idx for p in invalid[i])))
     return invalid
 
 
