@@ -374,3 +374,40 @@ def test_diagnose_returns_a_typed_result_over_its_report_json(reports):
     assert yaml.safe_load((rep.folder / "damper_calibrated.yaml").read_text()) == rep.parameters
     with pytest.raises(TypeError):
         rep["final"] = {}  # read-only
+
+
+def test_rounded_time_stamps_keep_the_replay_in_step(tmp_path, fmu_dir):
+    """The second half of the Dyke record, as a native CSV: its time stamps are rounded to 0.1 ms at 3 kHz and its
+    first interval (1.0 ms after decimation) is not its mean step (0.9984 ms). The workflow puts the record on the
+    uniform grid of the mean step, so the re-simulated FMU stays in step with the fit (before: 20 samples out of
+    step after 12 s, final nrmse 1.01 against 0.138 for the fit)."""
+    from cosim.workflows.data import load_rig_data
+
+    d = load_rig_data(DYKE)
+    n = len(d.t)
+    sl = slice(n // 2, n)
+    path = tmp_path / "half.csv"
+    np.savetxt(path, np.column_stack([d.t[sl] - d.t[sl][0], d.q[sl], d.v[sl], d.u[sl], d.F[sl]]), delimiter=",",
+               header="time,displacement,velocity,voltage,force", comments="", fmt="%.10g")
+    rep = diagnose(path, tmp_path / "out", progress=lambda m: None)
+    assert 0 < rep["data"]["time_jitter_s"] < 0.5e-3
+    assert rep["final"]["nrmse"] == pytest.approx(rep["final"]["nrmse_fit_model"], rel=0.02)
+    assert rep.final_nrmse < 0.6 * rep.baseline_nrmse
+
+
+def test_uniform_time_replaces_jitter_and_resamples_irregular_sampling():
+    """Stamps within half a step of the mean grid become that grid; sampling that strays further is resampled."""
+    from cosim.workflows.data import RigData
+    from cosim.workflows.diagnose import uniform_time
+
+    n, h = 2001, 1e-3
+    t = np.round(np.arange(n) * h * 0.9984 + 3e-5 * np.sin(np.arange(n)), 4)  # rounded, jittered stamps
+    x = np.sin(2 * np.pi * 2.0 * t)
+    d = uniform_time(RigData(t, x, x, x, x))
+    step = (t[-1] - t[0]) / (n - 1)
+    assert np.allclose(np.diff(d.t), step, rtol=0, atol=1e-15) and d.meta["time_jitter_s"] < 0.5 * step
+    assert np.array_equal(d.F, x)  # the values are not touched
+    t2 = np.sort(np.concatenate([np.arange(0, 1, 1e-3), np.arange(1, 2, 3e-3)]))  # a rate change: irregular
+    y = np.sin(2 * np.pi * 2.0 * t2)
+    d2 = uniform_time(RigData(t2, y, y, y, y))
+    assert "resampled_hz" in d2.meta and np.allclose(np.diff(d2.t), np.diff(d2.t)[0])

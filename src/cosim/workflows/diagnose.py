@@ -193,8 +193,28 @@ def prepare(path, fs: float | None = None, duration: float | None = None) -> Pre
     has_valve = u_hi - u_lo > 0.05
     if not has_valve:
         u_hi = u_lo + 1.0
+    data = uniform_time(data)
     rec = Record(data.t - data.t[0], data.q, data.v, data.u, data.F)
     return Prepared(data, rec, u_lo, u_hi, has_valve)
+
+
+def uniform_time(data: RigData) -> RigData:
+    """The record on a uniform time grid, as the fit and the re-simulation assume it.
+
+    The step is the mean step ``(t[-1] - t[0]) / (n - 1)``. Time stamps within half a step of
+    that grid (rounded stamps, e.g. 0.1 ms resolution at 3 kHz) are replaced by it; the largest
+    deviation is kept as ``meta["time_jitter_s"]``. Taking the first interval as the step, with
+    such stamps, put the replay 20 samples out of step after 12 s. Sampling that strays further
+    is resampled onto the grid (:meth:`RigData.resample`, ``meta["resampled_hz"]``)."""
+    import dataclasses
+
+    n = len(data.t)
+    h = float(data.t[-1] - data.t[0]) / (n - 1)
+    grid = data.t[0] + np.arange(n) * h
+    jitter = float(np.max(np.abs(data.t - grid)))
+    if jitter > 0.5 * h:
+        return data.resample(1.0 / h)
+    return dataclasses.replace(data, t=grid, meta={**data.meta, "time_jitter_s": jitter})
 
 
 MID_GAIN = 0.05
@@ -627,6 +647,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
                  "decimated_by": prep.data.meta.get("decimated_by", 1),
                  "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
+                 "time_jitter_s": prep.data.meta.get("time_jitter_s"),
+                 "resampled_hz": prep.data.meta.get("resampled_hz"),
                  "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
                  "attribution": attribution(prep.data),
                  "switch_instants": (None if model.switch_idx is None else {
