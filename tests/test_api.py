@@ -165,6 +165,13 @@ def test_api_sweep_returns_typed_cases(fmu_dir, tmp_path):
     df = res.to_pandas()
     assert list(df["damper.scale"]) == [0.8, 1.2] and df.attrs["units"]["rms_F_d"] == "N"
     assert df["rms_F_d"][1] > df["rms_F_d"][0] > 0  # a stiffer passive damper gives more force
+    # every metric of the case (table.csv: the listed ones), and each case's folder, as table.csv names it
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "o" / "table.csv").open()))
+    assert set(rows[0]) - {"results"} <= set(df.columns) and "rms_a_d" in df.columns and "rms_a_d" not in rows[0]
+    assert [Path(x) for x in df["results"]] == [tmp_path / "o" / r["results"] for r in rows]
+    assert all((Path(x) / "summary.json").is_file() for x in df["results"])
 
 
 def test_cli_set_stop_step_algorithm(fmu_dir, tmp_path):

@@ -341,10 +341,13 @@ class SweepResult:
         return out
 
     def to_pandas(self):
+        """One row per case: ``case``, ``id``, the parameters, ``status``, ``error``, every metric the case's
+        scenario computed (``table.csv`` holds the sweep's listed ``metrics:`` only), and ``results``, the case's
+        folder (absolute; ``table.csv`` gives it relative to the sweep's folder). Metric units in ``attrs``."""
         import pandas as pd
 
-        recs = [{"case": c.index, "id": c.id, **c.params, "status": c.status, "error": c.error, **c.metrics}
-                for c in self.cases]
+        recs = [{"case": c.index, "id": c.id, **c.params, "status": c.status, "error": c.error, **c.metrics,
+                 "results": str(c.folder)} for c in self.cases]
         df = pd.DataFrame.from_records(recs)
         df.attrs["units"] = dict(self.metric_units)
         return df
