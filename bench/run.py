@@ -538,7 +538,9 @@ def plain_slaves_loop(scenario, trivial: bool = False) -> float:
         sl.exit_initialization_mode()
         in_vrs = list(range(it.n_in)) if trivial else list(it.in_vrs)[:it.n_in]
         out_vrs = list(range(4, 4 + it.n_out)) if trivial else list(it.out_vrs)[:it.n_out]
-        cols = [col for _, col in sorted(it.ident)] if not it.linear else None
+        if it.linear:  # the scenarios benchmarked here connect plain copies only
+            raise NotImplementedError(f"plain_slaves_loop: {it.name} has connections with gain/offset")
+        cols = [col for _, col in sorted(it.ident)]
         comps.append((sl, in_vrs, out_vrs, cols, offsets.get(it.name, 0), int(e.step_multiples.get(it.name, 1))))
     for fmu in m.fmus.values():
         fmu.fmi2FreeInstance(fmu.component)

@@ -197,10 +197,11 @@ class ControllableDamper:
         f0 = self.f
         self.f = self.valve.step(self.v_sc, h)
         self.F = self.force(v, q)
-        if self.effects is not None:
-            n_sub = self.effects.substeps(h)
+        chain = self._effects  # the attribute, not the property: this runs every step
+        if chain is not None:
+            n_sub = chain.substeps(h)
             subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
-            self.F = self.effects.step(self.F, v, q, h, self.f, self.slope(v), subs)
+            self.F = chain.step(self.F, v, q, h, self.f, self.slope(v), subs)
         return self.F
 
     @property
@@ -217,7 +218,7 @@ class ControllableDamper:
     def _substeps(self, n_sub: int, f0: float, v: float, q: float) -> list:
         """``(F_base, slope)`` at the ends of ``n_sub`` sub-steps, velocity and setting linear from the
         previous sample (the effect chain's ``v_prev``, ``f0``) to this one's (``v``, ``self.f``)."""
-        f1, v0 = self.f, self.effects.v_prev
+        f1, v0 = self.f, self._effects.v_prev
         out = []
         for j in range(1, n_sub):
             r = j / n_sub

@@ -257,22 +257,28 @@ def _remarks_tuning(optimised: tuple, stop_h: float, stop_s: float, progress) ->
     up = ultimate_point(ValveParams.preset("nominal"), 0.0001)
     zp, zi, zd = pid_gains("ziegler_nichols", up.g_0, up.T_0)
     progress("remarks: K_d up on the hump; K_i down on the stochastic road (from Ziegler-Nichols and from our optimum)")
-    kd_zn = (manual("hump", stop_h, K_p=zp, K_i=zi, K_d=zd), manual("hump", stop_h, K_p=zp, K_i=zi, K_d=zd * 0.22 / 0.125))
-    kd_opt = (manual("hump", stop_h), manual("hump", stop_h, K_d=2 * K_d))
-    out.append({"remark": "Increasing K_d helps the hump (§6.4)",
-                "measure": "RMS_comp hump nominal [N]: Ziegler-Nichols K_d = 0.125 T_0 vs 0.22 T_0 (the study's step); "
-                           "also our optimised gains vs K_d x 2",
-                "value": {"zn": kd_zn[0], "zn_K_d_0.22T0": kd_zn[1], "optimised": kd_opt[0], "optimised_K_d_x2": kd_opt[1]},
-                "reproduced": _lower_is_reproduced(kd_zn[1], kd_zn[0])})
-    ki_zn = (manual("stochastic", stop_s, K_p=zp, K_i=zi, K_d=zd),
-             manual("stochastic", stop_s, K_p=zp, K_i=zi * 0.35 / 0.5, K_d=zd))
-    ki_opt = (manual("stochastic", stop_s), manual("stochastic", stop_s, K_i=0.5 * K_i))
-    out.append({"remark": "Lowering K_i (a stronger integral) helps the stochastic road (§6.4)",
-                "measure": "RMS_comp stochastic nominal [N]: Ziegler-Nichols K_i = 0.5 T_0 vs 0.35 T_0 (the study's "
-                           "step); also our optimised gains vs K_i x 0.5",
-                "value": {"zn": ki_zn[0], "zn_K_i_0.35T0": ki_zn[1], "optimised": ki_opt[0], "optimised_K_i_x0.5": ki_opt[1]},
-                "reproduced": _lower_is_reproduced(ki_zn[1], ki_zn[0])})
+    out.append(_gain_remark(
+        manual, "hump", stop_h, dict(K_p=zp, K_i=zi, K_d=zd), dict(K_p=zp, K_i=zi, K_d=zd * 0.22 / 0.125),
+        dict(K_d=2 * K_d), "Increasing K_d helps the hump (§6.4)",
+        "RMS_comp hump nominal [N]: Ziegler-Nichols K_d = 0.125 T_0 vs 0.22 T_0 (the study's step); "
+        "also our optimised gains vs K_d x 2", ("zn", "zn_K_d_0.22T0", "optimised", "optimised_K_d_x2")))
+    out.append(_gain_remark(
+        manual, "stochastic", stop_s, dict(K_p=zp, K_i=zi, K_d=zd), dict(K_p=zp, K_i=zi * 0.35 / 0.5, K_d=zd),
+        dict(K_i=0.5 * K_i), "Lowering K_i (a stronger integral) helps the stochastic road (§6.4)",
+        "RMS_comp stochastic nominal [N]: Ziegler-Nichols K_i = 0.5 T_0 vs 0.35 T_0 (the study's "
+        "step); also our optimised gains vs K_i x 0.5", ("zn", "zn_K_i_0.35T0", "optimised", "optimised_K_i_x0.5")))
     return out
+
+
+def _gain_remark(manual, road: str, stop: float, zn: dict, zn_step: dict, opt_step: dict, remark: str,
+                 measure: str, keys: tuple) -> dict:
+    """One tuning remark: RMS_comp [N] on ``road`` with the Ziegler-Nichols gains ``zn`` and with the study's
+    step ``zn_step``, then with our optimised gains and with ``opt_step`` applied to them (runs in that order);
+    reproduced when the study's step lowers the error."""
+    a = (manual(road, stop, **zn), manual(road, stop, **zn_step))
+    b = (manual(road, stop), manual(road, stop, **opt_step))
+    return {"remark": remark, "measure": measure, "value": dict(zip(keys, (*a, *b))),
+            "reproduced": _lower_is_reproduced(a[1], a[0])}
 
 
 def _remark_low_velocity(runs: dict) -> list[dict]:
