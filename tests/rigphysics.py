@@ -87,8 +87,11 @@ def _excitation(spec: Spec, rng, fs_int: float):
     t = np.arange(n) / fs_int
     v_amp = rng.uniform(0.12, 0.25)
     if spec.excitation == "random":
+        # filtered on a 5 s longer noise at each end, then cut: filtfilt's edge transient (a start with the
+        # velocity at 8-10x its later spread, which set the whitebox record's stroke scale) is left outside
+        pad = int(5.0 * fs_int)
         sos = butter(3, [0.5, 15.0], btype="band", fs=fs_int, output="sos")
-        v = sosfiltfilt(sos, rng.normal(size=n))
+        v = sosfiltfilt(sos, rng.normal(size=n + 2 * pad))[pad:pad + n]
         v *= v_amp / np.std(v)
     elif spec.excitation == "sweep":
         f0, f1 = 0.5, 12.0
