@@ -411,3 +411,26 @@ def test_uniform_time_replaces_jitter_and_resamples_irregular_sampling():
     y = np.sin(2 * np.pi * 2.0 * t2)
     d2 = uniform_time(RigData(t2, y, y, y, y))
     assert "resampled_hz" in d2.meta and np.allclose(np.diff(d2.t), np.diff(d2.t)[0])
+
+
+def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
+    """A record of the generator's series compliance (a lag whose time constant is the true curve's slope over
+    k_s; random excitation, 500 Hz; a seed not used while the weight was chosen). The compliance form takes its
+    time constant from the fitted tables' own slope. With the baseline's light slope smoothing the fixed point
+    settles on tables with flat segments (no lag) beside spikes (long lags), and the form loses to a constant
+    lag; with :data:`COMPLIANCE_SMOOTH_WEIGHT` it wins, and its k_oil is the generator's within a factor 2
+    (finer than the start grid's factor 2.6)."""
+    from cosim.workflows import baseline as B
+    from cosim.workflows.diagnose import _fit_candidate
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=500.0, noise=0.01,
+                       seed=54, duration=10.0), tmp_path)
+    prep = prepare(tr.path)
+    model, base, _ = fit_baseline(prep)
+    const = _fit_candidate((model, base, "oil_compressibility"))
+    comp = _fit_candidate((model, base, "oil_compliance"))
+    monkeypatch.setattr(B, "COMPLIANCE_SMOOTH_WEIGHT", B.SMOOTH_WEIGHT)
+    light = _fit_candidate((model, base, "oil_compliance"))
+    assert comp.nrmse_held < const.nrmse_held < light.nrmse_held, (comp.nrmse_held, const.nrmse_held, light.nrmse_held)
+    assert comp.nrmse_held < 0.5 * light.nrmse_held
+    assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])

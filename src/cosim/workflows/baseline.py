@@ -187,6 +187,12 @@ def dahl(q: np.ndarray, rho: float) -> np.ndarray:
 #: largest change of that slope relative to its largest value
 COMPLIANCE_PASSES = 8
 COMPLIANCE_RTOL = 1e-3
+#: slope-smoothness weight (in samples) while the series compliance is in the model: its time constant is the
+#: tables' own slope, and with the light weight the fixed point settles on tables with flat segments (no lag)
+#: next to spikes (long lags) that fit the force as well as the true curve does
+COMPLIANCE_SMOOTH_WEIGHT = 1.0
+#: start points of a new k_oil on its (log) range
+COMPLIANCE_GRID = 11
 
 
 def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: bool) -> np.ndarray:
@@ -583,10 +589,11 @@ class Model:
             # steps: the plain iteration oscillates), so that the fitted force is the one the FMU produces;
             # started from the last fixed point of these effects (the optimiser's next point is close by)
             passes = COMPLIANCE_PASSES
+        smooth = math.sqrt(COMPLIANCE_SMOOTH_WEIGHT / SMOOTH_WEIGHT) if compliance else 1.0
         for i in range(passes):
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
-            p = self._lsq(A, names)
+            p = self._lsq(A, names, smooth=smooth)
             if passes > 1:
                 ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
                 F_prev = A[:, :ntab] @ p[:ntab]
@@ -635,9 +642,9 @@ class Model:
             return np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
         return f * sh + (1 - f) * ss
 
-    def _lsq(self, A, names, target=None):
+    def _lsq(self, A, names, target=None, smooth: float = 1.0):
         """Bounded linear least squares of ``A p ~ target`` (default the measured force) on the fit rows,
-        with the smoothness penalty; returns ``p``."""
+        with the smoothness penalty (times ``smooth``); returns ``p``."""
         from scipy.optimize import lsq_linear
 
         n = self.n_fit
@@ -646,7 +653,7 @@ class Model:
         scale = np.maximum(scale, 1e-3 * np.median(scale[scale > 0]) if np.any(scale > 0) else 1.0)
         As = A[:n] / scale
         P = np.zeros((len(self.penalty), A.shape[1]))
-        P[:, :self.penalty.shape[1]] = self.penalty
+        P[:, :self.penalty.shape[1]] = smooth * self.penalty
         Ps = P / scale
         G = As.T @ As + Ps.T @ Ps
         G[np.diag_indices_from(G)] += 1e-10 * np.trace(G) / len(G)
@@ -667,7 +674,7 @@ class Model:
 
         ``free`` limits the fitted nonlinear parameters (the others keep their ``start``
         values); a single free parameter new to ``start`` is first located on a 5-point
-        grid over its range."""
+        grid over its range (``k_oil``: :data:`COMPLIANCE_GRID` points)."""
         from scipy.optimize import least_squares
 
         start = dict(start or {})
@@ -706,7 +713,10 @@ class Model:
         if len(new) == 1:
             i = new[0]
             best = None
-            for xi in np.linspace(xl[i], xh[i], 7)[1:-1]:
+            # the compliance's cost runs through the slope fixed point, whose tolerance makes it rough at the
+            # optimiser's difference step: its start is located on a finer grid (a factor 2.6 in k_oil)
+            n_grid = COMPLIANCE_GRID if names[i] == "k_oil" else 5
+            for xi in np.linspace(xl[i], xh[i], n_grid + 2)[1:-1]:
                 x = x0.copy()
                 x[i] = xi
                 try:

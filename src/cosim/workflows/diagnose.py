@@ -20,7 +20,8 @@ calibrated FMU.
    against a resonance by band; valve dead time / second order: residual after voltage
    steps; thermal fade: drift across time). Only effects with evidence are fitted.
 4. **Fit and select**: each candidate is added and refitted (its own and the accepted
-   effects' time constants free); the one with the lowest held-out nrmse is accepted if (a) it lowers the held-out nrmse by at least
+   effects' time constants free, and the valve's for a valve effect or a force lag, which
+   the baseline's valve time constant absorbed in part); the one with the lowest held-out nrmse is accepted if (a) it lowers the held-out nrmse by at least
    ``min_gain`` (5 %) relative, (b) it removes at least 25 % of the held-out excess over
    the noise floor (``nrmse^2 - floor^2``) or lowers the held-out nrmse by twice
    ``min_gain``, and (c) its parameters are physical and not
@@ -64,6 +65,9 @@ MAX_SAMPLES = 60_000
 VARIANTS = ({"hysteresis", "field_hysteresis", "bouc_wen"}, {"oil_compressibility", "oil_compliance"})
 FAMILY = {"field_hysteresis": "hysteresis", "bouc_wen": "hysteresis", "oil_compliance": "oil_compressibility"}
 VALVE_ONLY = ("valve_dead_time", "valve_second_order", "field_hysteresis")
+#: candidates fitted with the valve's time constant free: a valve effect, or a force lag, which the baseline's
+#: valve time constant absorbed in part while it was missing
+LAGS_WITH_VALVE = ("valve_dead_time", "valve_second_order", "oil_compressibility", "oil_compliance")
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
 EXCESS_SHARE = 0.25
@@ -381,13 +385,14 @@ def _judge(model: Model, current: FitResult, cands: list, floor: float, min_gain
 def _fit_candidate(args):
     model, current, c = args
     free = tuple(EFFECT_PARAMS[c][0]) + tuple(p for e in current.effects for p in EFFECT_PARAMS[e][0]) + (
-        ("tau",) if c in ("valve_dead_time", "valve_second_order") else ())
+        ("tau",) if c in LAGS_WITH_VALVE else ())
     return model.fit(current.effects + (c,), dict(current.nonlinear), free=free, max_nfev=15)
 
 
 def fit_candidates(model: Model, current: FitResult, cands: list, workers: int = 1) -> dict:
     """Fit each candidate added to ``current``: the new effect's and the accepted effects' nonlinear
-    parameters are free (and the valve time constant for a valve effect), all linear ones refitted."""
+    parameters are free (and the valve time constant for a valve effect or a force lag, :data:`LAGS_WITH_VALVE`),
+    all linear ones refitted."""
     return {c: _fit_candidate((model, current, c)) for c in cands}
 
 
