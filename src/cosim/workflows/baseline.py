@@ -711,23 +711,7 @@ class Model:
         Fm = self.rec.F[:n]
         new = [i for i, nm in enumerate(names) if nm not in start]
         if len(new) == 1:
-            i = new[0]
-            best = None
-            # the compliance's cost runs through the slope fixed point, whose tolerance makes it rough at the
-            # optimiser's difference step: its start is located on a finer grid (a factor 2.6 in k_oil)
-            n_grid = COMPLIANCE_GRID if names[i] == "k_oil" else 5
-            for xi in np.linspace(xl[i], xh[i], n_grid + 2)[1:-1]:
-                x = x0.copy()
-                x[i] = xi
-                try:
-                    _, F, _, _ = self.solve_linear(effects, to_nl(x))
-                    cost = float(np.sum((F[:n] - Fm) ** 2))
-                except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-                    continue
-                if np.isfinite(cost) and (best is None or cost < best[0]):
-                    best = (cost, xi)
-            if best is not None:
-                x0[i] = best[1]
+            x0[new[0]] = self._grid_start(effects, x0, new[0], names[new[0]], xl, xh, to_nl)
 
         def resid(x):
             try:
@@ -750,6 +734,25 @@ class Model:
         lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
         return FitResult(tuple(effects), nl, lin, F, f, p, self.nrmse(F, slice(0, n)), self.nrmse(F, slice(n, None)),
                          at_bound, len(names) + len(p), self.has_valve, self.mid, self.column_rms(effects, nl))
+
+    def _grid_start(self, effects, x0, i, name, xl, xh, to_nl) -> float:
+        """The start of the new nonlinear parameter ``i`` (``name``): the best fit-part cost on a grid over its
+        (scaled) range, 5 points; the compliance's cost runs through the slope fixed point, whose tolerance makes
+        it rough at the optimiser's difference step, so ``k_oil`` gets :data:`COMPLIANCE_GRID` (a factor 2.6)."""
+        n, Fm = self.n_fit, self.rec.F[:self.n_fit]
+        best = None
+        n_grid = COMPLIANCE_GRID if name == "k_oil" else 5
+        for xi in np.linspace(xl[i], xh[i], n_grid + 2)[1:-1]:
+            x = x0.copy()
+            x[i] = xi
+            try:
+                _, F, _, _ = self.solve_linear(effects, to_nl(x))
+                cost = float(np.sum((F[:n] - Fm) ** 2))
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                continue
+            if np.isfinite(cost) and (best is None or cost < best[0]):
+                best = (cost, xi)
+        return x0[i] if best is None else best[1]
 
     def column_rms(self, effects: tuple, nl: dict) -> dict:
         """RMS over the fit part of each effect amplitude's column [N per unit amplitude]."""
