@@ -434,3 +434,21 @@ def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     assert comp.nrmse_held < const.nrmse_held < light.nrmse_held, (comp.nrmse_held, const.nrmse_held, light.nrmse_held)
     assert comp.nrmse_held < 0.5 * light.nrmse_held
     assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])
+
+
+def test_fit_split_counts_only_the_samples_in_motion():
+    """A record whose rig stops before it ends (the Dyke records end with 3.5 s of rest): the held-out part
+    holds 30 % of the samples in motion, not 30 % of the record, most of which would be rest where any model is
+    right. Without rest the split is the plain 70 % of the samples."""
+    from cosim.workflows.baseline import fit_split
+
+    h = 1e-3
+    t = np.arange(0, 20.0, h)
+    v = 0.2 * np.sin(2 * np.pi * 1.3 * t) + 0.05 * np.sin(2 * np.pi * 7.1 * t)
+    assert fit_split(v, h) == int(len(t) * 0.7)
+    rest = t >= 14.0  # the last 6 s at rest (sensor noise only)
+    v2 = np.where(rest, 1e-4 * np.random.default_rng(0).normal(size=len(t)), v)
+    k = fit_split(v2, h)
+    assert 0.7 * 14.0 - 0.2 < t[k] < 0.7 * 14.0 + 0.2, t[k]  # 70 % of the 14 s in motion, within the RMS window
+    v3 = np.where(t < 3.0, 0.0, v)  # rest at the start counts for neither part either
+    assert 3.0 + 0.7 * 17.0 - 0.2 < t[fit_split(v3, h)] < 3.0 + 0.7 * 17.0 + 0.2

@@ -362,8 +362,33 @@ class FitResult:
         return M @ np.concatenate([[self.p[0]], self.p[1 + 4 * ns:1 + 6 * ns]])
 
 
+#: the window [s] of the velocity's moving RMS, and the share of its 90th percentile below which a sample is at rest
+MOTION_WINDOW = 0.25
+MOTION_SHARE = 0.02
+
+
+def fit_split(v: np.ndarray, h: float, fit_fraction: float = 0.7) -> int:
+    """Samples of the fit part, shape ``()``: the first ``fit_fraction`` of the samples **in motion**.
+
+    A sample is at rest when the moving RMS of the velocity over :data:`MOTION_WINDOW` is below
+    :data:`MOTION_SHARE` of that RMS's 90th percentile (a rig stopped before the record ends: the
+    Dyke records end with 3.5 s of rest, which made the held-out part of a half record mostly rest,
+    where any model is right). With no rest at all this is ``int(n * fit_fraction)``.
+    """
+    v = np.asarray(v, float)
+    n = len(v)
+    w = max(1, int(round(MOTION_WINDOW / h)))
+    rms = np.sqrt(np.convolve(v * v, np.ones(w) / w, mode="same"))
+    moving = rms >= MOTION_SHARE * float(np.quantile(rms, 0.9))
+    if moving.all() or not moving.any():
+        return int(n * fit_fraction)
+    cum = np.cumsum(moving)
+    return int(min(n - 1, np.searchsorted(cum, fit_fraction * cum[-1]) + 1))
+
+
 class Model:
-    """Fitting problem over a record: knots, split into fit (first ``fit_fraction``) and held-out parts."""
+    """Fitting problem over a record: knots, split into fit (first ``fit_fraction`` of the samples in motion,
+    :func:`fit_split`) and held-out parts."""
 
     def __init__(self, rec: Record, u_lo: float, u_hi: float, fit_fraction: float = 0.7,
                  v_conv: float | None = None, has_valve: bool = True, mid: bool = False):
@@ -372,7 +397,7 @@ class Model:
         self.mid = mid and has_valve
         self.lo_hi = (u_lo, u_hi)
         self.set_knots(*make_knots(rec.v, v_conv))
-        self.n_fit = int(len(rec.t) * fit_fraction)
+        self.n_fit = fit_split(rec.v, rec.h, fit_fraction)
         self.std = float(np.std(rec.F))
         self.q_span = float(np.max(rec.q))
         self.q_range = float(np.ptp(rec.q))

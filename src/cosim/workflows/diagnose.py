@@ -12,7 +12,8 @@ calibrated FMU.
    damper's static characteristic, on a grid refined where the fitted curves bend. A
    record at constant voltage gets one table and no valve.
 2. **Disagreement**: ``nrmse = rms(F_model - F_meas) / std(F_meas)`` over the fit part
-   (first ``fit_fraction`` = 70 % of the record) and the held-out part (last 30 %), which
+   (first ``fit_fraction`` = 70 % of the samples in motion, :func:`cosim.workflows.baseline.fit_split`)
+   and the held-out part (the rest), which
    the fit never sees.
 3. **Evidence** (:mod:`cosim.workflows.signatures`): each catalogue effect has a signature test on
    the current residual (friction: a jump across v = 0; gas spring: correlation with
@@ -664,7 +665,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         "definitions": {
             "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
             "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
-                     f"(t < {rec.t[model.n_fit]:.3f} s), held-out = the rest",
+                     f"(t < {rec.t[model.n_fit]:.3f} s: 70 % of the samples in motion; the rig at rest counts "
+                     f"for neither share), held-out = the rest",
             "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
             "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
         "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
