@@ -451,5 +451,5 @@ def test_fit_split_counts_only_the_samples_in_motion():
     v2 = np.where(rest, 1e-4 * np.random.default_rng(0).normal(size=len(t)), v)
     k = fit_split(v2, h)
     assert 0.7 * 14.0 - 0.2 < t[k] < 0.7 * 14.0 + 0.2, t[k]  # 70 % of the 14 s in motion, within the RMS window
-    v3 = np.where(t < 3.0, 0.0, v)  # rest at the start counts for neither part either
+    v3 = np.where(t < 3.0, 0.0, v)  # rest at the start does not count in placing the split either
     assert 3.0 + 0.7 * 17.0 - 0.2 < t[fit_split(v3, h)] < 3.0 + 0.7 * 17.0 + 0.2

@@ -397,6 +397,7 @@ class Model:
         self.mid = mid and has_valve
         self.lo_hi = (u_lo, u_hi)
         self.set_knots(*make_knots(rec.v, v_conv))
+        self.fit_fraction = fit_fraction
         self.n_fit = fit_split(rec.v, rec.h, fit_fraction)
         self.std = float(np.std(rec.F))
         self.q_span = float(np.max(rec.q))

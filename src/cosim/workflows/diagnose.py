@@ -665,8 +665,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         "definitions": {
             "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
             "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
-                     f"(t < {rec.t[model.n_fit]:.3f} s: 70 % of the samples in motion; the rig at rest counts "
-                     f"for neither share), held-out = the rest",
+                     f"(t < {rec.t[model.n_fit]:.3f} s: {100 * model.fit_fraction:.0f} % of the samples in motion; "
+                     f"samples with the rig at rest do not count in placing the split), held-out = the rest",
             "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
             "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
         "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
