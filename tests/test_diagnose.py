@@ -197,6 +197,18 @@ def test_calibrated_fmu_reproduces_the_substepped_compliance(records, fmu_dir, t
             np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
         else:  # the fade's heat input comes from the last pass: within the fixed point's stop
             np.testing.assert_allclose(F_fmu, F, rtol=0, atol=COMPLIANCE_RTOL * np.std(F))
+    # the polished fit (least squares through the slope, k_oil held): the FMU computes its force too
+    for i, (effects, nl) in enumerate([(("oil_compliance",), {"tau": 0.0055, "k_oil": 5e6}),
+                                       (("oil_compliance", "thermal_fade"),
+                                        {"tau": 0.0055, "k_oil": 5e6, "k_fade": 2e-5, "tau_th": 10.0})]):
+        fit = model.fit(effects, nl, free=())
+        p_fixed, _, _, _ = model.solve_linear(effects, nl)
+        assert np.max(np.abs(fit.p - p_fixed)) > 1e-3 * np.max(np.abs(p_fixed))  # the polish moved the tables
+        (tmp_path / f"polished{i}").mkdir()
+        fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path / f"polished{i}")
+        F_fmu = resimulate(fmu, prep.rec, tmp_path / f"polished{i}", u=model.u_valve)
+        atol = 1e-6 * np.std(fit.F) if len(effects) == 1 else COMPLIANCE_RTOL * np.std(fit.F)
+        np.testing.assert_allclose(F_fmu, fit.F, rtol=1e-7 if len(effects) == 1 else 0, atol=atol)
 
 
 def test_real_mr_damper_data_end_to_end(tmp_path, fmu_dir):
@@ -429,12 +441,75 @@ def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     prep = prepare(tr.path)
     model, base, _ = fit_baseline(prep)
     const = _fit_candidate((model, base, "oil_compressibility"))
+    monkeypatch.setattr(B, "POLISH", False)  # the fixed point alone
     comp = _fit_candidate((model, base, "oil_compliance"))
     monkeypatch.setattr(B, "COMPLIANCE_SMOOTH_WEIGHT", B.SMOOTH_WEIGHT)
     light = _fit_candidate((model, base, "oil_compliance"))
     assert comp.nrmse_held < const.nrmse_held < light.nrmse_held, (comp.nrmse_held, const.nrmse_held, light.nrmse_held)
     assert comp.nrmse_held < 0.5 * light.nrmse_held
     assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])
+
+
+def test_series_compliance_polish_beats_the_fixed_point(tmp_path):
+    """The compliance's force is not linear in the tables (its time constant is their slope over k_oil): the
+    fixed point of :meth:`Model.solve_linear` stops short, the least squares through the slope
+    (:mod:`cosim.workflows.compliance`) goes on. On a generator record (random excitation, 500 Hz, 1 % noise,
+    a seed the polish was not tuned on), fitted on the baseline, the polished fit's held-out error is below the
+    fixed point's (the polish accepts only a lower fit-part cost; the held-out part could still be worse), and
+    its k_oil is the generator's within 25 % (the fixed point's within a factor 2)."""
+    from cosim.workflows import baseline as B
+    from cosim.workflows.diagnose import _fit_candidate
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=500.0, noise=0.01,
+                       seed=55, duration=10.0), tmp_path)
+    prep = prepare(tr.path)
+    model, base, _ = fit_baseline(prep)
+    polished = _fit_candidate((model, base, "oil_compliance"))
+    B.POLISH = False
+    try:
+        fixed = _fit_candidate((model, base, "oil_compliance"))
+    finally:
+        B.POLISH = True
+    assert polished.nrmse_held < fixed.nrmse_held, (polished.nrmse_held, fixed.nrmse_held, tr.noise_nrmse)
+    assert 0.8 < polished.nonlinear["k_oil"] / tr.params["k_s"] < 1.25, (polished.nonlinear["k_oil"], tr.params["k_s"])
+
+
+def test_compliance_jacobian_is_the_lags_derivative(tmp_path):
+    """The polish's Jacobian (the lagged columns plus the sensitivity through the slope and through k_oil, over
+    the sub-steps, with a thermal fade and a friction beside it) against central differences of the force the
+    FMU computes: they agree to the differences' own truncation (relative 1e-4), and the part through the slope
+    is not small (without it the error is over 5 %)."""
+    from cosim.workflows import compliance as C
+    from cosim.workflows.baseline import columns
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0, noise=0.01,
+                       seed=16, duration=2.0), tmp_path)
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    eff = ("oil_compliance", "thermal_fade", "coulomb_friction")
+    nl = {"tau": 0.0055, "k_oil": 3e6, "k_fade": 2e-5, "tau_th": 5.0, "v_s": 0.003}
+    p, _, f, _ = model.solve_linear(eff, nl)
+    A, names, F_prev = model.compliance_columns(eff, nl, p, f)
+    ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_")))
+    Dp, Dk, y_end = C.lag_sensitivity(model, p, f, C._fade(model.rec, nl, F_prev), nl["k_oil"],
+                                      A[:, :ntab] @ p[:ntab], ntab)
+    np.testing.assert_allclose(y_end, (A[:, :ntab] @ p[:ntab])[1:], rtol=0, atol=1e-9 * np.std(model.rec.F))
+
+    def force(pp, k):
+        A2, _, _ = columns(model.rec, model.knots, model.M, model.lo_hi, eff, {**nl, "k_oil": k}, F_prev, WM=model.WM,
+                           has_valve=model.has_valve, mid=model.mid, c_slope=model.compliance_slope(pp, f),
+                           u_valve=model.u_valve)
+        return A2 @ pp
+
+    d = np.random.default_rng(0).normal(size=len(p)) * np.maximum(np.abs(p), 1e-3 * np.max(np.abs(p))) * 1e-5
+    d[0] = 0.0
+    fd = 0.5 * (force(p + d, nl["k_oil"]) - force(p - d, nl["k_oil"]))
+    an = A @ d + Dp @ d[:ntab]
+    assert np.linalg.norm(fd - an) < 1e-4 * np.linalg.norm(fd)
+    assert np.linalg.norm(fd - A @ d) > 0.05 * np.linalg.norm(fd)
+    e = 1e-5
+    fdk = (force(p, nl["k_oil"] * np.exp(e)) - force(p, nl["k_oil"] * np.exp(-e))) / (2 * e)
+    assert np.linalg.norm(fdk - Dk) < 1e-4 * np.linalg.norm(fdk)
 
 
 def test_fit_split_counts_only_the_samples_in_motion():

@@ -193,6 +193,8 @@ COMPLIANCE_RTOL = 1e-3
 COMPLIANCE_SMOOTH_WEIGHT = 1.0
 #: start points of a new k_oil on its (log) range
 COMPLIANCE_GRID = 11
+#: refine each compliance fit by least squares through the slope (:mod:`cosim.workflows.compliance`)
+POLISH = True
 
 
 def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: bool) -> np.ndarray:
@@ -637,6 +639,29 @@ class Model:
                                   u_valve=self.u_valve)
         return p, A @ p, f, names
 
+    def compliance_columns(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray, passes: int = 3):
+        """Columns (n, m) of the series-compliance model with the slope of the tables ``p`` and, with a thermal
+        fade, its heat input from its own hydraulic force (``passes`` evaluations, the first without fade).
+        Returns ``(A, names, F_prev)``: ``F_prev`` (n,) the hydraulic force the last columns' fade used, or None."""
+        c = self.compliance_slope(p, f)
+        F_prev = None
+        for i in range(passes if "thermal_fade" in effects else 1):
+            if i:
+                ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+                F_prev = A[:, :ntab] @ p[:ntab]
+            A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
+                                  has_valve=self.has_valve, mid=self.mid, c_slope=c, u_valve=self.u_valve)
+        return A, names, F_prev
+
+    def polished(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray, free: tuple = ()):
+        """The compliance model's fixed point ``p`` refined by :func:`cosim.workflows.compliance.polish` (with
+        ``k_oil`` when it is in ``free``); returns ``(p, F, nl)``, ``F`` (n,) as the FMU computes it."""
+        from .compliance import polish
+
+        p, nl = polish(self, effects, nl, p, f, free_k="k_oil" in free)
+        A, _, _ = self.compliance_columns(effects, nl, p, f)
+        return p, A @ p, nl
+
     def compliance_slope(self, p: np.ndarray, f: np.ndarray) -> np.ndarray:
         """The tables' slope where the compliance lag needs it: at the samples (n,) with one sub-step per
         sample, else at the sub-steps (n-1, N) (velocity and setting linear between samples, as the FMU)."""
@@ -714,6 +739,8 @@ class Model:
             names = [nm for nm in names if nm not in fixed]
         if not names:  # a constant-voltage baseline: linear only
             p, F, f, lnames = self.solve_linear(effects, fixed)
+            if "oil_compliance" in effects and POLISH:
+                p, F, fixed = self.polished(effects, fixed, p, f)
             lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
             n = self.n_fit
             return FitResult(tuple(effects), fixed, lin, F, f, p, self.nrmse(F, slice(0, n)),
@@ -751,8 +778,10 @@ class Model:
                             xtol=1e-5, ftol=1e-7)
         nl = to_nl(sol.x)
         p, F, f, lnames = self.solve_linear(effects, nl)
+        if "oil_compliance" in effects and POLISH:
+            p, F, nl = self.polished(effects, nl, p, f, free=tuple(names))
         at_bound = []
-        for nm, xi, a, b in zip(names, sol.x, xl, xh):
+        for nm, xi, a, b in zip(names, x_of(nl), xl, xh):
             tol = 1e-3 * (b - a)
             if (xi - a < tol and not (NONLINEAR[nm][5] and nm in ("v_s", "tau_g"))) or (
                     b - xi < tol and nm not in ("L_g", "tau_g")):
