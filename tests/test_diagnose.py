@@ -474,10 +474,11 @@ def test_series_compliance_polish_beats_the_fixed_point(tmp_path):
     assert 0.8 < polished.nonlinear["k_oil"] / tr.params["k_s"] < 1.25, (polished.nonlinear["k_oil"], tr.params["k_s"])
 
 
-def test_compliance_jacobian_is_the_lags_derivative(tmp_path):
+@pytest.mark.parametrize("family", [{}, {"mid": True}, {"has_valve": False}], ids=["soft_hard", "mid", "no_valve"])
+def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
     """The polish's Jacobian (the lagged columns plus the sensitivity through the slope and through k_oil, over
-    the sub-steps, with a thermal fade and a friction beside it) against central differences of the force the
-    FMU computes: they agree to the differences' own truncation (relative 1e-4), and the part through the slope
+    the sub-steps, with a thermal fade and a friction beside it; each table family) against central differences
+    of the force the FMU computes: they agree to the differences' own truncation (relative 1e-4), and the part through the slope
     is not small (without it the error is over 5 %)."""
     from cosim.workflows import compliance as C
     from cosim.workflows.baseline import columns
@@ -485,12 +486,12 @@ def test_compliance_jacobian_is_the_lags_derivative(tmp_path):
     tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0, noise=0.01,
                        seed=16, duration=2.0), tmp_path)
     prep = prepare(tr.path)
-    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi, **family)
     eff = ("oil_compliance", "thermal_fade", "coulomb_friction")
     nl = {"tau": 0.0055, "k_oil": 3e6, "k_fade": 2e-5, "tau_th": 5.0, "v_s": 0.003}
     p, _, f, _ = model.solve_linear(eff, nl)
     A, names, F_prev = model.compliance_columns(eff, nl, p, f)
-    ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_")))
+    ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
     Dp, Dk, y_end = C.lag_sensitivity(model, p, f, C._fade(model.rec, nl, F_prev), nl["k_oil"],
                                       A[:, :ntab] @ p[:ntab], ntab)
     np.testing.assert_allclose(y_end, (A[:, :ntab] @ p[:ntab])[1:], rtol=0, atol=1e-9 * np.std(model.rec.F))
