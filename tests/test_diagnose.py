@@ -481,7 +481,7 @@ def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
     of the force the FMU computes: they agree to the differences' own truncation (relative 1e-4), and the part through the slope
     is not small (without it the error is over 5 %)."""
     from cosim.workflows import compliance as C
-    from cosim.workflows.baseline import columns
+    from cosim.workflows.baseline import columns, n_table_params
 
     tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0, noise=0.01,
                        seed=16, duration=2.0), tmp_path)
@@ -491,7 +491,7 @@ def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
     nl = {"tau": 0.0055, "k_oil": 3e6, "k_fade": 2e-5, "tau_th": 5.0, "v_s": 0.003}
     p, _, f, _ = model.solve_linear(eff, nl)
     A, names, F_prev = model.compliance_columns(eff, nl, p, f)
-    ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+    ntab = n_table_params(names)
     Dp, Dk, y_end = C.lag_sensitivity(model, p, f, C._fade(model.rec, nl, F_prev), nl["k_oil"],
                                       A[:, :ntab] @ p[:ntab], ntab)
     np.testing.assert_allclose(y_end, (A[:, :ntab] @ p[:ntab])[1:], rtol=0, atol=1e-9 * np.std(model.rec.F))

@@ -146,7 +146,7 @@ def test_libcosim_runs_the_calibrated_damper_with_every_new_term(fmu_dir, tmp_pa
 
 
 def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_dir, tmp_path):
-    """The calibrated damper with a series compliance (time constant from its own tables' slope, 4 sub-steps
+    """The calibrated damper with a series compliance (time constant from its own polished tables' slope, 4 sub-steps
     per 1 ms step with velocity and setting interpolated from the previous step) and a thermal fade, replayed
     on the Rig in libcosim from our SSP export: the force matches our Jacobi run to RTOL of its peak; one
     sub-step per step (``oil_substep`` = 1 s) changes it by far more, so the sub-steps are what both hosts ran."""
@@ -156,7 +156,7 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     sys.path.insert(0, str(Path(__file__).parent))
     from rigphysics import Spec, generate
 
-    from cosim.workflows.baseline import FitResult, Model
+    from cosim.workflows.baseline import Model
     from cosim.workflows.diagnose import fmu_parameters, prepare
     from models.effects import oil_substeps
 
@@ -168,9 +168,7 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     model = Model(rec, prep.u_lo, prep.u_hi)
     effects = ("oil_compliance", "thermal_fade")
     nl = {"tau": 0.0055, "k_oil": 3e6, "k_fade": 2e-5, "tau_th": 5.0}
-    p, F, f, names = model.solve_linear(effects, nl)
-    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
-    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, False)
+    fit = model.fit(effects, nl, free=())  # the polished tables (least squares through their slope)
     params = fmu_parameters(prep, model, fit)
     ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, rec, model.u_valve, params, "calibrated"))
     one = simulate(_replay(tmp_path, rec, model.u_valve, {**params, "oil_substep": 1.0}, "one_substep"))

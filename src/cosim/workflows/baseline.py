@@ -197,15 +197,28 @@ COMPLIANCE_GRID = 11
 POLISH = True
 
 
+def block_weights(f: np.ndarray, has_valve: bool, mid: bool) -> list[np.ndarray]:
+    """Weights of the table blocks in the interpolated curve at settings ``f`` (any shape), in the order of the
+    linear parameters: soft, hard (``f H + (1 - f) S``, [39]), and with ``mid`` the f = 0.5 table (voltage-indexed
+    family, piecewise linear in f); one curve without a valve."""
+    if has_valve and mid:
+        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
+        return [ws, wh, 1.0 - ws - wh]
+    if has_valve:
+        return [1.0 - f, f]
+    return [np.ones_like(f)]
+
+
+def n_table_params(names) -> int:
+    """How many of the linear parameters ``names`` are the tables' (``c0`` and the table slopes; they come first)."""
+    return sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+
+
 def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: bool) -> np.ndarray:
     """Table columns (n, m) from the interpolation rows ``WM`` (n, 1 + 2 N_SIDE) and the settings ``f`` (n,)."""
-    if has_valve and mid:  # voltage-indexed family: soft - mid - hard, piecewise linear in f
-        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
-        wm = 1.0 - ws - wh
-        return np.hstack([WM[:, :1], WM[:, 1:] * ws[:, None], WM[:, 1:] * wh[:, None], WM[:, 1:] * wm[:, None]])
-    if has_valve:
-        return np.hstack([WM[:, :1], WM[:, 1:] * (1.0 - f)[:, None], WM[:, 1:] * f[:, None]])
-    return WM.copy()  # one curve: S = H
+    if not has_valve:
+        return WM.copy()  # one curve: S = H
+    return np.hstack([WM[:, :1]] + [WM[:, 1:] * w[:, None] for w in block_weights(f, has_valve, mid)])
 
 
 def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope) -> np.ndarray:
@@ -239,13 +252,7 @@ def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_
         K = len(knots)
         i_seg = np.clip(np.searchsorted(knots, v_sub, side="right") - 1, 0, K - 2)
         x = (v_sub - knots[i_seg]) / (knots[i_seg + 1] - knots[i_seg])
-        if has_valve and mid:
-            blocks = [np.ones_like(f_sub), np.maximum(1.0 - 2.0 * f_sub, 0.0), np.maximum(2.0 * f_sub - 1.0, 0.0)]
-            blocks.append(1.0 - blocks[1] - blocks[2])
-        elif has_valve:
-            blocks = [np.ones_like(f_sub), 1.0 - f_sub, f_sub]
-        else:
-            blocks = [np.ones_like(f_sub)]
+        blocks = [np.ones_like(f_sub)] + (block_weights(f_sub, has_valve, mid) if has_valve else [])
         flat = (np.arange(n1)[:, None] * K + i_seg).ravel()  # row-major index of (row, segment start)
         idx = np.concatenate([flat, flat + 1])
         xr = x.ravel()
@@ -607,7 +614,7 @@ class Model:
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, pre, nl, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, u_valve=self.u_valve)
             p = self._lsq(A, names)
-            ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+            ntab = n_table_params(names)
             F_prev = A[:, :ntab] @ p[:ntab]
             c_slope = self.compliance_slope(p, f)
             passes = self.passes
@@ -623,7 +630,7 @@ class Model:
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
             p = self._lsq(A, names, smooth=smooth)
             if passes > 1:
-                ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+                ntab = n_table_params(names)
                 F_prev = A[:, :ntab] @ p[:ntab]
                 c_new = self.compliance_slope(p, f)
                 if compliance:
@@ -647,7 +654,7 @@ class Model:
         F_prev = None
         for i in range(passes if "thermal_fade" in effects else 1):
             if i:
-                ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+                ntab = n_table_params(names)
                 F_prev = A[:, :ntab] @ p[:ntab]
             A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c, u_valve=self.u_valve)

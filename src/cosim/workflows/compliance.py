@@ -26,21 +26,13 @@ import numpy as np
 POLISH_NFEV = 25
 
 
-def _blocks(f: np.ndarray, has_valve: bool, mid: bool) -> list[np.ndarray]:
-    """Weights of the table blocks (soft, hard[, mid]) in the interpolated curve at settings ``f``."""
-    if has_valve and mid:
-        ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
-        return [ws, wh, 1.0 - ws - wh]
-    if has_valve:
-        return [1.0 - f, f]
-    return [np.ones_like(f)]
-
-
 def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float, Y: np.ndarray, ntab: int):
     """Sensitivity of the lagged table force ``Y`` (n,) to the table parameters through the slope, (n, ntab),
     and to ``ln k_oil``, (n,). ``p`` the linear parameters (tables first), ``f`` (n,) the setting, ``g`` (n,)
     the fade factor or None."""
     from models.effects import C_FLOOR, lag_affine, oil_substeps, substep_points
+
+    from .baseline import block_weights
 
     rec, kn = model.rec, model.knots
     N = oil_substeps(rec.h)
@@ -48,7 +40,7 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float, Y: np.
     n1, K = len(rec.v) - 1, len(kn)
     seg = np.clip(np.searchsorted(kn, v_sub, side="right") - 1, 0, K - 2)
     dk = np.diff(kn)
-    blocks = _blocks(f_sub, model.has_valve, model.mid)
+    blocks = block_weights(f_sub, model.has_valve, model.mid)
     ns2 = (ntab - 1) // len(blocks)
     Fx = np.zeros(v_sub.shape)
     c = np.zeros(v_sub.shape)
@@ -92,13 +84,13 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_
     input is the hydraulic force of ``p0`` (it changes slowly)."""
     from scipy.optimize import least_squares
 
-    from .baseline import COMPLIANCE_SMOOTH_WEIGHT, SMOOTH_WEIGHT, columns
+    from .baseline import COMPLIANCE_SMOOTH_WEIGHT, SMOOTH_WEIGHT, columns, n_table_params
 
     rec, n = model.rec, model.n_fit
     nl = dict(nl)
     kw = dict(WM=model.WM, has_valve=model.has_valve, mid=model.mid, u_valve=model.u_valve)
     _, names, F_prev = model.compliance_columns(effects, nl, p0, f)
-    ntab = sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+    ntab = n_table_params(names)
     g = _fade(rec, nl, F_prev)
     lo, hi = model._bounds(names)
     m = len(names)
