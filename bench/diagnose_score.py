@@ -1,6 +1,7 @@
 """Score ``cosim diagnose`` on rig records from physics it does not contain (tests/rigphysics.py).
 
     .venv/bin/python bench/diagnose_score.py --out bench/diagnose_score.json [--workers 2] [--quick]
+    .venv/bin/python bench/diagnose_score.py --seed-offset 1000 --out bench/diagnose_score_fresh.json
 
 Each record: an independent damper (asymmetric bleed/blow-off table damper with a
 setting-dependent law, or our WhiteboxDamper FMU replayed on the Rig), one hidden
@@ -29,7 +30,9 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 
-def specs(quick: bool = False):
+def specs(quick: bool = False, seed_offset: int = 0):
+    """The scored records; ``seed_offset`` > 0 draws the same design (effects, excitations, rates, noise) with
+    other seeds: other dampers, effect sizes, excitations and noise, none of them seen while tuning the workflow."""
     from rigphysics import TABLE_EFFECTS, Spec
 
     exc = ["random", "sweep", "vda", "steps"]
@@ -42,7 +45,7 @@ def specs(quick: bool = False):
         kw.setdefault("excitation", exc[k % 4])
         kw.setdefault("fs", fss[(k // 2) % 4])
         kw.setdefault("noise", noises[(k // 3) % 4])
-        out.append(Spec(seed=k, **kw))
+        out.append(Spec(seed=k + seed_offset, **kw))
         k += 1
 
     for _ in range(6):
@@ -101,13 +104,16 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "bench" / "diagnose_score.json"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="draw the records with seeds shifted by this much (a fresh set, not the tuned one)")
     a = ap.parse_args(argv)
-    sp = specs(a.quick)
+    sp = specs(a.quick, a.seed_offset)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.workers) as ex:
         rows = list(ex.map(run_one, sp))
     summary = summarise(rows)
     summary["wall_time_s"] = time.perf_counter() - t0
+    summary["seed_offset"] = a.seed_offset
     Path(a.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1, default=str))
     for r in rows:
         print(f"{'ok ' if r['right'] else 'BAD'} {r['record']:60s} expected {r['expected']} named {r.get('named')} "

@@ -275,14 +275,16 @@ def _timed_cli(args: list, cwd=None) -> dict:
             "stderr_tail": p.stderr[-300:] if p.returncode else ""}
 
 
-def diagnose_bench(score: bool = True, score_from: str | None = None) -> dict:
+def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from: str | None = None) -> dict:
     """Discrepancy workflow (issue 9), each measured as the whole ``cosim diagnose`` command:
 
     * ``independent_20s``: 20 s at 1 kHz from tests/rigphysics.py (asymmetric table damper,
       hidden Coulomb friction), target < 30 s;
     * ``dyke_mr_damper``: the real record (24.6 s at 3 kHz, decimated to 1 kHz), nrmse target <= 0.12;
     * ``rows_2M``: a 2 000 000-row native CSV (400 s at 5 kHz), peak memory target < 0.6 GB;
-    * ``score``: bench/diagnose_score.py, >= 40 independent records (targets there).
+    * ``score``: bench/diagnose_score.py, >= 40 independent records (targets there);
+    * ``score_fresh``: the same design drawn with other seeds (``--seed-offset``), records the workflow was
+      never tuned on, from ``fresh_from``.
     """
     import os
     import tempfile
@@ -316,6 +318,9 @@ def diagnose_bench(score: bool = True, score_from: str | None = None) -> dict:
     if score_from:  # a scored set produced by bench/diagnose_score.py on the same code
         out["score"] = json.loads(Path(score_from).read_text())
         out["score"]["from"] = str(score_from)
+    if fresh_from:
+        out["score_fresh"] = json.loads(Path(fresh_from).read_text())
+        out["score_fresh"]["from"] = str(fresh_from)
     elif score:
         import diagnose_score
 
@@ -569,6 +574,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
     ap.add_argument("--score-from", help="diagnose: take the scored records from this bench/diagnose_score.py "
                     "output (same code) instead of scoring again")
+    ap.add_argument("--fresh-from", help="diagnose: also report this bench/diagnose_score.py --seed-offset output "
+                    "(records drawn with other seeds)")
     a = ap.parse_args(argv)
     sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown,controllers").split(","))
     known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown", "controllers"}
@@ -585,7 +592,7 @@ def main(argv=None) -> int:
     if "sweep" in sections:
         res["sweep"] = sweep_bench()
     if "diagnose" in sections:
-        res["diagnose"] = diagnose_bench(score_from=a.score_from)
+        res["diagnose"] = diagnose_bench(score_from=a.score_from, fresh_from=a.fresh_from)
     if "teardown" in sections:
         res["teardown"] = teardown_bench()
     if "controllers" in sections:

@@ -108,6 +108,14 @@ CASES = {
     # a small friction jump (ratio 0.1) within 1.15x the noise floor globally, unmistakable at v = 0
     "small_friction": dict(damper="table", effects=("coulomb_friction",), excitation="steps", fs=5000.0,
                            noise=0.02, seed=7),
+    # friction the tables mostly absorbed: held-out 1.05x the floor, jump t = 8.9 (below the former 10)
+    "absorbed_friction": dict(damper="table", effects=("coulomb_friction",), excitation="steps", fs=5000.0,
+                              noise=0.02, seed=1007),
+    # friction at 1.01x the floor: its 3 % gain is short of the 5 % rule, and more than half of what is left
+    "friction_at_the_floor": dict(damper="table", effects=("coulomb_friction",), excitation="sweep", fs=500.0,
+                                  noise=0.03, seed=1009),
+    # no effect, and the tables leave a jump of the wrong sign at v = 0 (t = -11.7): nothing to name
+    "none_vda": dict(damper="table", effects=(), excitation="vda", fs=1000.0, noise=0.005, seed=1002),
     # four voltage levels and a ringing valve: the mid table pays off only with the valve effect in place
     "second_order_four_levels": dict(damper="table", effects=("valve_second_order",), excitation="vda",
                                      fs=1000.0, noise=0.005, seed=26),
@@ -143,6 +151,7 @@ def test_workflow_names_the_right_set_on_independent_records(reports, fmu_dir, n
 
 @pytest.mark.parametrize("name", [
     "none", "friction+dead_time", "fade_after_cooling", "small_friction", "second_order_four_levels",
+    "absorbed_friction", "friction_at_the_floor", "none_vda",
     "whitebox+hysteresis",  # the record's Bouc-Wen loop (n = 2): the catalogue's bouc_wen, n_h fitted
 ])
 def test_final_error_reaches_the_noise_floor_when_the_effect_is_in_the_catalogue(reports, fmu_dir, name):
@@ -448,6 +457,50 @@ def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     assert comp.nrmse_held < const.nrmse_held < light.nrmse_held, (comp.nrmse_held, const.nrmse_held, light.nrmse_held)
     assert comp.nrmse_held < 0.5 * light.nrmse_held
     assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])
+
+
+def test_a_candidate_is_credited_only_with_its_own_term(tmp_path, monkeypatch):
+    """A candidate is fitted with the accepted effects' parameters free, so it can take the gain of a better
+    pass over them. Here the accepted compliance is the fixed point alone (which stops short, see below); a
+    Dahl loop fitted beside it looks like a large gain. :func:`refit_current` refits the accepted effects the
+    same way first, and against that the loop adds little (a generator record without hysteresis)."""
+    from cosim.workflows import baseline as B
+    from cosim.workflows.diagnose import _fit_candidate, refit_current
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="sweep", fs=500.0, noise=0.01,
+                       seed=57, duration=10.0), tmp_path)
+    prep = prepare(tr.path)
+    model, base, _ = fit_baseline(prep)
+    monkeypatch.setattr(B, "POLISH", False)
+    current = _fit_candidate((model, base, "oil_compliance"))
+    monkeypatch.setattr(B, "POLISH", True)
+    beside = _fit_candidate((model, current, "hysteresis"))
+    again = refit_current(model, current)
+    assert again is not None and again.nrmse_fit < current.nrmse_fit
+    own = 1.0 - beside.nrmse_held / again.nrmse_held
+    credited = 1.0 - beside.nrmse_held / current.nrmse_held
+    assert credited > 0.05 > own, (credited, own)
+
+
+def test_series_compliance_also_starts_from_the_constant_lag(tmp_path):
+    """The compliance's cost is rough in the tables' slope, and where its fixed point starts decides where it ends.
+    On a VDA record with a soft oil column (k_s = 1.1e6 N/m, 5 kHz, 0.5 % noise; from a fresh draw of the score's
+    design, not the tuned set), the start from the static tables ends above the constant lag; the second start,
+    from the constant lag's (already lagged) tables with k_oil = median slope / tau_c, ends far below both, with
+    k_oil the generator's within a factor 2."""
+    from cosim.workflows.diagnose import _fit_candidate
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="vda", fs=5000.0, noise=0.005,
+                       seed=1014), tmp_path)
+    prep = prepare(tr.path)
+    model, base, _ = fit_baseline(prep)
+    model.c_start = None
+    static = model.fit(("oil_compliance",), dict(base.nonlinear), free=("k_oil", "tau"), max_nfev=15)
+    lag = _fit_candidate((model, base, "oil_compressibility"))
+    both = _fit_candidate((model, base, "oil_compliance"))
+    assert both.nrmse_held < 0.5 * min(static.nrmse_held, lag.nrmse_held), (both.nrmse_held, static.nrmse_held,
+                                                                           lag.nrmse_held)
+    assert 0.5 < both.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (both.nonlinear["k_oil"], tr.params["k_s"])
 
 
 def test_series_compliance_polish_beats_the_fixed_point(tmp_path):

@@ -416,6 +416,10 @@ class Model:
         self.t_sample = 0.5 * rec.h
         #: fixed-point passes for thermal fade and the series compliance (their inputs come from the tables)
         self.passes = 2
+        #: slope (as :meth:`compliance_slope` returns it) the series compliance's fixed point starts from, or None
+        #: for the static tables' (set by the workflow to a fit it already has: the accepted compliance, or a
+        #: constant lag, whose tables are already lagged)
+        self.c_start = None
         self.u_valve = np.asarray(rec.u, float)
         self.switch_idx = self.clean_switches(rec.u, u_lo, u_hi) if has_valve else None
         if self.switch_idx is not None:
@@ -617,6 +621,8 @@ class Model:
             ntab = n_table_params(names)
             F_prev = A[:, :ntab] @ p[:ntab]
             c_slope = self.compliance_slope(p, f)
+            if self.c_start is not None and "oil_compliance" in effects and np.shape(self.c_start) == np.shape(c_slope):
+                c_slope = np.asarray(self.c_start, float)
             passes = self.passes
         compliance = "oil_compliance" in effects
         if compliance:

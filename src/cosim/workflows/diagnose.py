@@ -28,10 +28,13 @@ calibrated FMU.
    ``min_gain``, and (c) its parameters are physical and not
    at a search bound; otherwise the report says which rule rejected it. When no candidate
    with evidence (t >= 5) is accepted, those with weak evidence (3 <= t < 5) are tried with
-   twice the gain required. Repeat on the new residual.
+   twice the gain required. Repeat on the new residual; each later round first refits the
+   accepted effects as a candidate is fitted (:func:`refit_current`), so that a candidate
+   is credited only with what its own term adds.
 5. **Noise floor** (:func:`cosim.workflows.signatures.noise_floor`): the measurement noise from the
    best model's residual (robust spread of its first difference), as nrmse. Within 1.15x
-   of it only candidates with strong evidence (``t >= T_NEAR_FLOOR``) are tried; a final
+   of it only candidates with strong evidence (``t >= T_NEAR_FLOOR`` = 7) are tried, and the
+   gain they need is half of what is left above the floor (at least 1 %, at most ``min_gain``); a final
    nrmse above 1.5x of it is **unexplained**. With a step voltage the switch instants are
    located inside their sample intervals (:meth:`cosim.workflows.baseline.Model.locate_switches`)
    after the baseline and after each accepted effect (a dead time is traded against them
@@ -260,6 +263,7 @@ def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
         return model, fit
     m3 = Model(prep.rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
     m3.set_knots(model.knots, model.v_conv)
+    m3.c_start = model.c_start
     if model.switch_idx is not None:
         m3.phi = model.phi.copy()
         m3._set_valve_voltage()
@@ -335,8 +339,13 @@ def _params_report(fit: FitResult, effect: str) -> dict:
 
 T_WEAK = 3.0
 #: within NO_EFFECT_FACTOR of the noise floor, a candidate needs t >= T_NEAR_FLOOR (a local effect, e.g. a
-#: small friction jump, barely moves the global nrmse but its signature stays unmistakable)
-T_NEAR_FLOOR = 10.0
+#: small friction jump, barely moves the global nrmse but its signature stays unmistakable). On the 16
+#: no-effect records of the score and of a fresh draw (``bench/diagnose_score.py --seed-offset 1000``) the
+#: largest signed t of any signature was 5.1; friction that the tables had mostly absorbed showed 8.9-20
+T_NEAR_FLOOR = 7.0
+#: near the floor the held-out gain required is half of what is left above the floor, ``1 - floor/nrmse``,
+#: and at least this (the 5 % of ``min_gain`` may be more than is left: a friction at 1.01x the floor)
+NEAR_FLOOR_MIN_GAIN = 0.01
 
 
 def _candidates(sigs, current: FitResult, has_valve: bool, t_min: float, tried: set) -> list:
@@ -371,7 +380,7 @@ def _judge(model: Model, current: FitResult, cands: list, floor: float, min_gain
         ex1 = ft.nrmse_held ** 2 - floor ** 2
         why = _physical(ft, e, model.std)
         if why is None and gain < min_gain:
-            why = f"held-out nrmse improves by {100 * gain:.1f} % (< {100 * min_gain:.0f} % required)"
+            why = f"held-out nrmse improves by {100 * gain:.1f} % (< {100 * min_gain:.2g} % required)"
         if why is None and ex0 > 0 and (ex0 - ex1) < excess_share * ex0 and gain < escape_gain:
             why = (f"removes {100 * (ex0 - ex1) / ex0:.0f} % of the held-out excess over the noise floor "
                    f"(< {100 * excess_share:.0f} % required, or a gain of {100 * escape_gain:.0f} %)")
@@ -385,9 +394,50 @@ def _judge(model: Model, current: FitResult, cands: list, floor: float, min_gain
 
 def _fit_candidate(args):
     model, current, c = args
-    free = tuple(EFFECT_PARAMS[c][0]) + tuple(p for e in current.effects for p in EFFECT_PARAMS[e][0]) + (
-        ("tau",) if c in LAGS_WITH_VALVE else ())
-    return model.fit(current.effects + (c,), dict(current.nonlinear), free=free, max_nfev=15)
+    new = () if c is None else (c,)
+    free = tuple(p for e in new + current.effects for p in EFFECT_PARAMS[e][0]) + (
+        ("tau",) if any(e in LAGS_WITH_VALVE for e in new + current.effects) else ())
+    effects = current.effects + new
+    # a compliance's fixed point starts from the accepted compliance's slope, else from the static tables'
+    model.c_start = model.compliance_slope(current.p, current.f) if "oil_compliance" in current.effects else None
+    fit = model.fit(effects, dict(current.nonlinear), free=free, max_nfev=15)
+    if c == "oil_compliance":
+        # a second start: the constant lag's tables (already lagged) and k_oil = median slope / tau_c. The
+        # compliance's cost is rough in the tables' slope; on a VDA record with k_s = 1.1e6 N/m the static start
+        # ended at held-out 0.088 and this one at 0.024 (the constant lag: 0.079)
+        keep = model.c_start
+        try:
+            lag = _fit_candidate((model, current, "oil_compressibility"))
+            c0 = model.compliance_slope(lag.p, lag.f)
+            lo, hi, _ = model.nl_bounds("k_oil")
+            nl = {**current.nonlinear, **{k: v for k, v in lag.nonlinear.items() if k != "tau_c"}}
+            nl["k_oil"] = float(np.clip(np.median(np.maximum(c0, 1.0)) / lag.nonlinear["tau_c"], lo, hi))
+            model.c_start = c0
+            other = model.fit(effects, nl, free=free, max_nfev=15)
+            if other.nrmse_fit < fit.nrmse_fit:
+                fit = other
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+        finally:
+            model.c_start = keep
+    return fit
+
+
+def refit_current(model: Model, current: FitResult) -> FitResult | None:
+    """``current`` refitted as a candidate is (its effects' parameters free, from its values), so that a
+    candidate is credited only with what its own term adds: a compliance fit can still improve on another
+    pass, and a candidate fitted beside it would otherwise take that gain (a tiny Dahl loop of 9 N credited
+    with 78 % beside a series compliance). Returns the refit when its fit-part nrmse is lower and it stays
+    physical, else None."""
+    if not current.effects:
+        return None
+    try:
+        again = _fit_candidate((model, current, None))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if again.nrmse_fit < current.nrmse_fit and all(_physical(again, e, model.std) is None for e in again.effects):
+        return again
+    return None
 
 
 def fit_candidates(model: Model, current: FitResult, cands: list, workers: int = 1) -> dict:
@@ -395,6 +445,57 @@ def fit_candidates(model: Model, current: FitResult, cands: list, workers: int =
     parameters are free (and the valve time constant for a valve effect or a force lag, :data:`LAGS_WITH_VALVE`),
     all linear ones refitted."""
     return {c: _fit_candidate((model, current, c)) for c in cands}
+
+
+def _settle_valve(model: Model, ft: FitResult, e: str) -> FitResult:
+    """An accepted valve effect with located switches: the dead time shifted by sub-sample steps (switches
+    re-located each time), then the effect's parameters and the valve's refitted until neither moves."""
+    # a dead time and the switch instants trade against each other (the blends are bounded to one
+    # sample): try the dead time shifted by a fraction of a sample, re-locating the switches each time
+    if "valve_dead_time" in ft.effects:
+        h = model.rec.h
+        for dt in (-0.5 * h, -0.25 * h, 0.25 * h, 0.5 * h):
+            nl2 = {**ft.nonlinear, "t_d": max(ft.nonlinear["t_d"] + dt, 0.0)}
+            keep = model.phi.copy()
+            trial = model.locate_switches(model.fit(ft.effects, nl2, free=()))
+            if trial.nrmse_fit < ft.nrmse_fit:
+                ft = FitResult(ft.effects, nl2, trial.linear, trial.F, trial.f, trial.p, trial.nrmse_fit,
+                               trial.nrmse_held, ft.at_bound, ft.n_params, ft.has_valve, ft.mid,
+                               trial.column_rms)
+            else:
+                model.phi = keep
+                model._set_valve_voltage()
+    # then alternate until neither moves
+    for _ in range(2):
+        again = model.fit(ft.effects, ft.nonlinear, max_nfev=10,
+                          free=tuple(EFFECT_PARAMS[e][0]) + ("tau",))
+        if again.nrmse_fit >= ft.nrmse_fit or _physical(again, e, model.std) is not None:
+            break
+        ft = model.locate_switches(again)
+    return ft
+
+
+def _refit_round(model: Model, current: FitResult, sigs, steps: list, rnd: dict, has_valve: bool, floor: float):
+    """A later round's start: the accepted effects refitted (:func:`refit_current`); when that is kept, the steps'
+    parameters, the round's nrmse and signatures follow it, and ``rnd['stop']`` is set if it is now within
+    ``NO_EFFECT_FACTOR`` of the floor without strong evidence. Returns ``(current, sigs, near_floor)``."""
+    near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
+    again = refit_current(model, current)
+    if again is None:
+        return current, sigs, near_floor
+    rnd["refit"] = {"nrmse_held_before": current.nrmse_held, "nrmse_held": again.nrmse_held}
+    current = again
+    steps[-1]["nrmse_fit_after"], steps[-1]["nrmse_held_after"] = current.nrmse_fit, current.nrmse_held
+    for st in steps:  # the values the calibrated FMU gets
+        st["parameters"] = _params_report(current, st["name"])
+    rnd["nrmse_held"] = current.nrmse_held
+    sigs = evidence(model, current, has_valve)
+    rnd["signatures"] = [s.as_dict() for s in sigs]
+    near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
+    if near_floor and not any(s.evidence and _signed_t(s) >= T_NEAR_FLOOR for s in sigs):
+        rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} (after refitting the accepted effects) is "
+                       f"within {NO_EFFECT_FACTOR}x the noise floor {floor:.4f}: nothing left to explain")
+    return current, sigs, near_floor
 
 
 def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: float, max_effects: int,
@@ -415,6 +516,10 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
             rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} is within {NO_EFFECT_FACTOR}x the noise floor "
                            f"{floor:.4f}: nothing left to explain")
             break
+        if rounds[:-1]:
+            current, sigs, near_floor = _refit_round(model, current, sigs, steps, rnd, has_valve, floor)
+            if rnd.get("stop"):
+                break
         chosen = None
         tiers = ((T_EVIDENCE, 1.0, "evidence"), (T_WEAK, 2.0, "weak evidence (t >= 3): twice the gain required"))
         if near_floor:  # a local effect can hide in a global nrmse: only strong evidence is followed
@@ -426,7 +531,10 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
             if not cands:
                 continue
             tried_any = True
-            chosen = _judge(model, current, cands, floor, strict * min_gain, EXCESS_SHARE, rnd, label,
+            need = strict * min_gain
+            if near_floor:
+                need = min(need, max(NEAR_FLOOR_MIN_GAIN, 0.5 * (1.0 - floor / current.nrmse_held)))
+            chosen = _judge(model, current, cands, floor, need, EXCESS_SHARE, rnd, label,
                             escape_gain=2 * min_gain)
             if chosen is not None:
                 break
@@ -435,33 +543,14 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
                            "no signature test shows evidence of a further catalogue effect")
             break
         e, ft = chosen
+        if "oil_compliance" in ft.effects:
+            model.c_start = model.compliance_slope(ft.p, ft.f)
         joint = model.fit(ft.effects, ft.nonlinear)  # everything free once the effect is accepted
         if joint.nrmse_fit <= ft.nrmse_fit and _physical(joint, e, model.std) is None:
             ft = joint
         ft = model.locate_switches(ft)
         if model.switch_idx is not None and e in ("valve_dead_time", "valve_second_order"):
-            # a dead time and the switch instants trade against each other (the blends are bounded to one
-            # sample): try the dead time shifted by a fraction of a sample, re-locating the switches each time
-            if "valve_dead_time" in ft.effects:
-                h = model.rec.h
-                for dt in (-0.5 * h, -0.25 * h, 0.25 * h, 0.5 * h):
-                    nl2 = {**ft.nonlinear, "t_d": max(ft.nonlinear["t_d"] + dt, 0.0)}
-                    keep = model.phi.copy()
-                    trial = model.locate_switches(model.fit(ft.effects, nl2, free=()))
-                    if trial.nrmse_fit < ft.nrmse_fit:
-                        ft = FitResult(ft.effects, nl2, trial.linear, trial.F, trial.f, trial.p, trial.nrmse_fit,
-                                       trial.nrmse_held, ft.at_bound, ft.n_params, ft.has_valve, ft.mid,
-                                       trial.column_rms)
-                    else:
-                        model.phi = keep
-                        model._set_valve_voltage()
-            # then alternate until neither moves
-            for _ in range(2):
-                again = model.fit(ft.effects, ft.nonlinear, max_nfev=10,
-                                  free=tuple(EFFECT_PARAMS[e][0]) + ("tau",))
-                if again.nrmse_fit >= ft.nrmse_fit or _physical(again, e, model.std) is not None:
-                    break
-                ft = model.locate_switches(again)
+            ft = _settle_valve(model, ft, e)
         progress(f"step {len(steps) + 1}: {e} held-out {current.nrmse_held:.4f} -> {ft.nrmse_held:.4f}")
         steps.append({"name": e, "parameters": _params_report(ft, e), "nrmse_fit_before": current.nrmse_fit,
                       "nrmse_fit_after": ft.nrmse_fit, "nrmse_held_before": current.nrmse_held,
@@ -751,6 +840,10 @@ def markdown(rep: dict) -> str:
         L += ["", f"## Round {rnd['step']} (held-out nrmse {rnd['nrmse_held']:.4f}, noise floor "
               f"{rnd['noise_floor_nrmse']:.4f})", "", "| effect | signature test | value | t | evidence |",
               "|---|---|---|---|---|"]
+        if rnd.get("refit"):
+            L[-2:-2] = [f"The accepted effects were refitted first, as a candidate is (held-out "
+                        f"{rnd['refit']['nrmse_held_before']:.4f} -> {rnd['refit']['nrmse_held']:.4f}), so a "
+                        f"candidate's gain is its own.", ""]
         for s in rnd["signatures"]:
             L.append(f"| {s['effect']} | {s['test']} | {s['value']:.4g} {s['unit']} | {s['t']:.1f} | "
                      f"{'yes' if s['evidence'] else 'no'} |")
