@@ -479,10 +479,9 @@ def _refit_round(model: Model, current: FitResult, sigs, steps: list, rnd: dict,
     """A later round's start: the accepted effects refitted (:func:`refit_current`); when that is kept, the steps'
     parameters, the round's nrmse and signatures follow it, and ``rnd['stop']`` is set if it is now within
     ``NO_EFFECT_FACTOR`` of the floor without strong evidence. Returns ``(current, sigs, near_floor)``."""
-    near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
     again = refit_current(model, current)
     if again is None:
-        return current, sigs, near_floor
+        return current, sigs, current.nrmse_held <= NO_EFFECT_FACTOR * floor
     rnd["refit"] = {"nrmse_held_before": current.nrmse_held, "nrmse_held": again.nrmse_held}
     current = again
     steps[-1]["nrmse_fit_after"], steps[-1]["nrmse_held_after"] = current.nrmse_fit, current.nrmse_held
@@ -491,11 +490,18 @@ def _refit_round(model: Model, current: FitResult, sigs, steps: list, rnd: dict,
     rnd["nrmse_held"] = current.nrmse_held
     sigs = evidence(model, current, has_valve)
     rnd["signatures"] = [s.as_dict() for s in sigs]
+    near_floor = _stop_near_floor(current, sigs, floor, rnd, " (after refitting the accepted effects)")
+    return current, sigs, near_floor
+
+
+def _stop_near_floor(current: FitResult, sigs, floor: float, rnd: dict, how: str = "") -> bool:
+    """Whether ``current`` is within ``NO_EFFECT_FACTOR`` of the noise floor; sets ``rnd['stop']`` when it is and
+    no signature has strong evidence (t >= ``T_NEAR_FLOOR``)."""
     near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
     if near_floor and not any(s.evidence and _signed_t(s) >= T_NEAR_FLOOR for s in sigs):
-        rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} (after refitting the accepted effects) is "
-                       f"within {NO_EFFECT_FACTOR}x the noise floor {floor:.4f}: nothing left to explain")
-    return current, sigs, near_floor
+        rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f}{how} is within {NO_EFFECT_FACTOR}x the noise floor "
+                       f"{floor:.4f}: nothing left to explain")
+    return near_floor
 
 
 def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: float, max_effects: int,
@@ -511,10 +517,8 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
         rnd = {"step": len(steps) + 1, "nrmse_held": current.nrmse_held, "noise_floor_nrmse": floor,
                "signatures": [s.as_dict() for s in sigs], "tried": []}
         rounds.append(rnd)
-        near_floor = current.nrmse_held <= NO_EFFECT_FACTOR * floor
-        if near_floor and not any(s.evidence and _signed_t(s) >= T_NEAR_FLOOR for s in sigs):
-            rnd["stop"] = (f"held-out nrmse {current.nrmse_held:.4f} is within {NO_EFFECT_FACTOR}x the noise floor "
-                           f"{floor:.4f}: nothing left to explain")
+        near_floor = _stop_near_floor(current, sigs, floor, rnd)
+        if rnd.get("stop"):
             break
         if rounds[:-1]:
             current, sigs, near_floor = _refit_round(model, current, sigs, steps, rnd, has_valve, floor)
