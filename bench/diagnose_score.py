@@ -4,7 +4,8 @@
     .venv/bin/python bench/diagnose_score.py --seed-offset 1000 --out bench/diagnose_score_fresh.json
 
 Each record: an independent damper (asymmetric bleed/blow-off table damper with a
-setting-dependent law, or our WhiteboxDamper FMU replayed on the Rig), one hidden
+setting-dependent law, a knee damper far from linear in the setting at continuous voltage
+levels, or our WhiteboxDamper FMU replayed on the Rig), one hidden
 effect, none, two, or one from outside the catalogue (a 35 Hz mount resonance);
 sampling 500 Hz - 5 kHz; band-limited random, sine sweep, VDA sines or voltage-step
 excitation; noise 0.5-3 %; seeded effect sizes. The targets of issue 9: the right set
@@ -62,6 +63,9 @@ def specs(quick: bool = False, seed_offset: int = 0):
                 ("coulomb_friction", "hysteresis")):
         add(damper="whitebox", effects=eff)
     add(damper="whitebox", outside="mount_resonance")
+    # a knee damper far from linear in the setting, at continuous voltage levels (the five-table family)
+    for eff in ((), (), ("coulomb_friction",), ("gas_spring",)):
+        add(damper="geometric", effects=eff)
     if quick:
         out = out[::5]
     return out

@@ -275,7 +275,8 @@ def _timed_cli(args: list, cwd=None) -> dict:
             "stderr_tail": p.stderr[-300:] if p.returncode else ""}
 
 
-def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from: str | None = None) -> dict:
+def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from: str | None = None,
+                   blind_from: str | None = None) -> dict:
     """Discrepancy workflow (issue 9), each measured as the whole ``cosim diagnose`` command:
 
     * ``independent_20s``: 20 s at 1 kHz from tests/rigphysics.py (asymmetric table damper,
@@ -284,7 +285,9 @@ def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from
     * ``rows_2M``: a 2 000 000-row native CSV (400 s at 5 kHz), peak memory target < 0.6 GB;
     * ``score``: bench/diagnose_score.py, >= 40 independent records (targets there);
     * ``score_fresh``: the same design drawn with other seeds (``--seed-offset``), records the workflow was
-      never tuned on, from ``fresh_from``.
+      never tuned on, from ``fresh_from``;
+    * ``score_blind``: bench/blind/run.py, records of a generator written blind (other physics), from
+      ``blind_from``.
     """
     import os
     import tempfile
@@ -315,12 +318,13 @@ def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from
         rows = sum(1 for _ in open(big.path)) - 1
         r = _timed_cli(["diagnose", big.path, "--out", d / "big_out", "--quiet"])
         out["rows_2M"] = {**r, "rows": rows, "target_peak_rss_gb": 0.6}
+    for key, path in (("score_fresh", fresh_from), ("score_blind", blind_from)):
+        if path:
+            out[key] = json.loads(Path(path).read_text())
+            out[key]["from"] = str(path)
     if score_from:  # a scored set produced by bench/diagnose_score.py on the same code
         out["score"] = json.loads(Path(score_from).read_text())
         out["score"]["from"] = str(score_from)
-    if fresh_from:
-        out["score_fresh"] = json.loads(Path(fresh_from).read_text())
-        out["score_fresh"]["from"] = str(fresh_from)
     elif score:
         import diagnose_score
 
@@ -576,6 +580,7 @@ def main(argv=None) -> int:
                     "output (same code) instead of scoring again")
     ap.add_argument("--fresh-from", help="diagnose: also report this bench/diagnose_score.py --seed-offset output "
                     "(records drawn with other seeds)")
+    ap.add_argument("--blind-from", help="diagnose: also report this bench/blind/run.py output (blind generator)")
     a = ap.parse_args(argv)
     sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown,controllers").split(","))
     known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown", "controllers"}
@@ -592,7 +597,7 @@ def main(argv=None) -> int:
     if "sweep" in sections:
         res["sweep"] = sweep_bench()
     if "diagnose" in sections:
-        res["diagnose"] = diagnose_bench(score_from=a.score_from, fresh_from=a.fresh_from)
+        res["diagnose"] = diagnose_bench(score_from=a.score_from, fresh_from=a.fresh_from, blind_from=a.blind_from)
     if "teardown" in sections:
         res["teardown"] = teardown_bench()
     if "controllers" in sections:

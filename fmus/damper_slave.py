@@ -74,9 +74,14 @@ class ControllableDamper(CosimSlave):
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
         Var("mid_curve", "parameter", "", "1: interpolate soft - F_mid (f = 0.5) - hard piecewise linearly in f "
-            "(voltage-indexed family); 0: eq. [39]", 0, "Integer", min=0, max=1),
-        Var("F_mid", "parameter", "N", "Curve of one damper at the setting f = 0.5 (used when mid_curve = 1)",
+            "(voltage-indexed family); 2: soft - F_q1 (f = 0.25) - F_mid - F_q3 (f = 0.75) - hard; 0: eq. [39]",
+            0, "Integer", min=0, max=2),
+        Var("F_mid", "parameter", "N", "Curve of one damper at the setting f = 0.5 (used when mid_curve >= 1)",
             tuple(0.5 * (a + b) for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
+        Var("F_q1", "parameter", "N", "Curve of one damper at the setting f = 0.25 (used when mid_curve = 2)",
+            tuple(0.75 * b + 0.25 * a for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
+        Var("F_q3", "parameter", "N", "Curve of one damper at the setting f = 0.75 (used when mid_curve = 2)",
+            tuple(0.25 * b + 0.75 * a for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
     )
 
     def setup(self, start_time):
@@ -98,7 +103,9 @@ class ControllableDamper(CosimSlave):
             vp = ValveParams.preset(self.valve)
         self.model = Model(DamperParams(tuple(self.v_table), tuple(self.F_hard), tuple(self.F_soft),
                                         self.n_parallel, vp, self.f_failsafe, self.u_lo, self.u_hi, self.u_failsafe,
-                                        tuple(self.F_mid) if int(self.mid_curve) else None))
+                                        tuple(self.F_mid) if int(self.mid_curve) else None,
+                                        tuple(self.F_q1) if int(self.mid_curve) == 2 else None,
+                                        tuple(self.F_q3) if int(self.mid_curve) == 2 else None))
         on = tuple(n for n in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade",
                                "fluid_inertia")
                    if int(getattr(self, n)))

@@ -24,7 +24,11 @@ f = 0.5) the interpolation is piecewise linear in ``f`` through soft, mid and ha
     F = M + (2 f - 1) (H - M)      for f >= 0.5
 
 for dampers whose force is not linear in the valve setting (an MR damper's yield,
-a valve whose blow-off point moves with the setting). Without it, [39].
+a valve whose blow-off point moves with the setting). With two more curves ``F_q1``
+(f = 0.25) and ``F_q3`` (f = 0.75) the interpolation runs piecewise linearly through the
+five curves at f = 0, 0.25, 0.5, 0.75, 1 (for a force far from linear in the setting,
+e.g. a knee force growing geometrically with it). Outside [0, 1] (an overshooting
+valve) the end segments are extended. Without them, [39].
 
 **Extension point.** Further physical effects (the discrepancy workflow's catalogue)
 are added as terms of :meth:`ControllableDamper.extra_force`; in this core model it is
@@ -87,6 +91,8 @@ class DamperParams:
     u_hi: float = U_HARD
     u_failsafe: float = U_SOFT
     F_mid: tuple | None = None  # curve at f = 0.5 (voltage-indexed family), or None for [39]
+    F_q1: tuple | None = None  # curves at f = 0.25 and f = 0.75 (five-curve family, with F_mid), or None
+    F_q3: tuple | None = None
 
     def __post_init__(self):
         if not 0.0 <= self.f_failsafe <= 1.0:
@@ -109,6 +115,14 @@ class ControllableDamper:
         self.hard = Table(self.p.v_table, self.p.F_hard)
         self.soft = Table(self.p.v_table, self.p.F_soft)
         self.mid = Table(self.p.v_table, self.p.F_mid) if self.p.F_mid is not None else None
+        if (self.p.F_q1 is None) != (self.p.F_q3 is None) or (self.p.F_q1 is not None and self.mid is None):
+            raise ValueError("F_q1, F_q3: the five-curve family needs F_q1, F_mid and F_q3 together")
+        #: the curves of the voltage-indexed family at their settings f, ascending (None: [39])
+        self.levels = None
+        if self.mid is not None:
+            inner = [(0.5, self.mid)] if self.p.F_q1 is None else [
+                (0.25, Table(self.p.v_table, self.p.F_q1)), (0.5, self.mid), (0.75, Table(self.p.v_table, self.p.F_q3))]
+            self.levels = [(0.0, self.soft)] + inner + [(1.0, self.hard)]
         self.valve = make_valve(self.p.valve)
         self._sched = getattr(self.valve, "needs_velocity", False)
         self._last = len(self.hard.v) - 2  # last segment index (end segments extended)
@@ -137,23 +151,30 @@ class ControllableDamper:
     def force(self, v: float, q: float) -> float:
         """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
         f = self.f
-        if self.mid is not None:
-            Fm = self.mid(v)
-            F1 = self.soft(v) + 2.0 * f * (Fm - self.soft(v)) if f <= 0.5 else Fm + (2.0 * f - 1.0) * (self.hard(v) - Fm)
-            return self.p.n_parallel * F1 + self.extra_force(v, q)
+        if self.levels is not None:
+            return self.p.n_parallel * self._blend(f, v, "__call__") + self.extra_force(v, q)
         hard = self.hard
         i = hard.index(v)  # hard and soft share the grid v_table
         Fh = hard.at(i, v)
         Fs = self.soft.at(i, v)
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
 
+    def _blend(self, f: float, v: float, what: str) -> float:
+        """Force (``what = "__call__"``) or slope of the family at setting ``f``: linear between the two curves
+        whose settings hold ``f`` (end segments extended)."""
+        lv = self.levels
+        i = 0
+        while i < len(lv) - 2 and f > lv[i + 1][0]:
+            i += 1
+        (f0, T0), (f1, T1) = lv[i], lv[i + 1]
+        a, b = getattr(T0, what)(v), getattr(T1, what)(v)
+        return a + (f - f0) / (f1 - f0) * (b - a)
+
     def slope(self, v: float) -> float:
         """Local damping slope dF/dv [N s/m] at the current setting (for a series compliance)."""
         f = self.f
-        if self.mid is not None:
-            sm = self.mid.slope(v)
-            s = (self.soft.slope(v) + 2.0 * f * (sm - self.soft.slope(v)) if f <= 0.5
-                 else sm + (2.0 * f - 1.0) * (self.hard.slope(v) - sm))
+        if self.levels is not None:
+            s = self._blend(f, v, "slope")
         else:
             s = f * self.hard.slope(v) + (1.0 - f) * self.soft.slope(v)
         return self.p.n_parallel * s

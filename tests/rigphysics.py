@@ -11,6 +11,13 @@ differ on purpose from the catalogue's forms:
   The valve is a continuous first-order lag (integrated at 20 kHz or more) on the scaled
   voltage ``(u - 0.5)/2.5``, clipped to [0, 1]; the voltage switches at arbitrary
   instants, not on the record's sample grid.
+* **knee damper** (``geometric``) - a smooth knee whose force grows geometrically with
+  the setting while the knee moves to lower speed, so the force is far from linear in the
+  setting, driven by a voltage held at **continuous random levels** (0.5-3 V, 0.1-0.8 s
+  dwell) instead of a few: rebound ``F = F_k tanh(s / v_k) + c s``, compression
+  ``r_c (F_k (1 - exp(-s / v_k)) + c s)``, with ``F_k = F_k0 m_F^f`` (``m_F`` 3-5),
+  ``v_k = v_k0 m_v^f`` (``m_v`` 0.25-0.45), ``c = c0 (1 + m_c f)``; first-order valve as above.
+  Takes ``coulomb_friction``, ``gas_spring`` and ``valve_dead_time``.
 * **white-box damper** - our ``WhiteboxDamper`` FMU (monotube [32]-[38], isothermal gas
   law with the gas temperature dynamics [33]) replayed on the ``Rig`` FMU through the
   master at 0.1 ms, near the end of the stroke so its gas spring shows: that gas spring
@@ -52,7 +59,7 @@ WHITEBOX_EFFECTS = ("coulomb_friction", "oil_compressibility", "hysteresis")
 
 @dataclass
 class Spec:
-    damper: str = "table"  # table | whitebox
+    damper: str = "table"  # table | geometric | whitebox
     effects: tuple = ()
     outside: str | None = None  # mount_resonance
     excitation: str = "random"  # random | sweep | vda | steps
@@ -238,6 +245,61 @@ def _ratio(rng):
     return float(math.exp(rng.uniform(math.log(0.05), math.log(0.8))))
 
 
+GEOMETRIC_EFFECTS = ("coulomb_friction", "gas_spring", "valve_dead_time")
+
+
+def _level_voltage(rng, t):
+    """Voltage [V] held at uniform random levels in 0.5-3 V for 0.1-0.8 s each (switching off the sample grid)."""
+    u = np.empty(len(t))
+    fs = 1.0 / (t[1] - t[0])
+    k = 0
+    while k < len(t):
+        d = max(1, int(rng.uniform(0.1, 0.8) * fs))
+        u[k:k + d] = rng.uniform(0.5, 3.0)
+        k += d
+    return u
+
+
+def _geometric_record(spec: Spec, rng, t, q, v, u):
+    """The knee damper (module docstring) at the settings of a first-order valve; returns (F, params, ratios)."""
+    bad = set(spec.effects) - set(GEOMETRIC_EFFECTS)
+    if bad:
+        raise ValueError(f"geometric records take {GEOMETRIC_EFFECTS}, not {sorted(bad)}")
+    F_k0, m_F = rng.uniform(250.0, 400.0), rng.uniform(3.0, 5.0)
+    v_k0, m_v = rng.uniform(0.2, 0.35), rng.uniform(0.25, 0.45)
+    c0, m_c, r_c = rng.uniform(1200.0, 2000.0), rng.uniform(0.5, 1.5), rng.uniform(0.5, 0.7)
+    tau = rng.uniform(0.003, 0.012)
+    t_d = rng.uniform(0.006, 0.020) if "valve_dead_time" in spec.effects else 0.0
+
+    def law(f):
+        F_k, v_k, c = F_k0 * m_F ** f, v_k0 * m_v ** f, c0 * (1.0 + m_c * f)
+        s = np.abs(v)
+        return np.where(v >= 0, r_c * (F_k * (1.0 - np.exp(-s / v_k)) + c * s), -(F_k * np.tanh(s / v_k) + c * s))
+
+    F0 = law(_valve(t, u, tau))
+    std0 = float(np.std(F0))
+    F = law(_valve(t, u, tau, None, t_d)) if t_d else F0.copy()
+    params = {"tau": tau, "m_F": m_F, "m_v": m_v}
+    ratios = {}
+    if t_d:
+        params["t_d"] = t_d
+        ratios["valve_dead_time"] = float(np.std(F - F0) / std0)
+    if "coulomb_friction" in spec.effects:
+        r = _ratio(rng)
+        v_s = rng.uniform(0.001, 0.005)
+        shape = (2 / np.pi) * np.arctan(v / v_s)
+        F = F + r * std0 / np.std(shape) * shape
+        params.update(v_s=v_s)
+        ratios["coulomb_friction"] = r
+    if "gas_spring" in spec.effects:
+        r = _ratio(rng)
+        L = float(np.max(q)) * rng.uniform(1.5, 4.0)
+        shape = (L / (L - q)) ** 1.2
+        F = F + r * std0 / np.std(shape) * shape
+        ratios["gas_spring"] = r
+    return F, params, ratios
+
+
 def _table_record(spec: Spec, rng, t, q, v, u):
     h = t[1] - t[0]
     reb, com = _table_damper(rng)
@@ -327,12 +389,15 @@ def generate(spec: Spec, out_dir: str | Path) -> Truth:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(1000 + spec.seed)
-    fs_int = max(20000.0, 4 * spec.fs) if spec.damper == "table" else 10000.0
+    fs_int = max(20000.0, 4 * spec.fs) if spec.damper in ("table", "geometric") else 10000.0
     t, q, v, u = _excitation(spec, rng, fs_int)
     params, ratios = {}, {}
     expected = set(spec.effects)
     if spec.damper == "table":
         F, params, ratios = _table_record(spec, rng, t, q, v, u)
+    elif spec.damper == "geometric":
+        u = _level_voltage(rng, t)
+        F, params, ratios = _geometric_record(spec, rng, t, q, v, u)
     elif spec.damper == "whitebox":
         bad = set(spec.effects) - set(WHITEBOX_EFFECTS)
         if bad:

@@ -116,6 +116,12 @@ CASES = {
                                   noise=0.03, seed=1009),
     # no effect, and the tables leave a jump of the wrong sign at v = 0 (t = -11.7): nothing to name
     "none_vda": dict(damper="table", effects=(), excitation="vda", fs=1000.0, noise=0.005, seed=1002),
+    # a knee force growing 3-5x with the setting and a knee moving to lower speed, the voltage at continuous
+    # random levels: three tables leave 2.2x the noise (held-out), five reach it
+    "knee_continuous_levels": dict(damper="geometric", effects=(), excitation="random", fs=1000.0, noise=0.01,
+                                   seed=61),
+    "knee_friction": dict(damper="geometric", effects=("coulomb_friction",), excitation="sweep", fs=500.0,
+                          noise=0.01, seed=63),
     # four voltage levels and a ringing valve: the mid table pays off only with the valve effect in place
     "second_order_four_levels": dict(damper="table", effects=("valve_second_order",), excitation="vda",
                                      fs=1000.0, noise=0.005, seed=26),
@@ -151,7 +157,7 @@ def test_workflow_names_the_right_set_on_independent_records(reports, fmu_dir, n
 
 @pytest.mark.parametrize("name", [
     "none", "friction+dead_time", "fade_after_cooling", "small_friction", "second_order_four_levels",
-    "absorbed_friction", "friction_at_the_floor", "none_vda",
+    "absorbed_friction", "friction_at_the_floor", "none_vda", "knee_continuous_levels", "knee_friction",
     "whitebox+hysteresis",  # the record's Bouc-Wen loop (n = 2): the catalogue's bouc_wen, n_h fitted
 ])
 def test_final_error_reaches_the_noise_floor_when_the_effect_is_in_the_catalogue(reports, fmu_dir, name):
@@ -160,21 +166,23 @@ def test_final_error_reaches_the_noise_floor_when_the_effect_is_in_the_catalogue
     assert rep["final"]["nrmse"] <= 1.5 * tr.noise_nrmse, (rep["final"]["nrmse"], tr.noise_nrmse)
 
 
-def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path):
-    """Voltage-indexed family (mid curve), field-dependent hysteresis, fluid inertia, gas spring with gas
+@pytest.mark.parametrize("mid", [1, 3], ids=["three_tables", "five_tables"])
+def test_calibrated_fmu_reproduces_every_new_term(records, fmu_dir, tmp_path, mid):
+    """Voltage-indexed family (mid curve; five curves, mid_curve = 2), field-dependent hysteresis, fluid inertia, gas spring with gas
     temperature dynamics, friction and a second-order valve with dead time: the written FMU, re-simulated through the master, equals the fitting
     model to rounding."""
     tr = records(damper="table", effects=(), excitation="steps", fs=1000.0, noise=0.01, seed=31)
     prep = prepare(tr.path)
-    model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=True)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=mid)
     effects = ("gas_spring", "coulomb_friction", "field_hysteresis", "fluid_inertia", "valve_second_order",
                "valve_dead_time")
     nl = {"tau": 0.006, "L_g": 0.5, "tau_g": 0.03, "v_s": 0.004, "rho_h": 900.0, "zeta": 0.5, "t_d": 0.0042}
     p, F, f, names = model.solve_linear(effects, nl)
     from cosim.workflows.baseline import FitResult
 
-    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
-    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, True)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_", "q1_", "q3_"))}
+    fit = FitResult(effects, nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, mid)
+    assert fmu_parameters(prep, model, fit)["mid_curve"] == {1: 1, 3: 2}[mid]
     fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
     F_fmu = resimulate(fmu, prep.rec, tmp_path, u=model.u_valve)
     np.testing.assert_allclose(F_fmu, F, rtol=1e-7, atol=1e-6 * np.std(F))
@@ -527,7 +535,8 @@ def test_series_compliance_polish_beats_the_fixed_point(tmp_path):
     assert 0.8 < polished.nonlinear["k_oil"] / tr.params["k_s"] < 1.25, (polished.nonlinear["k_oil"], tr.params["k_s"])
 
 
-@pytest.mark.parametrize("family", [{}, {"mid": True}, {"has_valve": False}], ids=["soft_hard", "mid", "no_valve"])
+@pytest.mark.parametrize("family", [{}, {"mid": 1}, {"mid": 3}, {"has_valve": False}],
+                         ids=["soft_hard", "mid", "five_tables", "no_valve"])
 def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
     """The polish's Jacobian (the lagged columns plus the sensitivity through the slope and through k_oil, over
     the sub-steps, with a thermal fade and a friction beside it; each table family) against central differences

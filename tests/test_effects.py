@@ -102,6 +102,36 @@ def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
     assert np.max(np.abs(Fv2 - Fv)) > 50.0
 
 
+def test_five_curve_family_vectorised_equals_scalar_and_passes_through_its_curves():
+    """The five-curve family (F_q1, F_mid, F_q3 at f = 0.25, 0.5, 0.75) with an overshooting valve (f leaves
+    [0, 1]: end segments extended) and a series compliance (its slope from the same blend): the fitting twin
+    equals the FMU's per-step model to rounding; held at f = 0.25 the force is F_q1's, not the linear blend's."""
+    t, q, v, u = inputs()
+    ev = EffectValues(("oil_compressibility", "coulomb_friction"), F_c=40.0, v_s=0.01, k_oil=4e5)
+    valve = ValveParams("second_order", 0.004, 0.3, 0.0)
+    F_q1 = tuple(0.05 * a + 0.95 * b for a, b in zip(F_HARD, F_SOFT))  # far from the linear blend (0.25)
+    F_mid = tuple(0.2 * a + 0.8 * b for a, b in zip(F_HARD, F_SOFT))
+    F_q3 = tuple(0.5 * a + 0.5 * b for a, b in zip(F_HARD, F_SOFT))
+    d = ControllableDamper(DamperParams(V_GRID, F_HARD, F_SOFT, 1.0, valve, 0.6, 0.0, 2.25, -1.0, F_mid, F_q1, F_q3))
+    d.effects = EffectChain(ev)
+    d.reset(u[0], v[0], q[0])
+    Fs, fs = [d.F], [d.f]
+    for k in range(1, len(t)):
+        Fs.append(d.step(v[k], q[k], u[k], H))
+        fs.append(d.f)
+    assert max(fs) > 1.0  # the overshoot takes f past the hard curve
+    kw = dict(F_hard=F_HARD, F_soft=F_SOFT, v_table=V_GRID, tau=0.004, zeta=0.3, order=2, u_lo=0.0, u_hi=2.25,
+              u_failsafe=-1.0, F_mid=F_mid, F_q1=F_q1, F_q3=F_q3)
+    Fv = simulate(t, q, v, u, effects=ev, **kw)
+    np.testing.assert_allclose(Fv, Fs, rtol=1e-9, atol=1e-7)
+    # held at f = 0.25 (u = 0.5625 V on 0..2.25 V), no effects: the force is F_q1 at each velocity
+    uq = np.full_like(t, 0.25 * 2.25)
+    Fq = simulate(t, q, v, uq, **kw)
+    np.testing.assert_allclose(Fq, np.interp(v, V_GRID, F_q1), rtol=1e-9, atol=1e-6)
+    lin = np.interp(v, V_GRID, [0.25 * a + 0.75 * b for a, b in zip(F_HARD, F_SOFT)])
+    assert np.max(np.abs(Fq - lin)) > 100.0
+
+
 def test_compliance_substeps_converge_to_the_continuous_lag():
     """The series compliance at a record rate (2 ms: 8 sub-steps, inputs interpolated) against the same
     equations at 0.05 ms (one sub-step each): the error is a small fraction of the error with the

@@ -197,13 +197,37 @@ COMPLIANCE_GRID = 11
 POLISH = True
 
 
-def block_weights(f: np.ndarray, has_valve: bool, mid: bool) -> list[np.ndarray]:
+#: the interior settings of the voltage-indexed family by ``mid`` (how many interior tables), in the order of
+#: their parameter blocks after soft and hard: 1 -> the f = 0.5 table; 3 -> f = 0.5, 0.25, 0.75 (five curves)
+INNER_F = {1: (0.5,), 3: (0.5, 0.25, 0.75)}
+#: weight of the five-table family's curvature across the setting, relative to ``SMOOTH_WEIGHT`` (in samples).
+#: Without it, table segments that few samples at an interior setting reach drift, and five tables lost to
+#: three on held-out data (an independent record: 0.0625 against 0.0538); 1, 10 and 100 gave 0.0563, 0.0534
+#: and 0.0518 there and 1.79x, 1.76x and 1.93x the noise on a record that needs five tables (0.5 % noise)
+F_SMOOTH_WEIGHT = 10.0
+#: prefixes of the table parameters' names, in block order (soft, hard, then ``INNER_F``'s)
+TABLE_PREFIXES = ("soft_", "hard_", "mid_", "q1_", "q3_")
+
+
+def block_weights(f: np.ndarray, has_valve: bool, mid: int) -> list[np.ndarray]:
     """Weights of the table blocks in the interpolated curve at settings ``f`` (any shape), in the order of the
-    linear parameters: soft, hard (``f H + (1 - f) S``, [39]), and with ``mid`` the f = 0.5 table (voltage-indexed
-    family, piecewise linear in f); one curve without a valve."""
-    if has_valve and mid:
+    linear parameters: soft, hard (``f H + (1 - f) S``, [39]), and with ``mid`` the interior tables of
+    :data:`INNER_F` (voltage-indexed family, piecewise linear in f through the tables' settings, end segments
+    extended); one curve without a valve."""
+    if has_valve and mid == 1:
         ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
         return [ws, wh, 1.0 - ws - wh]
+    if has_valve and mid:
+        order = (0.0, 1.0) + INNER_F[mid]
+        fn = np.array(sorted(order))
+        f = np.asarray(f, float)
+        i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
+        w = (f - fn[i]) / (fn[i + 1] - fn[i])
+        out = []
+        for x in order:
+            j = int(np.flatnonzero(fn == x)[0])
+            out.append(np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0))
+        return out
     if has_valve:
         return [1.0 - f, f]
     return [np.ones_like(f)]
@@ -211,10 +235,10 @@ def block_weights(f: np.ndarray, has_valve: bool, mid: bool) -> list[np.ndarray]
 
 def n_table_params(names) -> int:
     """How many of the linear parameters ``names`` are the tables' (``c0`` and the table slopes; they come first)."""
-    return sum(1 for nm in names if nm == "c0" or nm.startswith(("soft_", "hard_", "mid_")))
+    return sum(1 for nm in names if nm == "c0" or nm.startswith(TABLE_PREFIXES))
 
 
-def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: bool) -> np.ndarray:
+def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: int) -> np.ndarray:
     """Table columns (n, m) from the interpolation rows ``WM`` (n, 1 + 2 N_SIDE) and the settings ``f`` (n,)."""
     if not has_valve:
         return WM.copy()  # one curve: S = H
@@ -267,7 +291,7 @@ def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_
 
 
 def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
-            has_valve: bool = True, mid: bool = False, WM=None, c_slope=None, u_valve=None):
+            has_valve: bool = True, mid: int = 0, WM=None, c_slope=None, u_valve=None):
     """Design matrix ``A`` (n, m) and linear parameter names for ``effects`` at nonlinear values ``nl``.
 
     Column order: the tables (``c0``, soft slopes, hard slopes), then the effect
@@ -292,7 +316,7 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
     # tables: soft uses c0 and the soft slopes, hard c0 and the hard slopes; c0 is shared
     names = ["c0"] + [f"soft_{i}" for i in range(2 * ns)]
     if has_valve and mid:
-        names += [f"hard_{i}" for i in range(2 * ns)] + [f"mid_{i}" for i in range(2 * ns)]
+        names += [f"{pre}{i}" for pre in TABLE_PREFIXES[1:2 + mid] for i in range(2 * ns)]
     elif has_valve:
         names += [f"hard_{i}" for i in range(2 * ns)]
     A = _table_columns(WM, f, has_valve, mid)
@@ -350,7 +374,7 @@ class FitResult:
     at_bound: list
     n_params: int
     has_valve: bool = True
-    mid: bool = False
+    mid: int = 0  # interior tables of the voltage-indexed family (INNER_F)
     column_rms: dict = field(default_factory=dict)  # rms over the fit part of each effect column (per unit amplitude)
 
     def tables(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -365,10 +389,15 @@ class FitResult:
 
     def mid_table(self, M: np.ndarray) -> np.ndarray | None:
         """The f = 0.5 table [N] of the voltage-indexed family, or None."""
+        return self.inner_tables(M).get(0.5)
+
+    def inner_tables(self, M: np.ndarray) -> dict:
+        """The interior tables [N] of the voltage-indexed family by their setting f (:data:`INNER_F`)."""
         if not self.mid:
-            return None
+            return {}
         ns = N_SIDE
-        return M @ np.concatenate([[self.p[0]], self.p[1 + 4 * ns:1 + 6 * ns]])
+        return {x: M @ np.concatenate([[self.p[0]], self.p[1 + (2 + j) * 2 * ns:1 + (3 + j) * 2 * ns]])
+                for j, x in enumerate(INNER_F[self.mid])}
 
 
 #: the window [s] of the velocity's moving RMS, and the share of its 90th percentile below which a sample is at rest
@@ -400,10 +429,10 @@ class Model:
     :func:`fit_split`) and held-out parts."""
 
     def __init__(self, rec: Record, u_lo: float, u_hi: float, fit_fraction: float = 0.7,
-                 v_conv: float | None = None, has_valve: bool = True, mid: bool = False):
+                 v_conv: float | None = None, has_valve: bool = True, mid: int = 0):
         self.rec = rec
         self.has_valve = has_valve
-        self.mid = mid and has_valve
+        self.mid = int(mid) if has_valve else 0
         self.lo_hi = (u_lo, u_hi)
         self.set_knots(*make_knots(rec.v, v_conv))
         self.fit_fraction = fit_fraction
@@ -522,12 +551,30 @@ class Model:
         rows = [np.hstack([D[:, :1] * 0, D[:, 1:], Z])]
         if self.has_valve:
             rows = [np.hstack([D[:, :1] * 0, D[:, 1:], Z]), np.hstack([D[:, :1] * 0, Z, D[:, 1:]])]
-            if self.mid:
-                rows = [np.hstack([r_, Z]) for r_ in rows] + [np.hstack([D[:, :1] * 0, Z, Z, D[:, 1:]])]
+            for j in range(self.mid):  # each interior table's block after soft, hard and the earlier ones
+                rows = [np.hstack([r_, Z]) for r_ in rows] + [np.hstack([D[:, :1] * 0] + [Z] * (2 + j) + [D[:, 1:]])]
         else:
             rows = [np.hstack([D[:, :1] * 0, D[:, 1:]])]
+        if self.has_valve and self.mid == 3:
+            rows += self._setting_curvature_rows()
         self.penalty = np.sqrt(SMOOTH_WEIGHT) * np.vstack(rows)
         del ns
+
+    def _setting_curvature_rows(self) -> list[np.ndarray]:
+        """Penalty rows of the five-table family: each interior table's second difference across the setting
+        (``T(f) - (T(f - 0.25) + T(f + 0.25)) / 2`` at every knot [N], weight ``F_SMOOTH_WEIGHT``), so that table
+        segments the data leave open follow the neighbouring settings instead of drifting."""
+        Mt = self.M[:, 1:]
+        nb = Mt.shape[1]
+        block = {0.0: 0, 1.0: 1, 0.5: 2, 0.25: 3, 0.75: 4}  # parameter blocks: soft, hard, mid, q1, q3
+        out = []
+        for x in (0.25, 0.5, 0.75):
+            R = np.zeros((len(Mt), 1 + 5 * nb))
+            for y, c in ((x, 1.0), (x - 0.25, -0.5), (x + 0.25, -0.5)):
+                b = block[y]
+                R[:, 1 + b * nb:1 + (b + 1) * nb] += c * Mt
+            out.append(math.sqrt(F_SMOOTH_WEIGHT) * R)
+        return out
 
     def refine_knots(self, fit: "FitResult") -> None:
         """Move the knots to where the fitted tables bend: density ``(|F''|^2 p(v))^(1/5)`` per branch
@@ -701,9 +748,12 @@ class Model:
         if not self.has_valve:
             return ss
         sh = sl(p[1 + 2 * ns:1 + 4 * ns])
-        if self.mid:
+        if self.mid == 1:
             sm = sl(p[1 + 4 * ns:1 + 6 * ns])
             return np.where(f <= 0.5, ss + 2 * f * (sm - ss), sm + (2 * f - 1) * (sh - sm))
+        if self.mid:
+            w = block_weights(f, True, self.mid)
+            return sum(wb * sl(p[1 + b * 2 * ns:1 + (b + 1) * 2 * ns]) for b, wb in enumerate(w))
         return f * sh + (1 - f) * ss
 
     def _lsq(self, A, names, target=None, smooth: float = 1.0):
@@ -754,7 +804,7 @@ class Model:
             p, F, f, lnames = self.solve_linear(effects, fixed)
             if "oil_compliance" in effects and POLISH:
                 p, F, fixed = self.polished(effects, fixed, p, f)
-            lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+            lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(TABLE_PREFIXES)}
             n = self.n_fit
             return FitResult(tuple(effects), fixed, lin, F, f, p, self.nrmse(F, slice(0, n)),
                              self.nrmse(F, slice(n, None)), [], len(p), self.has_valve, self.mid,
@@ -799,7 +849,7 @@ class Model:
             if (xi - a < tol and not (NONLINEAR[nm][5] and nm in ("v_s", "tau_g"))) or (
                     b - xi < tol and nm not in ("L_g", "tau_g")):
                 at_bound.append(nm)
-        lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+        lin = {nm: float(val) for nm, val in zip(lnames, p) if not nm.startswith(TABLE_PREFIXES)}
         return FitResult(tuple(effects), nl, lin, F, f, p, self.nrmse(F, slice(0, n)), self.nrmse(F, slice(n, None)),
                          at_bound, len(names) + len(p), self.has_valve, self.mid, self.column_rms(effects, nl))
 
@@ -828,7 +878,7 @@ class Model:
                               nl, WM=self.WM, has_valve=self.has_valve, mid=self.mid, u_valve=self.u_valve)
         n = self.n_fit
         return {nm: float(np.sqrt(np.mean(A[:n, i] ** 2))) for i, nm in enumerate(names)
-                if not nm.startswith(("soft_", "hard_", "mid_")) and nm != "c0"}
+                if not nm.startswith(TABLE_PREFIXES) and nm != "c0"}
 
     def nrmse(self, F, sl=slice(None)) -> float:
         """``rms(F_model - F_meas) / std(F_meas)`` over ``sl`` (std of the whole record)."""

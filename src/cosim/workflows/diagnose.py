@@ -38,8 +38,8 @@ calibrated FMU.
    nrmse above 1.5x of it is **unexplained**. With a step voltage the switch instants are
    located inside their sample intervals (:meth:`cosim.workflows.baseline.Model.locate_switches`)
    after the baseline and after each accepted effect (a dead time is traded against them
-   by sub-sample shifts); with the effects chosen, the voltage-indexed family is tried
-   once more (:func:`revisit_family`) and, when the final is above 1.15x the floor, the
+   by sub-sample shifts); with the effects chosen, the voltage-indexed families (three
+   tables, then five) are tried once more (:func:`revisit_family`) and, when the final is above 1.15x the floor, the
    knots are placed again on the final tables (:func:`revisit_knots`).
 6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
    tables and the accepted effects as start values; ``final.nrmse`` comes from
@@ -228,10 +228,26 @@ def uniform_time(data: RigData) -> RigData:
 MID_GAIN = 0.05
 
 
+#: the voltage-indexed families tried after the soft/hard pair, by their interior tables (``Model.mid``)
+FAMILIES = {1: "voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f",
+            3: "voltage-indexed family of five tables (f = 0, 0.25, 0.5, 0.75, 1), piecewise linear in f"}
+
+
+def _family_model(prep: Prepared, model: Model, mid: int) -> Model:
+    """A model with ``mid`` interior tables on ``model``'s knots, switch instants and compliance start."""
+    m = Model(prep.rec, prep.u_lo, prep.u_hi, has_valve=True, mid=mid)
+    m.set_knots(model.knots, model.v_conv)
+    m.c_start = getattr(model, "c_start", None)
+    if model.switch_idx is not None:
+        m.phi = model.phi.copy()
+        m._set_valve_voltage()
+    return m
+
+
 def fit_baseline(prep: Prepared):
-    """The baseline: soft/hard tables [39] on refined knots; the voltage-indexed family (a third, f = 0.5
-    table) replaces it when it lowers the held-out nrmse by at least ``MID_GAIN`` (5 %) relative.
-    Returns ``(model, fit, family report)``."""
+    """The baseline: soft/hard tables [39] on refined knots; a voltage-indexed family (a third, f = 0.5
+    table; then five tables at f = 0, 0.25, 0.5, 0.75, 1) replaces it when it lowers the held-out nrmse of the
+    best so far by at least ``MID_GAIN`` (5 %) relative. Returns ``(model, fit, family report)``."""
     rec = prep.rec
     model = Model(rec, prep.u_lo, prep.u_hi, has_valve=prep.has_valve)
     base = model.fit(())
@@ -241,43 +257,42 @@ def fit_baseline(prep: Prepared):
     base = model.polish_knots(base)
     base = model.locate_switches(base)
     fam = {"linear_in_f_nrmse_held": base.nrmse_held, "chosen": "soft/hard tables, linear in f [39]"}
-    if prep.has_valve:
-        m3 = Model(rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
-        m3.set_knots(model.knots, model.v_conv)
-        if model.switch_idx is not None:
-            m3.phi = model.phi.copy()
-            m3._set_valve_voltage()
-        b3 = m3.locate_switches(m3.fit((), base.nonlinear))
-        fam["three_level_nrmse_held"] = b3.nrmse_held
-        if b3.nrmse_held < (1.0 - MID_GAIN) * base.nrmse_held:
-            fam["chosen"] = "voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f"
-            return m3, b3, fam
-    return model, base, fam
+    if not prep.has_valve:
+        return model, base, fam
+    best_m, best = model, base
+    for mid, key in ((1, "three_level_nrmse_held"), (3, "five_level_nrmse_held")):
+        m = _family_model(prep, model, mid)
+        b = m.locate_switches(m.fit((), base.nonlinear))
+        fam[key] = b.nrmse_held
+        if b.nrmse_held < (1.0 - MID_GAIN) * best.nrmse_held:
+            fam["chosen"] = FAMILIES[mid]
+            best_m, best = m, b
+        elif mid == 1:
+            break  # no gain from a mid table: the force is linear in the setting, five tables would not help
+    return best_m, best, fam
 
 
 def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
-    """With the effects in place, try the voltage-indexed family again (a valve effect can hide what a mid
-    table gains at the baseline): it replaces the soft/hard pair when it lowers the held-out nrmse of the
-    final model by at least ``MID_GAIN``. Updates ``family``; returns ``(model, fit)``."""
-    if not prep.has_valve or model.mid:
+    """With the effects in place, try the next voltage-indexed families again (a valve effect, a gas spring or a
+    loop can hide what more tables gain at the baseline): each replaces the current one when it lowers the
+    held-out nrmse of the final model by at least ``MID_GAIN``, and the next is tried only after a gain (soft/hard,
+    then three tables, then five). Updates ``family``; returns ``(model, fit)``."""
+    if not prep.has_valve:
         return model, fit
-    m3 = Model(prep.rec, prep.u_lo, prep.u_hi, has_valve=True, mid=True)
-    m3.set_knots(model.knots, model.v_conv)
-    m3.c_start = model.c_start
-    if model.switch_idx is not None:
-        m3.phi = model.phi.copy()
-        m3._set_valve_voltage()
-    try:
-        f3 = m3.locate_switches(m3.fit(fit.effects, dict(fit.nonlinear), max_nfev=15))
-    except (ValueError, np.linalg.LinAlgError):
-        return model, fit
-    family["three_level_final_nrmse_held"] = f3.nrmse_held
-    family["linear_in_f_final_nrmse_held"] = fit.nrmse_held
-    if f3.nrmse_held < (1.0 - MID_GAIN) * fit.nrmse_held and all(
-            _physical(f3, e, m3.std) is None for e in f3.effects):
-        family["chosen"] = ("voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f "
-                            "(chosen with the effects in place)")
-        return m3, f3
+    while (nxt := {0: 1, 1: 3}.get(model.mid)) is not None:
+        m3 = _family_model(prep, model, nxt)
+        try:
+            f3 = m3.locate_switches(m3.fit(fit.effects, dict(fit.nonlinear), max_nfev=15))
+        except (ValueError, np.linalg.LinAlgError):
+            return model, fit
+        tag = {1: "three_level", 3: "five_level"}[nxt]
+        family[f"{tag}_final_nrmse_held"] = f3.nrmse_held
+        family.setdefault("final_nrmse_held_before_revisit", fit.nrmse_held)
+        if not (f3.nrmse_held < (1.0 - MID_GAIN) * fit.nrmse_held and all(
+                _physical(f3, e, m3.std) is None for e in f3.effects)):
+            break
+        family["chosen"] = FAMILIES[nxt] + " (chosen with the effects in place)"
+        model, fit = m3, f3
     return model, fit
 
 
@@ -597,10 +612,10 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
         "tau": nl["tau"], "zeta": nl.get("zeta", 0.6267), "t_d": nl.get("t_d", model.t_sample),
         "v_table": [float(x) for x in model.knots],
         "F_hard": [float(x - shift) for x in hard], "F_soft": [float(x - shift) for x in soft],
-        "mid_curve": 1 if fit.mid else 0,
+        "mid_curve": {0: 0, 1: 1, 3: 2}[fit.mid],
     }
-    if fit.mid:
-        out["F_mid"] = [float(x - shift) for x in fit.mid_table(model.M)]
+    for x, tab in fit.inner_tables(model.M).items():
+        out[{0.5: "F_mid", 0.25: "F_q1", 0.75: "F_q3"}[x]] = [float(v - shift) for v in tab]
     for e in ("gas_spring", "coulomb_friction", "oil_compressibility", "hysteresis", "thermal_fade", "fluid_inertia"):
         out[e] = 1 if e in fit.effects or (e == "hysteresis" and ("field_hysteresis" in fit.effects
                                                                    or "bouc_wen" in fit.effects)) or (
