@@ -173,3 +173,35 @@ def test_libcosim_runs_the_calibrated_damper_with_the_substepped_compliance(fmu_
     ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, rec, model.u_valve, params, "calibrated"))
     one = simulate(_replay(tmp_path, rec, model.u_valve, {**params, "oil_substep": 1.0}, "one_substep"))
     assert np.abs(one["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
+
+
+def test_libcosim_runs_the_calibrated_five_table_damper(fmu_dir, tmp_path):
+    """The calibrated damper with the five-table family (mid_curve = 2: F_q1, F_mid, F_q3 beside soft and hard),
+    fitted to a knee damper at continuous voltage levels, replayed on the Rig in libcosim from our SSP export: the
+    force matches our Jacobi run to RTOL of its peak; our run equals the fitting model (one step late, as
+    Jacobi delivers the rig's outputs); and the same FMU told to use
+    three tables (mid_curve = 1) gives another force by far more, so a host that dropped F_q1/F_q3 would fail."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rigphysics import Spec, generate
+
+    from cosim.workflows.baseline import FitResult, Model
+    from cosim.workflows.diagnose import fmu_parameters, prepare
+
+    tr = generate(Spec(damper="geometric", effects=(), excitation="random", fs=1000.0, noise=0.01, seed=61,
+                       duration=2.0), tmp_path / "rec")
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi, mid=3)
+    nl = {"tau": 0.006}
+    p, F, f, names = model.solve_linear((), nl)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_", "q1_", "q3_"))}
+    fit = FitResult((), nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, 3)
+    params = fmu_parameters(prep, model, fit)
+    assert params["mid_curve"] == 2 and "F_q1" in params and "F_q3" in params
+    ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, prep.rec, model.u_valve, params, "five"))
+    n = len(ours["damper.F"])  # Jacobi: the damper sees the rig's outputs one step late
+    np.testing.assert_allclose(ours["damper.F"][1:], F[:n - 1], rtol=0, atol=1e-6 * np.abs(F).max())
+    three = simulate(_replay(tmp_path, prep.rec, model.u_valve, {**params, "mid_curve": 1}, "three"))
+    assert np.abs(three["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
