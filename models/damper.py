@@ -152,29 +152,29 @@ class ControllableDamper:
         """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
         f = self.f
         if self.levels is not None:
-            return self.p.n_parallel * self._blend(f, v, "__call__") + self.extra_force(v, q)
+            return self.p.n_parallel * self._blend(f, v, False) + self.extra_force(v, q)
         hard = self.hard
         i = hard.index(v)  # hard and soft share the grid v_table
         Fh = hard.at(i, v)
         Fs = self.soft.at(i, v)
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
 
-    def _blend(self, f: float, v: float, what: str) -> float:
-        """Force (``what = "__call__"``) or slope of the family at setting ``f``: linear between the two curves
-        whose settings hold ``f`` (end segments extended)."""
+    def _blend(self, f: float, v: float, slope: bool) -> float:
+        """Force [N] (or with ``slope`` the slope [N s/m]) of the family at setting ``f``: linear between the two
+        curves whose settings hold ``f`` (``f`` on a setting: the lower segment; end segments extended)."""
         lv = self.levels
         i = 0
         while i < len(lv) - 2 and f > lv[i + 1][0]:
             i += 1
         (f0, T0), (f1, T1) = lv[i], lv[i + 1]
-        a, b = getattr(T0, what)(v), getattr(T1, what)(v)
+        a, b = (T0.slope(v), T1.slope(v)) if slope else (T0(v), T1(v))
         return a + (f - f0) / (f1 - f0) * (b - a)
 
     def slope(self, v: float) -> float:
         """Local damping slope dF/dv [N s/m] at the current setting (for a series compliance)."""
         f = self.f
         if self.levels is not None:
-            s = self._blend(f, v, "slope")
+            s = self._blend(f, v, True)
         else:
             s = f * self.hard.slope(v) + (1.0 - f) * self.soft.slope(v)
         return self.p.n_parallel * s

@@ -272,7 +272,7 @@ def lag_affine(x0, B: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
 
     The recurrence is the forward substitution of a unit lower-bidiagonal system (diagonal 1,
     sub-diagonal ``-a_tot``), solved by LAPACK ``dtbtrs`` for all columns at once: the same
-    operations in the same order as the loop, about 4x faster than it in Python on a fit's
+    operations in the same order as the loop, about 3x faster than it in Python on a fit's
     (10 000, 70) lag columns."""
     from scipy.linalg import lapack
 
@@ -289,6 +289,21 @@ def lag_affine(x0, B: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
     if info != 0:
         raise np.linalg.LinAlgError(f"lag_affine: dtbtrs info {info}")
     return Y.reshape((n,) + B.shape[1:])
+
+
+#: settings f [-] of the five-curve family's curves: soft, F_q1, F_mid, F_q3, hard
+FIVE_SETTINGS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def setting_weights(f, nodes) -> list[np.ndarray]:
+    """Weights [-] of curves at the ascending settings ``nodes`` in the curve piecewise linear in the setting
+    ``f`` (any shape): curve ``j`` has ``1 - w`` on the segment it starts, ``w`` on the one it ends; ``f`` on a
+    node takes the lower segment, and the end segments are extended past ``nodes[0]`` and ``nodes[-1]``."""
+    fn = np.asarray(nodes, float)
+    f = np.asarray(f, float)
+    i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
+    w = (f - fn[i]) / (fn[i + 1] - fn[i])
+    return [np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0) for j in range(len(fn))]
 
 
 def table_slope(v: np.ndarray, v_table, F_table) -> np.ndarray:
@@ -412,14 +427,9 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
             sm = table_slope(vv, vt, F_mid)
             return (n_parallel * np.where(ff <= 0.5, Fs + 2 * ff * (Fm - Fs), Fm + (2 * ff - 1) * (Fh - Fm)),
                     n_parallel * np.where(ff <= 0.5, ss + 2 * ff * (sm - ss), sm + (2 * ff - 1) * (sh - sm)))
-        # five curves: each weighted linearly between its neighbours' settings (the FMU's ControllableDamper._blend)
-        nodes = [(0.0, F_soft), (0.25, F_q1), (0.5, F_mid), (0.75, F_q3), (1.0, F_hard)]
-        fn = np.array([x for x, _ in nodes])
-        i = np.clip(np.searchsorted(fn, ff, side="left") - 1, 0, len(fn) - 2)  # f on a node: the lower segment
-        w = (ff - fn[i]) / (fn[i + 1] - fn[i])
+        # five curves, each weighted linearly between its neighbours' settings (the FMU's ControllableDamper._blend)
         F_out, s_out = np.zeros(np.shape(vv)), np.zeros(np.shape(vv))
-        for j, (_, tab) in enumerate(nodes):  # weight of curve j: (1 - w) where it starts the segment, w where it ends
-            wj = np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0)
+        for wj, tab in zip(setting_weights(ff, FIVE_SETTINGS), (F_soft, F_q1, F_mid, F_q3, F_hard)):
             if np.any(wj != 0.0):
                 F_out += wj * interp(tab, vv)
                 s_out += wj * table_slope(vv, vt, tab)

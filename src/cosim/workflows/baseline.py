@@ -218,16 +218,12 @@ def block_weights(f: np.ndarray, has_valve: bool, mid: int) -> list[np.ndarray]:
         ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
         return [ws, wh, 1.0 - ws - wh]
     if has_valve and mid:
+        from models.effects import setting_weights
+
         order = (0.0, 1.0) + INNER_F[mid]
-        fn = np.array(sorted(order))
-        f = np.asarray(f, float)
-        i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
-        w = (f - fn[i]) / (fn[i + 1] - fn[i])
-        out = []
-        for x in order:
-            j = int(np.flatnonzero(fn == x)[0])
-            out.append(np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0))
-        return out
+        nodes = sorted(order)
+        w = setting_weights(f, nodes)
+        return [w[nodes.index(x)] for x in order]
     if has_valve:
         return [1.0 - f, f]
     return [np.ones_like(f)]
@@ -566,7 +562,7 @@ class Model:
         segments the data leave open follow the neighbouring settings instead of drifting."""
         Mt = self.M[:, 1:]
         nb = Mt.shape[1]
-        block = {0.0: 0, 1.0: 1, 0.5: 2, 0.25: 3, 0.75: 4}  # parameter blocks: soft, hard, mid, q1, q3
+        block = {x: b for b, x in enumerate((0.0, 1.0) + INNER_F[3])}  # parameter blocks: soft, hard, mid, q1, q3
         out = []
         for x in (0.25, 0.5, 0.75):
             R = np.zeros((len(Mt), 1 + 5 * nb))
