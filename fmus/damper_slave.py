@@ -48,8 +48,8 @@ class ControllableDamper(CosimSlave):
         Var("oil_compressibility", "parameter", "", "effect oil_compressibility on (1) or off (0)", 0, "Integer",
             min=0, max=1),
         Var("tau_c", "parameter", "s", "oil_compressibility: lag time constant of the hydraulic force", 0.002),
-        Var("k_oil", "parameter", "N/m", "oil_compressibility: oil column stiffness in series (> 0: time constant "
-            "= local damping slope / k_oil instead of tau_c)", 0.0, min=0.0),
+        Var("k_oil", "parameter", "N/m", "oil_compressibility: oil column spring in series with the damping curve "
+            "(> 0: exact series spring instead of the lag tau_c)", 0.0, min=0.0),
         Var("oil_substep", "parameter", "s", "oil_compressibility: longest sub-step of the lag (velocity and "
             "setting interpolated inside a communication step)", OIL_SUBSTEP, min=0.0, min_exclusive=True),
         Var("hysteresis", "parameter", "", "effect hysteresis (Dahl) on (1) or off (0)", 0, "Integer", min=0, max=1),
@@ -61,7 +61,8 @@ class ControllableDamper(CosimSlave):
         Var("fluid_inertia", "parameter", "", "effect fluid_inertia on (1) or off (0)", 0, "Integer", min=0, max=1),
         Var("m_e", "parameter", "kg", "fluid_inertia: mass accelerated with the stroke (F = m_e dv/dt)", 0.0),
         Var("thermal_fade", "parameter", "", "effect thermal_fade on (1) or off (0)", 0, "Integer", min=0, max=1),
-        Var("k_fade", "parameter", "1/J", "thermal_fade: fade per dissipated energy", 0.0),
+        Var("k_fade", "parameter", "1/J", "thermal_fade: fade exponent per dissipated energy (force x exp(-theta))",
+            0.0),
         Var("tau_th", "parameter", "s", "thermal_fade: cooling time constant", 20.0),
         Var("f_failsafe", "parameter", "1", "Setting in fail-safe mode (u < 0.5 V)", 0.6, min=0.0, max=1.0),
         Var("c_soft", "parameter", "N.s/m", "besinger: soft damping of one damper (<= 0: fit to F_soft)", 0.0),

@@ -170,6 +170,21 @@ class ControllableDamper:
         a, b = (T0.slope(v), T1.slope(v)) if slope else (T0(v), T1(v))
         return a + (f - f0) / (f1 - f0) * (b - a)
 
+    def curve_values(self, f: float) -> tuple[list, list]:
+        """``(v_table, forces)``: the curve at setting ``f`` on the table's velocities [m/s], forces [N] (times
+        ``n_parallel``), as :meth:`force` interpolates it (for a series spring solved on the curve)."""
+        n_par = self.p.n_parallel
+        if self.levels is None:
+            Fh, Fs = self.hard.F, self.soft.F
+            return self.hard.v, [n_par * (f * a + (1.0 - f) * b) for a, b in zip(Fh, Fs)]
+        lv = self.levels
+        i = 0
+        while i < len(lv) - 2 and f > lv[i + 1][0]:
+            i += 1
+        (f0, T0), (f1, T1) = lv[i], lv[i + 1]
+        r = (f - f0) / (f1 - f0)
+        return self.hard.v, [n_par * (a + r * (b - a)) for a, b in zip(T0.F, T1.F)]
+
     def slope(self, v: float) -> float:
         """Local damping slope dF/dv [N s/m] at the current setting (for a series compliance)."""
         f = self.f
@@ -233,6 +248,8 @@ class ControllableDamper:
     @effects.setter
     def effects(self, chain) -> None:
         self._effects = chain
+        if chain is not None:
+            chain.curve = self.curve_values
         # no mid curve, no extra force, no effect chain: the inline path of step() applies
         self._plain = self.mid is None and chain is None and not self._extra
 

@@ -18,13 +18,23 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
 * ``coulomb_friction`` - seal friction, smoothed sign: ``F_c tanh(v / v_s)``.
 * ``oil_compressibility`` - compliance in series: the hydraulic force lags,
   ``tau_c dF_hyd/dt = F_base' - F_hyd`` (first order, exact per step). With an oil column
-  stiffness ``k_oil`` [N/m] > 0 the time constant is that of a spring in series with the
-  damping element, ``tau = c(v) / k_oil`` with ``c = dF_base/dv`` the local slope of the
-  interpolated curve (at least 1 N s/m): short in the bleed zone, long at the knee
-  (the workflow's ``oil_compliance`` variant). The lag is integrated in sub-steps of at
+  stiffness ``k_oil`` [N/m] > 0 it is a **spring in series with the damping element**
+  (the workflow's ``oil_compliance`` variant), solved exactly: the element moves at its own
+  velocity ``w`` [m/s] and carries the spring's force::
+
+      dF_hyd/dt = k_oil (v - w),    F_hyd = F_base'(w)
+
+  integrated by backward Euler per sub-step ``h_s``: ``F_base'(w) + h_s k_oil w = F_hyd_prev
+  + h_s k_oil v``, solved exactly on the piecewise-linear curve (:func:`series_spring_step`).
+  Written as a lag, that is ``tau = c / k_oil`` with ``c = (F_base'(v) - F_base'(w)) / (v - w)``
+  the curve's *secant* between the element's velocity and the stroke's (at least 1 N s/m),
+  not its tangent at ``v``: at a reversal the tangent's short time constant would let the
+  force snap to the static curve, which a spring cannot do (on an independent generator's
+  exact series spring, with its true curves: the tangent form 0.020 nrmse, this one 0.0013).
+  The lag is integrated in sub-steps of at
   most ``oil_substep`` [s] (default :data:`OIL_SUBSTEP`), with the stroke velocity and
   the valve setting interpolated linearly from the previous sample to this one, the
-  static force and its slope evaluated at each sub-step: at record rates (0.2-2 ms)
+  static force evaluated at each sub-step: at record rates (0.2-2 ms)
   the time constant (0.2-50 ms, jumping at the knee) changes inside a sample, and
   holding the end-of-step force over the step leaves an error of half a sample of the
   force's rate (on a 500 Hz record, 5.7 % nrmse against a 1 % noise). One sub-step
@@ -49,12 +59,16 @@ damper, with ``F_base`` the force of [39] (hard/soft interpolation with valve dy
 * ``valve_second_order`` - overshooting valve [42] with damping ratio ``zeta``
   (``tau`` shared with the first-order valve).
 * ``thermal_fade`` - the oil warms from the dissipated power and the hydraulic force
-  fades: ``F_base' = (1 - theta) F_base``, ``dtheta/dt = k_fade P - theta / tau_th``,
-  ``P = F_hyd v`` [W]; ``k_fade`` [1/J], ``tau_th`` [s].
+  fades: ``F_base' = exp(-theta) F_base``, ``dtheta/dt = k_fade P - theta / tau_th``,
+  ``P = F_hyd v`` [W]; ``k_fade`` [1/J], ``tau_th`` [s]. ``theta = beta dT`` is the oil's
+  temperature rise times the viscosity-temperature coefficient (Reynolds' law
+  ``mu = mu_0 exp(-beta dT)``, the force of a viscous valve proportional to ``mu``):
+  ``1 - theta`` for small fades, and it never reverses the force for large ones.
+  See :func:`fade_factor`.
 
 Per step (our FMU, inputs at the end of the step)::
 
-    F_hyd <- lag(F_base (1 - theta), tau_c);   F = F_hyd + F_gas + F_fric + F_hys
+    F_hyd <- lag(F_base exp(-theta), tau_c);   F = F_hyd + F_gas + F_fric + F_hys
 
 and then ``theta`` advances with ``P = F_hyd v`` (exact exponential for held ``P``).
 :class:`EffectChain` is that scalar form (used by the FMU); :func:`simulate` the same
@@ -81,7 +95,7 @@ CATALOGUE: dict[str, list[tuple[str, str, float, float, float]]] = {
 }
 VALVE_EFFECTS = ("valve_dead_time", "valve_second_order")
 KAPPA_GAS = 1.4  # nitrogen
-C_FLOOR = 1.0  # [N s/m] least damping slope of the series-compliance time constant
+C_FLOOR = 1.0  # [N s/m] below it, the fit's Jacobian takes the series spring's slope as level (no sensitivity)
 OIL_SUBSTEP = 2.5e-4  # [s] longest sub-step of the oil_compressibility lag (inputs interpolated inside a step)
 
 
@@ -108,7 +122,7 @@ class EffectValues:
     tau_th: float = 20.0
     F_h_hard: float = -1.0  # < 0: the loop force does not depend on the valve setting (F_h)
     m_e: float = 0.0
-    k_oil: float = 0.0  # > 0: series compliance, tau = max(c, 1 N s/m) / k_oil instead of tau_c
+    k_oil: float = 0.0  # > 0: a spring k_oil [N/m] in series with the damping element instead of the lag tau_c
     tau_g: float = 0.0  # > 0: gas temperature dynamics with this thermal time constant [s]
     n_h: float = 0.0  # >= 1: Bouc-Wen hysteresis with this exponent instead of the Dahl loop
     oil_substep: float = OIL_SUBSTEP  # [s] longest sub-step of the oil_compressibility lag
@@ -120,6 +134,9 @@ class EffectChain:
     def __init__(self, ev: EffectValues):
         self.e = ev
         self.on = set(ev.on)
+        #: ``curve(f) -> (knots, values)``: the damping element's curve at setting ``f`` (velocities [m/s],
+        #: forces [N]), set by the damper; the series spring (``k_oil > 0``) solves on it
+        self.curve = None
         self.reset(0.0, 0.0, 0.0)
 
     def _static(self, v, q, f=0.0):
@@ -146,6 +163,7 @@ class EffectChain:
         self.acc = 0.0
         self.theta_g = 1.0
         self.F_hyd = F_base
+        self.f_prev = None
 
     def output(self, F_base: float, v: float, q: float, f: float = 0.0) -> float:
         return self.F_hyd + self._static(v, q, f)
@@ -175,16 +193,27 @@ class EffectChain:
                 self.theta_g *= (gap0 / gap1) ** (KAPPA_GAS - 1.0)
             self.theta_g = 1.0 + (self.theta_g - 1.0) * math.exp(-h / e.tau_g)
         self.q_prev = q
-        self.acc = (v - self.v_prev) / h if h > 0 else 0.0
+        v_prev = self.v_prev
+        self.acc = (v - v_prev) / h if h > 0 else 0.0
         self.v_prev = v
-        g = (1.0 - self.theta) if "thermal_fade" in on else 1.0
-        if "oil_compressibility" in on:
+        g = math.exp(-self.theta) if "thermal_fade" in on else 1.0
+        if "oil_compressibility" in on and e.k_oil > 0:
+            n_sub = 1 if subs is None else len(subs)
+            hk = h / n_sub * e.k_oil
+            f0 = f if self.f_prev is None else self.f_prev
+            y = self.F_hyd
+            for j in range(1, n_sub + 1):
+                r = j / n_sub
+                kn, vals = self.curve(f0 + r * (f - f0))
+                y = series_spring_step(y, v_prev + r * (v - v_prev), hk, kn, vals, g)
+            self.F_hyd = y
+        elif "oil_compressibility" in on:
             if subs is None:
                 subs = ((F_base, c),)
             hs = h / len(subs)
             Fh_ = self.F_hyd
             for Fb, cj in subs:
-                a = math.exp(-hs / (e.tau_c if e.k_oil <= 0 else max(cj, C_FLOOR) / e.k_oil))
+                a = math.exp(-hs / e.tau_c)
                 Fh_ = a * Fh_ + (1.0 - a) * (Fb * g)
             self.F_hyd = Fh_
         else:
@@ -192,7 +221,103 @@ class EffectChain:
         if "thermal_fade" in on:
             b = math.exp(-h / e.tau_th)
             self.theta = self.theta * b + e.tau_th * (1.0 - b) * e.k_fade * self.F_hyd * v
+        self.f_prev = f
         return self.F_hyd + self._static(v, q, f)
+
+
+def series_spring_step(F_prev: float, v: float, hk: float, knots, values, g: float = 1.0) -> float:
+    """Force [N] of a spring in series with a damping element after one backward-Euler sub-step.
+
+    Solves ``g phi(w) + hk w = F_prev + hk v`` for the element's velocity ``w`` [m/s] exactly, ``phi``
+    the piecewise-linear curve ``values`` [N] on ``knots`` [m/s] (end segments extended), ``g`` [-] a
+    factor on it (the thermal fade), ``hk = h_s k_oil`` [N s/m] the sub-step times the spring's stiffness,
+    ``v`` [m/s] the stroke velocity at the sub-step's end; returns ``F = F_prev + hk (v - w)``. On a
+    monotone curve the left side rises with ``w`` and the root is unique (bisection over the knots, then
+    the segment's line); on a curve that falls somewhere, this finds one root."""
+    target = F_prev + hk * v
+    K = len(knots)
+    lo, hi = 0, K - 1  # the last knot with g phi + hk w <= target
+    if g * values[0] + hk * knots[0] > target:
+        hi = 0
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if g * values[mid] + hk * knots[mid] <= target:
+            lo = mid
+        else:
+            hi = mid
+    i = lo if lo < K - 1 else K - 2
+    Fa = g * values[i]
+    s = (g * values[i + 1] - Fa) / (knots[i + 1] - knots[i])
+    w = knots[i] + (target - Fa - hk * knots[i]) / max(s + hk, 1e-6 * hk)
+    return target - hk * w
+
+
+def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: float, knots, curves, nodes,
+                         g=None, fade=None) -> tuple[np.ndarray, np.ndarray]:
+    """The series spring over a record, sub-step by sub-step (:func:`series_spring_step`, the same arithmetic).
+
+    ``v_sub``, ``f_sub`` (n-1, N): stroke velocity [m/s] and setting [-] at the sub-steps' ends; ``curves``
+    (C, K) [N] on ``knots`` (K,) [m/s] at the ascending settings ``nodes`` (C,), piecewise linear between them
+    (end segments extended, a setting on a node takes the lower segment, as :func:`setting_weights`);
+    ``hk`` [N s/m] the sub-step times ``k_oil``; ``y0`` [N] the force at the first sample. The thermal fade's
+    factor is ``g`` (n,) given, or with ``fade = (b, c, v)`` advanced per sample from the force itself
+    (``theta <- theta b + c F v[k]``, the FMU's). Returns the force after each sub-step and the element's
+    velocity there, ``(y, w)``, both (n-1, N)."""
+    n1, N = np.shape(v_sub)
+    kn = [float(x) for x in knots]
+    K = len(kn)
+    T = [list(map(float, row)) for row in np.asarray(curves, float)]
+    fn = np.asarray(nodes, float)
+    C = len(fn)
+    ff = np.asarray(f_sub, float).ravel()
+    if C > 1:
+        iseg = np.clip(np.searchsorted(fn, ff, side="left") - 1, 0, C - 2)
+        rr = ((ff - fn[iseg]) / (fn[iseg + 1] - fn[iseg])).tolist()
+        iseg = iseg.tolist()
+    else:
+        iseg, rr = [0] * len(ff), [0.0] * len(ff)
+        T = T + T
+    vv = np.asarray(v_sub, float).ravel().tolist()
+    gl = None if g is None else np.asarray(g, float).tolist()
+    ys, ws = [0.0] * len(vv), [0.0] * len(vv)
+    y, th, gk, i_last = float(y0), 0.0, 1.0, 0
+    if fade is not None:
+        fb, fc, fv = fade[0], fade[1], np.asarray(fade[2], float).tolist()
+    idx = 0
+    for k in range(n1):
+        if gl is not None:
+            gk = gl[k + 1]
+        elif fade is not None:
+            gk = math.exp(-th)
+        for _ in range(N):
+            A, B = T[iseg[idx]], T[iseg[idx] + 1]
+            r = rr[idx]
+            target = y + hk * vv[idx]
+            # the last segment's start first (it rarely changes between sub-steps), else bisection; on a
+            # monotone curve both find the one segment series_spring_step finds
+            i = i_last
+            Fa = gk * (A[i] + r * (B[i] - A[i]))
+            if not ((i == 0 or Fa + hk * kn[i] <= target) and (
+                    i == K - 2 or target < gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) + hk * kn[i + 1])):
+                lo, hi = 0, K - 1
+                if gk * (A[0] + r * (B[0] - A[0])) + hk * kn[0] > target:
+                    hi = 0
+                while hi - lo > 1:
+                    mid = (lo + hi) >> 1
+                    if gk * (A[mid] + r * (B[mid] - A[mid])) + hk * kn[mid] <= target:
+                        lo = mid
+                    else:
+                        hi = mid
+                i = i_last = lo if lo < K - 1 else K - 2
+                Fa = gk * (A[i] + r * (B[i] - A[i]))
+            s = (gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) - Fa) / (kn[i + 1] - kn[i])
+            w = kn[i] + (target - Fa - hk * kn[i]) / max(s + hk, 1e-6 * hk)
+            y = target - hk * w
+            ys[idx], ws[idx] = y, w
+            idx += 1
+        if fade is not None:
+            th = th * fb + fc * y * fv[k + 1]
+    return np.array(ys).reshape(n1, N), np.array(ws).reshape(n1, N)
 
 
 @functools.lru_cache(maxsize=256)
@@ -378,6 +503,14 @@ def dahl_state(q: np.ndarray, rho: float) -> np.ndarray:
     return np.array(z)
 
 
+def fade_factor(theta: np.ndarray) -> np.ndarray:
+    """Factor ``exp(-theta)`` [-] on the hydraulic force of ``thermal_fade``, same shape as ``theta`` [-].
+
+    ``theta = beta dT``: the viscosity falls as ``exp(-beta dT)`` with the oil's temperature rise
+    ``dT`` (Reynolds' law), and a viscous valve's force with it."""
+    return np.exp(-np.asarray(theta, float))
+
+
 def thermal_theta(F_hyd: np.ndarray, v: np.ndarray, h: float, k_fade: float, tau_th: float) -> np.ndarray:
     """Fade fraction ``theta`` [-] applied at each sample, shape (n,), of the FMU's ``thermal_fade``:
     ``theta_used[k] = theta[k-1]``, ``theta[k] = theta[k-1] b + tau_th (1 - b) k_fade F_hyd[k] v[k]``,
@@ -390,6 +523,22 @@ def thermal_theta(F_hyd: np.ndarray, v: np.ndarray, h: float, k_fade: float, tau
     P[0] = 0.0
     th = lfilter([c], [1.0, -b], P)
     return np.concatenate([[0.0], th[:-1]])
+
+
+def series_spring_path(v: np.ndarray, f: np.ndarray, h: float, e: EffectValues, knots: np.ndarray, curves: np.ndarray,
+                       nodes, F0: float) -> np.ndarray:
+    """Hydraulic force [N], shape (n,), of the series spring ``k_oil`` (and thermal fade, when on) over a record:
+    :func:`series_spring_states` at the :func:`oil_substeps` sub-steps, velocity ``v`` (n,) [m/s] and setting
+    ``f`` (n,) linear between samples, on the family's ``curves`` (C, K) [N] at ``knots`` (K,) [m/s] and
+    settings ``nodes`` (C,); ``F0`` the force at the first sample."""
+    N = oil_substeps(h, e.oil_substep)
+    fade = None
+    if "thermal_fade" in e.on:
+        b = math.exp(-h / e.tau_th)
+        fade = (b, e.tau_th * (1.0 - b) * e.k_fade, v)
+    y, _ = series_spring_states(F0, substep_points(v, N), substep_points(f, N), h / N * e.k_oil, knots, curves,
+                                nodes, fade=fade)
+    return np.concatenate([[float(F0)], y[:, -1]])
 
 
 def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065, zeta=0.6267, order=1, t_d=0.0,
@@ -453,6 +602,12 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         z = bouc_wen_state(q, e.rho_h, e.n_h) if e.n_h >= 1.0 else dahl_state(q, e.rho_h)
         add += (e.F_h if e.F_h_hard < 0 else e.F_h * (1.0 - f) + e.F_h_hard * f) * z
     oil = "oil_compressibility" in on
+    if oil and e.k_oil > 0:  # the series spring, solved sub-step by sub-step as the FMU does
+        curves = [F_soft, F_hard] if F_mid is None else [F_soft, F_mid, F_hard] if F_q1 is None else [
+            F_soft, F_q1, F_mid, F_q3, F_hard]
+        nodes = (0.0, 1.0) if F_mid is None else (0.0, 0.5, 1.0) if F_q1 is None else FIVE_SETTINGS
+        F_hyd = series_spring_path(v, f, h, e, vt, n_parallel * np.asarray(curves, float), nodes, F_base[0])
+        return F_hyd + add
     if oil:  # the lag over each step's sub-steps as one affine map per step: F_hyd[k] = a_tot F_hyd[k-1] + B
         N = oil_substeps(h, e.oil_substep)
         if N > 1:
@@ -460,7 +615,7 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
             Fb_sub, c_sub = Fb_sub.reshape(n - 1, N), c_sub.reshape(n - 1, N)
         else:
             Fb_sub, c_sub = F_base[1:, None], c_loc[1:, None]
-        tau_sub = np.full(c_sub.shape, e.tau_c) if e.k_oil <= 0 else np.maximum(c_sub, C_FLOOR) / e.k_oil
+        tau_sub = np.full(c_sub.shape, e.tau_c)
         a_tot, w = substep_weights(np.exp(-(h / N) / tau_sub))
         B = np.sum(w * Fb_sub, axis=1)
     if "thermal_fade" in on:
@@ -470,7 +625,8 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
         c = e.tau_th * (1.0 - b) * e.k_fade
         th, Fh_ = 0.0, F_base[0]
         for k in range(1, n):
-            Fh_ = a_tot[k - 1] * Fh_ + (1.0 - th) * B[k - 1] if oil else F_base[k] * (1.0 - th)
+            g = math.exp(-th)
+            Fh_ = a_tot[k - 1] * Fh_ + g * B[k - 1] if oil else F_base[k] * g
             F_hyd[k] = Fh_
             th = th * b + c * Fh_ * v[k]
     elif oil:

@@ -27,9 +27,15 @@ Hidden effects, each in an independent form:
 
 * ``coulomb_friction`` - ``F_c (2/pi) atan(v / v_s)`` (not tanh);
 * ``gas_spring`` - polytropic, ``p0 A (L/(L - q))^1.2`` (not isothermal);
-* ``oil_compressibility`` - a series compliance: the hydraulic force relaxes to the
-  static force with a time constant ``c_local(v) / k_s`` that varies with the local
-  damping slope (not a constant lag); ``k_s = beta A^2 / V`` of an oil column with
+* ``oil_compressibility`` - a series compliance: an oil column spring ``k_s`` in series with
+  the valve's damping curve, exact (``dF/dt = k_s (v - w)``, ``F = F_static(w)`` at the element's
+  own velocity ``w``; backward Euler on the fine grid, bracketed Newton on the closed-form curve):
+  the force lags with a time constant that follows the curve's slope between ``w`` and ``v``
+  (not a constant lag). Until 2026-12-18 this was a lag ``c_local(v) / k_s`` with the slope at
+  the stroke velocity, the same linearisation the fitting model then made; an independent
+  generator's exact spring showed the two differ (0.020 against 0.0013 nrmse with the true
+  curves), and the force cannot snap to the static curve at a reversal as that lag let it.
+  ``k_s = beta A^2 / V`` of an oil column with
   entrained air: ``beta`` 0.1-1 GPa, annulus ``A = 1.4e-3 m^2``, ``V = 0.2e-3 m^3`` give
   1.5e6-1.5e7 N/m (drawn log-uniform in 1e6-1e7);
 * ``hysteresis`` - Bouc-Wen with n = 2 (not Dahl);
@@ -215,6 +221,52 @@ def _compliant(F_static, slope, h, k_s):
     return np.array(out)
 
 
+def _branch(br, s, f):
+    """Force [N] and slope [N s/m] of one branch at speed ``s`` >= 0, setting ``f`` (scalar :meth:`Branch.force`)."""
+    F_b = br.F_b[0] + f * (br.F_b[1] - br.F_b[0])
+    v_b = br.v_b[0] + f * (br.v_b[1] - br.v_b[0])
+    if s < v_b:
+        return F_b * (s / v_b) ** 2, 2.0 * F_b * s / v_b ** 2
+    c = br.c_bo[0] + f * (br.c_bo[1] - br.c_bo[0])
+    return F_b + c * (s - v_b), c
+
+
+def _series_spring(reb, com, v, f, h, k_s, g=None):
+    """Oil column spring ``k_s`` [N/m] in series with the damping curve, exact: ``dF/dt = k_s (v - w)``,
+    ``F = g phi(w, f)`` at the element's velocity ``w``; backward Euler per fine step, ``w`` by Newton kept in
+    the bracket ``|w - w*| <= |G(w)| / (h k_s)`` (``G`` rises at least as ``h k_s``). ``g`` (n,) a fade factor."""
+    hk = h * k_s
+    vl, fl = v.tolist(), f.tolist()
+    gl = [1.0] * len(vl) if g is None else list(map(float, g))
+
+    def G(w, ff, gk, tgt):
+        Fb, d = _branch(com, w, ff) if w >= 0 else _branch(reb, -w, ff)
+        return (gk * Fb if w >= 0 else -gk * Fb) + hk * w - tgt, gk * d + hk
+
+    w = vl[0]
+    Fk = G(w, fl[0], gl[0], hk * w)[0]  # the static force at rest in the first sample's state
+    out = [Fk]
+    for k in range(1, len(vl)):
+        tgt = Fk + hk * vl[k]
+        Gw, dG = G(w, fl[k], gl[k], tgt)
+        lo, hi = (w - Gw / hk, w) if Gw > 0 else (w, w - Gw / hk)
+        for _ in range(60):
+            if abs(Gw) < 1e-9 * (1.0 + abs(tgt)):
+                break
+            wn = w - Gw / dG
+            if not lo < wn < hi:
+                wn = 0.5 * (lo + hi)
+            w = wn
+            Gw, dG = G(w, fl[k], gl[k], tgt)
+            if Gw > 0:
+                hi = w
+            else:
+                lo = w
+        Fk = tgt - hk * w
+        out.append(Fk)
+    return np.array(out)
+
+
 def _fade(F_of, v, h, tau_th, beta_dT):
     """Oil temperature rise dT' = (P / C - dT / tau_th) with C set so the steady rise times beta is ``beta_dT``;
     the hydraulic force scales by exp(-beta dT). Returns (force, fade fraction at the end)."""
@@ -323,7 +375,9 @@ def _table_record(spec: Spec, rng, t, q, v, u):
         params.update(tau_th=tau_th, fade_at_end=frac)
     if "oil_compressibility" in E:
         k_s = float(np.exp(rng.uniform(np.log(1e6), np.log(1e7))))
-        F_hyd = _compliant(F_hyd, _slope(reb, com, v, f), h, k_s)
+        F_st = _static(reb, com, v, f)
+        g = np.where(np.abs(F_st) > 1e-9, F_hyd / np.where(np.abs(F_st) > 1e-9, F_st, 1.0), 1.0)  # the fade's factor
+        F_hyd = _series_spring(reb, com, v, f, h, k_s, g if "thermal_fade" in E else None)
         params["k_s"] = k_s
     F = F_hyd.copy()
     for e in ("valve_dead_time", "valve_second_order", "thermal_fade", "oil_compressibility"):

@@ -6,6 +6,7 @@ records) is ``bench/diagnose_score.py``; this is a sample of it."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from rigphysics import Spec, generate, score
 from conftest import shared_dir
 
 DYKE = shared_dir() / "data" / "dyke-mr-damper" / "dataset.yaml"
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -444,12 +446,13 @@ def test_uniform_time_replaces_jitter_and_resamples_irregular_sampling():
 
 
 def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
-    """A record of the generator's series compliance (a lag whose time constant is the true curve's slope over
-    k_s; random excitation, 500 Hz; a seed not used while the weight was chosen). The compliance form takes its
-    time constant from the fitted tables' own slope. With the baseline's light slope smoothing the fixed point
-    settles on tables with flat segments (no lag) beside spikes (long lags), and the form loses to a constant
-    lag; with :data:`COMPLIANCE_SMOOTH_WEIGHT` it wins, and its k_oil is the generator's within a factor 2
-    (finer than the start grid's factor 2.6)."""
+    """A record of the generator's series compliance (an oil column spring in series with the true curve, exact;
+    random excitation, 500 Hz, 1 % noise; a seed not used while the weight was chosen). The series spring beats a
+    constant lag by far with either table smoothing (measured held-out 0.020 with :data:`COMPLIANCE_SMOOTH_WEIGHT`,
+    0.019 with the baseline's light one, 0.086 for the constant lag), and its k_oil is the generator's within a
+    factor 2 (finer than the start grid's factor 2.6). With the former tangent-slope lag the light smoothing had
+    lost to the constant lag (flat segments beside spikes); the exact spring no longer needs the heavier weight
+    on this record, which is kept as scored."""
     from cosim.workflows import baseline as B
     from cosim.workflows.diagnose import _fit_candidate
 
@@ -462,8 +465,8 @@ def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     comp = _fit_candidate((model, base, "oil_compliance"))
     monkeypatch.setattr(B, "COMPLIANCE_SMOOTH_WEIGHT", B.SMOOTH_WEIGHT)
     light = _fit_candidate((model, base, "oil_compliance"))
-    assert comp.nrmse_held < const.nrmse_held < light.nrmse_held, (comp.nrmse_held, const.nrmse_held, light.nrmse_held)
-    assert comp.nrmse_held < 0.5 * light.nrmse_held
+    assert max(comp.nrmse_held, light.nrmse_held) < 0.5 * const.nrmse_held, (comp.nrmse_held, const.nrmse_held,
+                                                                           light.nrmse_held)
     assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])
 
 
@@ -491,11 +494,12 @@ def test_a_candidate_is_credited_only_with_its_own_term(tmp_path, monkeypatch):
 
 
 def test_series_compliance_also_starts_from_the_constant_lag(tmp_path):
-    """The compliance's cost is rough in the tables' slope, and where its fixed point starts decides where it ends.
-    On a VDA record with a soft oil column (k_s = 1.1e6 N/m, 5 kHz, 0.5 % noise; from a fresh draw of the score's
-    design, not the tuned set), the start from the static tables ends above the constant lag; the second start,
-    from the constant lag's (already lagged) tables with k_oil = median slope / tau_c, ends far below both, with
-    k_oil the generator's within a factor 2."""
+    """Where the compliance's fixed point starts can decide where it ends, so a new compliance is also started from
+    the constant lag's (already lagged) tables with k_oil = median slope / tau_c. On a VDA record with a soft oil
+    column (k_s = 1.1e6 N/m, 5 kHz, 0.5 % noise; from a fresh draw of the score's design, not the tuned set) the
+    fit of both starts ends far below the constant lag, no worse than the static start alone, with k_oil the
+    generator's within a factor 2. (With the former tangent-slope lag the static start ended above the constant
+    lag; with the exact spring it ends at the best, measured 0.0131 against 0.095.)"""
     from cosim.workflows.diagnose import _fit_candidate
 
     tr = generate(Spec(damper="table", effects=("oil_compressibility",), excitation="vda", fs=5000.0, noise=0.005,
@@ -506,8 +510,8 @@ def test_series_compliance_also_starts_from_the_constant_lag(tmp_path):
     static = model.fit(("oil_compliance",), dict(base.nonlinear), free=("k_oil", "tau"), max_nfev=15)
     lag = _fit_candidate((model, base, "oil_compressibility"))
     both = _fit_candidate((model, base, "oil_compliance"))
-    assert both.nrmse_held < 0.5 * min(static.nrmse_held, lag.nrmse_held), (both.nrmse_held, static.nrmse_held,
-                                                                           lag.nrmse_held)
+    assert both.nrmse_held < 0.5 * lag.nrmse_held and both.nrmse_fit <= static.nrmse_fit, (
+        both.nrmse_held, static.nrmse_held, lag.nrmse_held)
     assert 0.5 < both.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (both.nonlinear["k_oil"], tr.params["k_s"])
 
 
@@ -538,10 +542,11 @@ def test_series_compliance_polish_beats_the_fixed_point(tmp_path):
 @pytest.mark.parametrize("family", [{}, {"mid": 1}, {"mid": 3}, {"has_valve": False}],
                          ids=["soft_hard", "mid", "five_tables", "no_valve"])
 def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
-    """The polish's Jacobian (the lagged columns plus the sensitivity through the slope and through k_oil, over
-    the sub-steps, with a thermal fade and a friction beside it; each table family) against central differences
-    of the force the FMU computes: they agree to the differences' own truncation (relative 1e-4), and the part through the slope
-    is not small (without it the error is over 5 %)."""
+    """The polish's Jacobian of the series spring (differentiated, again a lag: the tables' tangent at the
+    element's velocity, the table columns taken there; and through k_oil), over the sub-steps, with a thermal
+    fade and a friction beside it, each table family, against central differences of the force the FMU
+    computes: they agree to the differences' own truncation (relative 1e-4), and the part the fixed-slope
+    columns miss is not small (over 5 %)."""
     from cosim.workflows import compliance as C
     from cosim.workflows.baseline import columns, n_table_params
 
@@ -554,20 +559,22 @@ def test_compliance_jacobian_is_the_lags_derivative(tmp_path, family):
     p, _, f, _ = model.solve_linear(eff, nl)
     A, names, F_prev = model.compliance_columns(eff, nl, p, f)
     ntab = n_table_params(names)
-    Dp, Dk, y_end = C.lag_sensitivity(model, p, f, C._fade(model.rec, nl, F_prev), nl["k_oil"],
-                                      A[:, :ntab] @ p[:ntab], ntab)
-    np.testing.assert_allclose(y_end, (A[:, :ntab] @ p[:ntab])[1:], rtol=0, atol=1e-9 * np.std(model.rec.F))
+    g = C._fade(model.rec, nl, F_prev)
+    Dp, Dk, y = C.lag_sensitivity(model, p, f, g, nl["k_oil"])
+    np.testing.assert_allclose(y, A[:, :ntab] @ p[:ntab], rtol=0, atol=1e-9 * np.std(model.rec.F))
 
     def force(pp, k):
-        A2, _, _ = columns(model.rec, model.knots, model.M, model.lo_hi, eff, {**nl, "k_oil": k}, F_prev, WM=model.WM,
-                           has_valve=model.has_valve, mid=model.mid, c_slope=model.compliance_slope(pp, f),
+        nk = {**nl, "k_oil": k}
+        A2, _, _ = columns(model.rec, model.knots, model.M, model.lo_hi, eff, nk, F_prev, WM=model.WM,
+                           has_valve=model.has_valve, mid=model.mid, c_slope=model.compliance_slope(pp, f, nk, g),
                            u_valve=model.u_valve)
         return A2 @ pp
 
-    d = np.random.default_rng(0).normal(size=len(p)) * np.maximum(np.abs(p), 1e-3 * np.max(np.abs(p))) * 1e-5
+    # small steps: a sub-step whose element velocity crosses a knot between p - d and p + d is a kink
+    d = np.random.default_rng(0).normal(size=len(p)) * np.maximum(np.abs(p), 1e-3 * np.max(np.abs(p))) * 1e-6
     d[0] = 0.0
     fd = 0.5 * (force(p + d, nl["k_oil"]) - force(p - d, nl["k_oil"]))
-    an = A @ d + Dp @ d[:ntab]
+    an = Dp @ d[:ntab] + A[:, ntab:] @ d[ntab:]
     assert np.linalg.norm(fd - an) < 1e-4 * np.linalg.norm(fd)
     assert np.linalg.norm(fd - A @ d) > 0.05 * np.linalg.norm(fd)
     e = 1e-5
@@ -591,3 +598,34 @@ def test_fit_split_counts_only_the_samples_in_motion():
     assert 0.7 * 14.0 - 0.2 < t[k] < 0.7 * 14.0 + 0.2, t[k]  # 70 % of the 14 s in motion, within the RMS window
     v3 = np.where(t < 3.0, 0.0, v)  # rest at the start does not count in placing the split either
     assert 3.0 + 0.7 * 17.0 - 0.2 < t[fit_split(v3, h)] < 3.0 + 0.7 * 17.0 + 0.2
+
+
+def _blind_record(rid: str, tmp_path):
+    """A record of the blind generator (``bench/blind/gen.py``, physics written without our code) as run.py
+    makes it: ``(csv path, spec)``."""
+    sys.path.insert(0, str(REPO / "bench" / "blind"))
+    try:
+        import gen
+        import run as blind_run
+    finally:
+        sys.path.pop(0)
+    R = next(r for r in blind_run.RECS if r["id"] == rid)
+    csv = tmp_path / f"{rid}.csv"
+    spec = gen.make(R["seed"], R["effects"], R["kind"], R["fs"], R["noise"], R.get("size"), str(csv), R.get("k"))
+    return csv, spec
+
+
+def test_a_fade_that_runs_to_a_bound_is_fitted_again_beside_richer_tables(tmp_path):
+    """Blind r21: a 20 % exponential thermal fade (tau 19.5 s) on a knee damper whose force grows geometrically
+    with the setting. Beside the baseline's soft/hard tables the fade's fit runs its cooling time to the 500 s
+    bound and is rejected; the selection is run again on the richer families, where the fade is named with a
+    cooling time within a factor 2 of the true one. (This record was used to build that retry; the other 24
+    blind records were not looked at for it.)"""
+    csv, spec = _blind_record("r21", tmp_path)
+    rep = diagnose(csv, tmp_path / "out", progress=lambda m: None, resimulate_fmu=False)
+    assert list(rep.effects) == ["thermal_fade"], rep.effects
+    first = rep["rounds"][0]["tried"]
+    assert any((t.get("rejected_because") or "").startswith("tau_th") for t in first), first
+    assert any(r.get("family_retry") for r in rep["rounds"])
+    tau = rep["steps"][0]["parameters"]["tau_th"]["value"]
+    assert 0.5 < tau / spec["eff"]["thermal_fade"]["tau"] < 2.0, (tau, spec["eff"]["thermal_fade"]["tau"])

@@ -155,3 +155,77 @@ def test_compliance_substeps_converge_to_the_continuous_lag():
     scale = float(np.std(ref))
     assert err[2.5e-4] < 0.25 * err[1.0], (err, scale)
     assert err[2.5e-4] < err[5e-4] < err[1.0]
+
+
+def _maxwell_run(h, n_sub_step, c=2000.0, k=1e6, f_hz=10.0, periods=6):
+    """The series spring on a straight damping line F = c w: a Maxwell element driven by v = sin(2 pi f t)."""
+    from models.effects import oil_substeps
+
+    t = np.arange(int(round(periods / f_hz / h)) + 1) * h
+    v = np.sin(2 * np.pi * f_hz * t)
+    q = -np.cos(2 * np.pi * f_hz * t) / (2 * np.pi * f_hz)
+    u = np.zeros_like(t)
+    vt = np.linspace(-2.0, 2.0, 31)
+    line = tuple(c * vt)
+    ev = EffectValues(("oil_compressibility",), k_oil=k, oil_substep=h / n_sub_step)
+    assert oil_substeps(h, ev.oil_substep) == n_sub_step
+    F = simulate(t, q, v, u, F_hard=line, F_soft=line, v_table=tuple(vt), u_failsafe=None, effects=ev)
+    return t, F
+
+
+def test_series_spring_is_the_maxwell_element():
+    """A spring k in series with a linear damper c (a straight table), driven by v = sin(w t): the steady state
+    is F = Im(c / (1 + i w c / k) e^{i w t}) (the Maxwell element, tau = c / k = 2 ms). Backward Euler is first
+    order: the error over the last period falls by about 2 when the sub-step halves, and at 0.05 ms it is
+    below w h_s / 2 of the amplitude."""
+    c, k, fz = 2000.0, 1e6, 10.0
+    errs = []
+    for n_sub in (1, 2, 4):  # at 5 kHz: the input's linear interpolation between samples costs (w h)^2 / 8 ~ 2e-5
+        t, F = _maxwell_run(2e-4, n_sub, c, k, fz)
+        w = 2 * np.pi * fz
+        exact = np.imag(c / (1 + 1j * w * c / k) * np.exp(1j * w * t))  # v = sin(w t) = Im(e^{i w t})
+        last = t > t[-1] - 1.0 / fz
+        errs.append(np.max(np.abs(F[last] - exact[last])) / (c / abs(1 + 1j * w * c / k)))
+    assert 1.6 < errs[0] / errs[1] < 2.4 and 1.6 < errs[1] / errs[2] < 2.4, errs
+    assert errs[2] < 0.5 * 2 * np.pi * fz * 5e-5, errs
+
+
+def test_series_spring_matches_an_independent_ode_solve():
+    """A knee curve (square-root bleed, linear blow-off; compression 0.6 of rebound) in series with a spring,
+    solved independently as the ODE dF/dt = k (v - phi^-1(F)) by scipy's Radau (the inverse by brentq on the
+    closed-form curve), against our sub-stepped backward Euler on its 121-knot table at 5 kHz: the difference
+    is the step's (first order: it halves with the sub-step) and the table's, under 1 % of the peak force."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+    from models.effects import series_spring_path
+
+    def curve(w):
+        s = abs(w)
+        F = 400.0 * (np.sqrt(1.0 + s / 0.05) - 1.0) + 1500.0 * s
+        return 0.6 * F if w >= 0 else -F
+
+    k = 2e6
+    vt = np.concatenate([-np.geomspace(1.5, 1e-4, 60), [0.0], np.geomspace(1e-4, 1.5, 60)])
+    tab = np.array([curve(x) for x in vt])
+    fz = 4.0
+
+    def v_of(t):
+        return 0.6 * np.sin(2 * np.pi * fz * t) + 0.15 * np.sin(2 * np.pi * 13 * t)
+
+    def rhs(t, F):
+        w = brentq(lambda x: curve(x) - F[0], -3.0, 3.0, xtol=1e-14)
+        return [k * (v_of(t) - w)]
+
+    T = 0.5
+    ref = solve_ivp(rhs, (0.0, T), [0.0], method="Radau", rtol=1e-9, atol=1e-6, dense_output=True)
+    errs = []
+    for n_sub in (1, 2):
+        h = 2e-4
+        t = np.arange(int(T / h) + 1) * h
+        v = v_of(t)
+        ev = EffectValues(("oil_compressibility",), k_oil=k, oil_substep=h / n_sub)
+        F = series_spring_path(v, np.zeros_like(t), h, ev, vt, np.array([tab, tab]), (0.0, 1.0), 0.0)
+        errs.append(np.max(np.abs(F - ref.sol(t)[0])) / np.max(np.abs(F)))
+    assert errs[1] < 0.01, errs
+    assert 1.5 < errs[0] / errs[1] < 2.5, errs

@@ -41,6 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .compliance import SECANT_PASS_ITERS
+
 N_KNOTS = 31  # the damper FMU's table size (models.curves.N_TABLE)
 N_SIDE = (N_KNOTS - 1) // 2
 #: weight of the slope-smoothness penalty, in samples: decides table segments the fit part does not visit
@@ -241,48 +243,64 @@ def _table_columns(WM: np.ndarray, f: np.ndarray, has_valve: bool, mid: int) -> 
     return np.hstack([WM[:, :1]] + [WM[:, 1:] * w[:, None] for w in block_weights(f, has_valve, mid)])
 
 
+def _fade_factor(rec: Record, effects: tuple, nl: dict, F_prev):
+    """The thermal fade's factor ``exp(-theta)`` (n,) driven by the hydraulic force ``F_prev``, or None (no fade,
+    or no force yet), as :func:`columns` applies it."""
+    if "thermal_fade" not in effects or F_prev is None:
+        return None
+    from models.effects import fade_factor, thermal_theta
+
+    return fade_factor(thermal_theta(F_prev, rec.v, rec.h, nl["k_fade"], nl["tau_th"]))
+
+
+def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots, M, has_valve: bool,
+                       mid: int) -> np.ndarray:
+    """Per step, the table columns at the sub-steps' velocities ``vq`` and settings ``f_sub`` (both (n-1, N)),
+    summed with weights ``wts`` (n-1, N): shape (n-1, n_table_params). The table columns are linear in the
+    interpolation rows, so the sub-steps' weighted rows (two entries each) are summed per column block, then
+    multiplied by ``M`` once per block, instead of building N full column sets."""
+    n1 = len(vq)
+    K = len(knots)
+    i_seg = np.clip(np.searchsorted(knots, vq, side="right") - 1, 0, K - 2)
+    x = (vq - knots[i_seg]) / (knots[i_seg + 1] - knots[i_seg])
+    blocks = [np.ones_like(f_sub)] + (block_weights(f_sub, has_valve, mid) if has_valve else [])
+    flat = (np.arange(n1)[:, None] * K + i_seg).ravel()  # row-major index of (row, segment start)
+    idx = np.concatenate([flat, flat + 1])
+    xr = x.ravel()
+    parts = []
+    for bi, wb in enumerate(blocks):
+        ww = (wts * wb).ravel()
+        S = np.bincount(idx, np.concatenate([ww * (1.0 - xr), ww * xr]), minlength=n1 * K).reshape(n1, K)
+        SM = S @ M
+        parts.append(SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:]))
+    return np.hstack(parts)
+
+
 def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope) -> np.ndarray:
     """The ``oil_compressibility`` lag of the table columns ``A`` (n, m), as the FMU integrates it.
 
     Each step takes :func:`models.effects.oil_substeps` sub-steps with velocity and setting
     linear from the previous sample; the lag over a step is one affine map per step
     (:func:`models.effects.substep_weights`), applied to the columns at the sub-steps
-    (:func:`models.effects.lag_affine`). ``c_slope``: the tables' slope at the samples
-    (n,) with one sub-step, at the sub-steps (n-1, N) with N; ``g``: the fade factor or None."""
-    from models.effects import C_FLOOR, lag_affine, oil_substeps, substep_points, substep_weights
+    (:func:`models.effects.lag_affine`). ``c_slope``: the series spring's slope at the sub-steps (n-1, N)
+    (:meth:`Model.compliance_slope`); ``g``: the fade factor or None."""
+    from models.effects import lag_affine, oil_substeps, substep_points, substep_weights
 
     h = rec.h
     N = oil_substeps(h)
-    if "oil_compliance" in effects:
+    if "oil_compliance" in effects:  # the series spring: backward Euler on the secant (compliance.secant_slope)
         c = np.asarray(c_slope, float)
         c = c[1:, None] if c.ndim == 1 else c
-        tau = np.maximum(c, C_FLOOR) / nl["k_oil"]
+        hk = (h / N) * nl["k_oil"]
+        a_sub = c / np.maximum(c + hk, 1e-6 * hk)  # the guard of models.effects.series_spring_step
     else:
-        tau = np.full((len(A) - 1, N), nl["tau_c"])
-    a_tot, w = substep_weights(np.exp(-(h / N) / tau))
+        a_sub = np.exp(-(h / N) / np.full((len(A) - 1, N), nl["tau_c"]))
+    a_tot, w = substep_weights(a_sub)
     if N == 1:
         B = w[:, :1] * A[1:]
     else:
-        # the table columns are linear in the interpolation rows: sum the sub-steps' weighted rows (two
-        # entries each) per column block, then one product with M per block, instead of N full column sets
-        n1 = len(A) - 1
         v_sub, f_sub = substep_points(rec.v, N), substep_points(f, N)
-        if g is not None:
-            w = w * g[1:, None]
-        K = len(knots)
-        i_seg = np.clip(np.searchsorted(knots, v_sub, side="right") - 1, 0, K - 2)
-        x = (v_sub - knots[i_seg]) / (knots[i_seg + 1] - knots[i_seg])
-        blocks = [np.ones_like(f_sub)] + (block_weights(f_sub, has_valve, mid) if has_valve else [])
-        flat = (np.arange(n1)[:, None] * K + i_seg).ravel()  # row-major index of (row, segment start)
-        idx = np.concatenate([flat, flat + 1])
-        xr = x.ravel()
-        parts = []
-        for bi, wb in enumerate(blocks):
-            ww = (w * wb).ravel()
-            S = np.bincount(idx, np.concatenate([ww * (1.0 - xr), ww * xr]), minlength=n1 * K).reshape(n1, K)
-            SM = S @ M
-            parts.append(SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:]))
-        B = np.hstack(parts)
+        B = substep_table_rows(v_sub, f_sub, w if g is None else w * g[1:, None], knots, M, has_valve, mid)
     return lag_affine(A[0], B, a_tot)
 
 
@@ -295,9 +313,9 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
     with :class:`models.effects.EffectChain` (``F_hyd`` lagged and faded, then the static
     effect forces added)::
 
-        F_hyd <- lag(F_base (1 - theta), tau_c);  F = F_hyd + F_gas + F_fric + F_hys
+        F_hyd <- lag(F_base exp(-theta), tau_c);  F = F_hyd + F_gas + F_fric + F_hys
     """
-    from models.effects import thermal_theta, valve_setting
+    from models.effects import valve_setting
 
     u_lo, u_hi = lo_hi
     if has_valve:
@@ -316,12 +334,11 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
     elif has_valve:
         names += [f"hard_{i}" for i in range(2 * ns)]
     A = _table_columns(WM, f, has_valve, mid)
-    g = None  # the thermal fade's factor (1 - theta) per sample
+    g = None  # the thermal fade's factor exp(-theta) per sample
     if "thermal_fade" in effects:
         # theta is driven by the dissipated power of the previous estimate (fixed point, 2 passes in fit)
-        Fh = F_prev if F_prev is not None else None
-        if Fh is not None:
-            g = 1.0 - thermal_theta(Fh, rec.v, rec.h, nl["k_fade"], nl["tau_th"])
+        g = _fade_factor(rec, effects, nl, F_prev)
+        if g is not None:
             A = A * g[:, None]
     if "oil_compressibility" in effects or ("oil_compliance" in effects and c_slope is not None):
         A = _lag_columns(rec, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope)
@@ -608,7 +625,7 @@ class Model:
 
         def sse(knots):
             self.set_knots(knots, self.v_conv)
-            _, F, _, _ = self.solve_linear(fit.effects, nl)
+            _, F, _, _ = self.solve_linear(fit.effects, nl, exact=False)
             return float(np.sum((F[:n] - self.rec.F[:n]) ** 2))
 
         soft, hard = fit.tables(self.M)
@@ -645,8 +662,12 @@ class Model:
             lo = self.t_sample
         return lo, hi, lg
 
-    def solve_linear(self, effects: tuple, nl: dict):
+    def solve_linear(self, effects: tuple, nl: dict, exact: bool = True):
         """Best linear parameters for ``nl``: returns ``(p, F, f, names)`` (F over the whole record).
+
+        With a series compliance, ``F`` is the FMU's (the exact series spring of the returned tables); with
+        ``exact=False`` (inside an optimiser's loop) the fixed point's last slope gives it, within the fixed
+        point's stop.
 
         The bounded least squares runs on the Cholesky-reduced system ``R p = R^-T A^T F`` (``A^T A = R^T R``) of the fit
         rows (same minimiser, m x m instead of n x m)."""
@@ -681,30 +702,30 @@ class Model:
             if passes > 1:
                 ntab = n_table_params(names)
                 F_prev = A[:, :ntab] @ p[:ntab]
-                c_new = self.compliance_slope(p, f)
                 if compliance:
+                    c_new = self.compliance_slope(p, f, nl, _fade_factor(rec, effects, nl, F_prev), c_slope,
+                                                  iters=SECANT_PASS_ITERS)
                     change = float(np.max(np.abs(c_new - c_slope)) / max(float(np.max(np.abs(c_new))), 1e-9))
                     c_slope = 0.5 * (c_new + c_slope)
                     if change < COMPLIANCE_RTOL:
                         break
-                else:
-                    c_slope = c_new
         if compliance:  # the force with the slope of the returned tables, as the FMU computes it
+            c_slope = self.compliance_slope(p, f, nl, _fade_factor(rec, effects, nl, F_prev), c_slope,
+                                            iters=None if exact else SECANT_PASS_ITERS)
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
-                                  has_valve=self.has_valve, mid=self.mid, c_slope=self.compliance_slope(p, f),
-                                  u_valve=self.u_valve)
+                                  has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
         return p, A @ p, f, names
 
     def compliance_columns(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray, passes: int = 3):
         """Columns (n, m) of the series-compliance model with the slope of the tables ``p`` and, with a thermal
         fade, its heat input from its own hydraulic force (``passes`` evaluations, the first without fade).
         Returns ``(A, names, F_prev)``: ``F_prev`` (n,) the hydraulic force the last columns' fade used, or None."""
-        c = self.compliance_slope(p, f)
-        F_prev = None
+        F_prev, c = None, None
         for i in range(passes if "thermal_fade" in effects else 1):
             if i:
                 ntab = n_table_params(names)
                 F_prev = A[:, :ntab] @ p[:ntab]
+            c = self.compliance_slope(p, f, nl, _fade_factor(self.rec, effects, nl, F_prev), c)
             A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c, u_valve=self.u_valve)
         return A, names, F_prev
@@ -718,14 +739,23 @@ class Model:
         A, _, _ = self.compliance_columns(effects, nl, p, f)
         return p, A @ p, nl
 
-    def compliance_slope(self, p: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """The tables' slope where the compliance lag needs it: at the samples (n,) with one sub-step per
-        sample, else at the sub-steps (n-1, N) (velocity and setting linear between samples, as the FMU)."""
+    def compliance_slope(self, p: np.ndarray, f: np.ndarray, nl: dict | None = None, g=None, c=None,
+                         iters: int | None = None) -> np.ndarray:
+        """The series spring's slope [N s/m] at the sub-steps (n-1, N) (velocity and setting linear between
+        samples, as the FMU): with ``nl`` (holding ``k_oil``) the tables' secant between the element's velocity
+        and the stroke's, exact (:func:`cosim.workflows.compliance.exact_slope`, the FMU's series spring) or with
+        ``iters`` the cheap :func:`~cosim.workflows.compliance.secant_slope` updates from ``c`` (the fixed
+        point's passes); ``g`` the fade factor or None. Without ``nl``, the tables' tangent at the stroke
+        velocity (a start)."""
         from models.effects import oil_substeps, substep_points
 
+        from .compliance import exact_slope, secant_slope
+
+        if nl is not None and nl.get("k_oil"):
+            if iters is None:
+                return exact_slope(self, p, f, nl["k_oil"], g)
+            return secant_slope(self, p, f, nl["k_oil"], g, c, iters)
         N = oil_substeps(self.rec.h)
-        if N == 1:
-            return self.static_slope(p, f)
         v_sub, f_sub = substep_points(self.rec.v, N), substep_points(f, N)
         return self.static_slope(p, f_sub.ravel(), v_sub.ravel()).reshape(v_sub.shape)
 
@@ -827,7 +857,7 @@ class Model:
 
         def resid(x):
             try:
-                _, F, _, _ = self.solve_linear(effects, to_nl(x))
+                _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 return np.full(n, 1e3)
             r = (F[:n] - Fm) / self.std
@@ -860,7 +890,7 @@ class Model:
             x = x0.copy()
             x[i] = xi
             try:
-                _, F, _, _ = self.solve_linear(effects, to_nl(x))
+                _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
                 cost = float(np.sum((F[:n] - Fm) ** 2))
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 continue

@@ -296,6 +296,41 @@ def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
     return model, fit
 
 
+def retry_family(prep: Prepared, model: Model, base: FitResult, selection: tuple, family: dict, min_gain: float,
+                 max_effects: int, progress=print):
+    """When the selection stopped on a candidate rejected only for a parameter at its search bound, run it again
+    on the next richer voltage-indexed families (three, then five tables). A static curve too poor for the record
+    makes an effect's fit run away: a 20 % exponential thermal fade (blind r21) fitted beside soft/hard tables ran
+    tau_th to its 500 s bound (held-out 0.112), beside five tables it took 22 s (true 19.5 s, held-out 0.037); the
+    baseline could not show the richer family's gain, which the fade hid (1.6 %). The new selection is kept when it
+    lowers the held-out nrmse by ``MID_GAIN`` (the best family of those that do); its rounds are added to the report, marked ``family_retry``.
+    Returns ``(model, base, selection)``."""
+    final, steps, rounds, floor = selection
+    last = rounds[-1]["tried"] if rounds else []
+    if not prep.has_valve or model.mid == 3 or not any(
+            (t.get("rejected_because") or "").endswith("at its search bound") for t in last):
+        return model, base, selection
+    best = None
+    for nxt in {0: (1, 3), 1: (3,)}[model.mid]:
+        m = _family_model(prep, model, nxt)
+        try:
+            b = m.locate_switches(m.fit((), base.nonlinear))
+            f2, s2, r2, fl2 = select_effects(m, b, prep.has_valve, min_gain, max_effects, progress)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        family.setdefault("family_retry", []).append({"family": FAMILIES[nxt], "effects": list(f2.effects),
+                                                      "nrmse_held": f2.nrmse_held})
+        if f2.effects and f2.nrmse_held < (1.0 - MID_GAIN) * (final if best is None else best[2][0]).nrmse_held:
+            best = (nxt, m, (f2, s2, r2, fl2), b)
+    if best is None:
+        return model, base, selection
+    nxt, m, (f2, s2, r2, fl2), b = best
+    family["chosen"] = FAMILIES[nxt] + " (chosen when a candidate ran to a bound beside the baseline's)"
+    for r in r2:
+        r["family_retry"] = FAMILIES[nxt]
+    return m, b, (f2, s2, rounds + r2, min(floor, fl2))
+
+
 def revisit_knots(model: Model, fit: FitResult, family: dict) -> FitResult:
     """Run when the final held-out nrmse is above ``NO_EFFECT_FACTOR`` x the noise floor. With the effects in
     place, place the knots again where the fitted tables bend (:meth:`Model.refine_knots`,
@@ -414,7 +449,8 @@ def _fit_candidate(args):
         ("tau",) if any(e in LAGS_WITH_VALVE for e in new + current.effects) else ())
     effects = current.effects + new
     # a compliance's fixed point starts from the accepted compliance's slope, else from the static tables'
-    model.c_start = model.compliance_slope(current.p, current.f) if "oil_compliance" in current.effects else None
+    model.c_start = (model.compliance_slope(current.p, current.f, current.nonlinear) if "oil_compliance" in
+                     current.effects else None)
     fit = model.fit(effects, dict(current.nonlinear), free=free, max_nfev=15)
     if c == "oil_compliance":
         # a second start: the constant lag's tables (already lagged) and k_oil = median slope / tau_c. The
@@ -563,7 +599,7 @@ def select_effects(model: Model, base: FitResult, has_valve: bool, min_gain: flo
             break
         e, ft = chosen
         if "oil_compliance" in ft.effects:
-            model.c_start = model.compliance_slope(ft.p, ft.f)
+            model.c_start = model.compliance_slope(ft.p, ft.f, ft.nonlinear)
         joint = model.fit(ft.effects, ft.nonlinear)  # everything free once the effect is accepted
         if joint.nrmse_fit <= ft.nrmse_fit and _physical(joint, e, model.std) is None:
             ft = joint
@@ -741,6 +777,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     model, base, family = fit_baseline(prep)
     progress(f"baseline nrmse {model.nrmse(base.F):.4f} (held-out {base.nrmse_held:.4f}, {family['chosen']})")
     final_fit, steps, rounds, floor = select_effects(model, base, prep.has_valve, min_gain, max_effects, progress)
+    model, base, (final_fit, steps, rounds, floor) = retry_family(prep, model, base, (final_fit, steps, rounds, floor),
+                                                                  family, min_gain, max_effects, progress)
     model, final_fit = revisit_family(prep, model, final_fit, family)
     if final_fit.effects and final_fit.nrmse_held > NO_EFFECT_FACTOR * floor:  # something left to explain
         final_fit = revisit_knots(model, final_fit, family)
