@@ -236,8 +236,11 @@ class ControllableDamper:
         chain = self._effects  # the attribute, not the property: this runs every step
         if chain is not None:
             n_sub = chain.substeps(h)
-            subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
-            self.F = chain.step(self.F, v, q, h, self.f, self.slope(v), subs)
+            if chain.solves_spring:  # on the curve itself (curve_values): no slope, no base force at sub-steps
+                self.F = chain.step(self.F, v, q, h, self.f, n_sub=n_sub)
+            else:
+                subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
+                self.F = chain.step(self.F, v, q, h, self.f, self.slope(v), subs)
         return self.F
 
     @property

@@ -172,13 +172,20 @@ class EffectChain:
         """Sub-steps of the compliance lag in a step ``h`` (1 unless ``oil_compressibility`` is on)."""
         return oil_substeps(h, self.e.oil_substep) if "oil_compressibility" in self.on else 1
 
+    @property
+    def solves_spring(self) -> bool:
+        """Whether the compliance is the series spring (``k_oil > 0``): it solves on :attr:`curve` itself and
+        needs neither the base force's slope ``c`` nor the sub-steps' ``subs`` in :meth:`step`."""
+        return "oil_compressibility" in self.on and self.e.k_oil > 0
+
     def step(self, F_base: float, v: float, q: float, h: float, f: float = 0.0, c: float = 0.0,
-             subs=None) -> float:
+             subs=None, n_sub: int | None = None) -> float:
         """Advance ``h`` with the inputs at the end of the step; ``F_base`` [N] and its slope ``c`` [N s/m] there.
 
         ``subs``: with :meth:`substeps` ``n > 1``, the ``n`` pairs ``(F_base, c)`` at the sub-steps'
         ends (velocity and setting interpolated from the previous sample), the last one this
-        sample's; the compliance lag then takes ``n`` sub-steps of ``h / n``."""
+        sample's; the compliance lag then takes ``n`` sub-steps of ``h / n``. The series spring
+        (:attr:`solves_spring`) takes ``n_sub`` sub-steps (default ``len(subs)``, or 1)."""
         e, on = self.e, self.on
         if "hysteresis" in on:
             dq = q - self.q_prev
@@ -198,7 +205,8 @@ class EffectChain:
         self.v_prev = v
         g = math.exp(-self.theta) if "thermal_fade" in on else 1.0
         if "oil_compressibility" in on and e.k_oil > 0:
-            n_sub = 1 if subs is None else len(subs)
+            if n_sub is None:
+                n_sub = 1 if subs is None else len(subs)
             hk = h / n_sub * e.k_oil
             f0 = f if self.f_prev is None else self.f_prev
             y = self.F_hyd
@@ -406,6 +414,15 @@ def lag_affine(x0, B: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
     R = np.empty((n, int(np.prod(B.shape[1:], dtype=int))), order="F")
     R[0] = np.broadcast_to(np.asarray(x0, float).reshape(-1), (R.shape[1],))
     R[1:] = B.reshape(n - 1, -1)
+    return lag_solve(R, a_tot).reshape((n,) + B.shape[1:])
+
+
+def lag_solve(R: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
+    """:func:`lag_affine` in place: ``R`` (n, m), Fortran order, holds ``x0`` in row 0 and ``B`` below; returns
+    ``R`` overwritten with ``y`` (no copy of a fit's (60 000, 150) columns)."""
+    from scipy.linalg import lapack
+
+    n = len(R)
     ab = np.empty((2, n))
     ab[0] = 1.0
     ab[1, :-1] = -np.asarray(a_tot, float)
@@ -413,7 +430,7 @@ def lag_affine(x0, B: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
     Y, info = lapack.dtbtrs(ab, R, uplo="L", diag="U", overwrite_b=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"lag_affine: dtbtrs info {info}")
-    return Y.reshape((n,) + B.shape[1:])
+    return Y
 
 
 #: settings f [-] of the five-curve family's curves: soft, F_q1, F_mid, F_q3, hard

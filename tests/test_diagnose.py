@@ -615,6 +615,39 @@ def _blind_record(rid: str, tmp_path):
     return csv, spec
 
 
+def test_no_family_retry_when_the_selection_ended_at_the_noise_floor(monkeypatch):
+    """The 2 M-row benchmark (hysteresis, 400 s at 5 kHz): Bouc-Wen took the held-out nrmse to 0.0107 against a
+    floor of 0.0102, and the dead time the next round tried sat at its lower bound (no dead time). That bound is
+    the answer, not a runaway: the retry must not run the selection again (it did, twice, 2 x 400 s). The same
+    selection with its final fit above ``NO_EFFECT_FACTOR`` x the floor does reach the retry's families."""
+    from types import SimpleNamespace
+
+    from cosim.workflows import diagnose as dg
+
+    reached = []
+
+    def not_fitted(*args):
+        raise ValueError("not fitted in this test")
+
+    def family_model(prep, model, mid):
+        reached.append(mid)
+        return SimpleNamespace(fit=not_fitted, locate_switches=not_fitted)
+
+    monkeypatch.setattr(dg, "_family_model", family_model)
+    tried = [{"effect": "valve_dead_time", "rejected_because": "t_d = 2.788e-05 s at its search bound"}]
+    floor = 0.0102
+    prep, model = SimpleNamespace(has_valve=True), SimpleNamespace(mid=0)
+    near = (SimpleNamespace(nrmse_held=0.0107, effects=("bouc_wen",)), [], [{"tried": tried}], floor)
+    family = {}
+    base = SimpleNamespace(nonlinear={})
+    assert dg.retry_family(prep, model, base, near, family, 0.05, 3) == (model, base, near)
+    assert family == {} and reached == []
+    far = (SimpleNamespace(nrmse_held=dg.NO_EFFECT_FACTOR * floor * 1.01, effects=("bouc_wen",)), [],
+           [{"tried": tried}], floor)
+    assert dg.retry_family(prep, model, base, far, family, 0.05, 3) == (model, base, far)
+    assert reached == [1, 3], reached
+
+
 def test_a_fade_that_runs_to_a_bound_is_fitted_again_beside_richer_tables(tmp_path):
     """Blind r21: a 20 % exponential thermal fade (tau 19.5 s) on a knee damper whose force grows geometrically
     with the setting. Beside the baseline's soft/hard tables the fade's fit runs its cooling time to the 500 s

@@ -254,11 +254,12 @@ def _fade_factor(rec: Record, effects: tuple, nl: dict, F_prev):
 
 
 def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots, M, has_valve: bool,
-                       mid: int) -> np.ndarray:
+                       mid: int, out: np.ndarray | None = None) -> np.ndarray:
     """Per step, the table columns at the sub-steps' velocities ``vq`` and settings ``f_sub`` (both (n-1, N)),
     summed with weights ``wts`` (n-1, N): shape (n-1, n_table_params). The table columns are linear in the
     interpolation rows, so the sub-steps' weighted rows (two entries each) are summed per column block, then
-    multiplied by ``M`` once per block, instead of building N full column sets."""
+    multiplied by ``M`` once per block, instead of building N full column sets. ``out`` (n-1, n_table_params),
+    when given, receives the rows (and is returned): no second copy of them."""
     n1 = len(vq)
     K = len(knots)
     i_seg = np.clip(np.searchsorted(knots, vq, side="right") - 1, 0, K - 2)
@@ -268,23 +269,31 @@ def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots
     idx = np.concatenate([flat, flat + 1])
     xr = x.ravel()
     parts = []
+    col = 0
     for bi, wb in enumerate(blocks):
         ww = (wts * wb).ravel()
         S = np.bincount(idx, np.concatenate([ww * (1.0 - xr), ww * xr]), minlength=n1 * K).reshape(n1, K)
         SM = S @ M
-        parts.append(SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:]))
-    return np.hstack(parts)
+        del S
+        part = SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:])
+        if out is None:
+            parts.append(part)
+        else:
+            out[:, col:col + part.shape[1]] = part
+            col += part.shape[1]
+    return np.hstack(parts) if out is None else out
 
 
 def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope) -> np.ndarray:
-    """The ``oil_compressibility`` lag of the table columns ``A`` (n, m), as the FMU integrates it.
+    """The ``oil_compressibility`` lag of the table columns ``A`` (n, m), as the FMU integrates it. With sub-steps
+    only ``A[0]`` is used (the sub-steps' rows are built from the knots), and ``A`` may hold that row alone.
 
     Each step takes :func:`models.effects.oil_substeps` sub-steps with velocity and setting
     linear from the previous sample; the lag over a step is one affine map per step
     (:func:`models.effects.substep_weights`), applied to the columns at the sub-steps
     (:func:`models.effects.lag_affine`). ``c_slope``: the series spring's slope at the sub-steps (n-1, N)
     (:meth:`Model.compliance_slope`); ``g``: the fade factor or None."""
-    from models.effects import lag_affine, oil_substeps, substep_points, substep_weights
+    from models.effects import lag_solve, oil_substeps, substep_points, substep_weights
 
     h = rec.h
     N = oil_substeps(h)
@@ -294,14 +303,16 @@ def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_
         hk = (h / N) * nl["k_oil"]
         a_sub = c / np.maximum(c + hk, 1e-6 * hk)  # the guard of models.effects.series_spring_step
     else:
-        a_sub = np.exp(-(h / N) / np.full((len(A) - 1, N), nl["tau_c"]))
+        a_sub = np.exp(-(h / N) / np.full((len(rec.t) - 1, N), nl["tau_c"]))
     a_tot, w = substep_weights(a_sub)
+    R = np.empty((len(rec.t), A.shape[1]), order="F")  # x0 and the inputs, solved in place (lag_solve)
+    R[0] = A[0]
     if N == 1:
-        B = w[:, :1] * A[1:]
+        R[1:] = w[:, :1] * A[1:]
     else:
         v_sub, f_sub = substep_points(rec.v, N), substep_points(f, N)
-        B = substep_table_rows(v_sub, f_sub, w if g is None else w * g[1:, None], knots, M, has_valve, mid)
-    return lag_affine(A[0], B, a_tot)
+        substep_table_rows(v_sub, f_sub, w if g is None else w * g[1:, None], knots, M, has_valve, mid, out=R[1:])
+    return lag_solve(R, a_tot)
 
 
 def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.ndarray | None = None, W=None,
@@ -315,7 +326,7 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
 
         F_hyd <- lag(F_base exp(-theta), tau_c);  F = F_hyd + F_gas + F_fric + F_hys
     """
-    from models.effects import valve_setting
+    from models.effects import oil_substeps, valve_setting
 
     u_lo, u_hi = lo_hi
     if has_valve:
@@ -333,14 +344,17 @@ def columns(rec: Record, knots, M, lo_hi, effects: tuple, nl: dict, F_prev: np.n
         names += [f"{pre}{i}" for pre in TABLE_PREFIXES[1:2 + mid] for i in range(2 * ns)]
     elif has_valve:
         names += [f"hard_{i}" for i in range(2 * ns)]
-    A = _table_columns(WM, f, has_valve, mid)
+    lagged = "oil_compressibility" in effects or ("oil_compliance" in effects and c_slope is not None)
+    # a lag with sub-steps needs the columns at the first sample only (the sub-steps' rows are built anew)
+    rows = 1 if lagged and oil_substeps(rec.h) > 1 else len(WM)
+    A = _table_columns(WM[:rows], f[:rows], has_valve, mid)
     g = None  # the thermal fade's factor exp(-theta) per sample
     if "thermal_fade" in effects:
         # theta is driven by the dissipated power of the previous estimate (fixed point, 2 passes in fit)
         g = _fade_factor(rec, effects, nl, F_prev)
         if g is not None:
-            A = A * g[:, None]
-    if "oil_compressibility" in effects or ("oil_compliance" in effects and c_slope is not None):
+            A = A * g[:rows, None]
+    if lagged:
         A = _lag_columns(rec, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope)
     extra = []
     for e in effects:
@@ -696,6 +710,7 @@ class Model:
             passes = COMPLIANCE_PASSES
         smooth = math.sqrt(COMPLIANCE_SMOOTH_WEIGHT / SMOOTH_WEIGHT) if compliance else 1.0
         for i in range(passes):
+            A = None  # the last pass's columns go before the next are built (a 60 000-sample fit: 30-70 MB)
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
             p = self._lsq(A, names, smooth=smooth)

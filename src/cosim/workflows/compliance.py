@@ -168,7 +168,7 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float):
         dy_j = a_j dy_{j-1} + (1 - a_j) dphi_j(w_j)        (the table columns at w_j)
         dy_j = a_j dy_{j-1} + a_j (y_j - y_{j-1})          (d / d ln k)
     """
-    from models.effects import lag_affine, substep_weights
+    from models.effects import lag_affine, lag_solve, substep_weights
 
     from .baseline import _table_columns, hat_matrix, substep_table_rows
 
@@ -180,9 +180,12 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float):
         c_w = c_w * g[1:, None]
     a = c_w / np.maximum(c_w + hk, 1e-6 * hk)  # the guard of models.effects.series_spring_step
     a_tot, wts = substep_weights(a)
-    B = substep_table_rows(w, f_sub, wts if g is None else wts * g[1:, None], kn, model.M, model.has_valve, model.mid)
     row0 = g0 * _table_columns(hat_matrix(rec.v[:1], kn) @ model.M, f[:1], model.has_valve, model.mid)[0]
-    D = lag_affine(row0, B, a_tot)
+    D = np.empty((len(rec.t), len(row0)), order="F")  # x0 and the inputs, solved in place (lag_solve)
+    D[0] = row0
+    substep_table_rows(w, f_sub, wts if g is None else wts * g[1:, None], kn, model.M, model.has_valve, model.mid,
+                       out=D[1:])
+    D = lag_solve(D, a_tot)
     # d/d ln k: per sub-step the input a_j (y_j - y_{j-1}), then the later sub-steps' factors
     dy = np.diff(np.concatenate([np.concatenate([[y0], y[:-1, -1]])[:, None], y], axis=1), axis=1)
     tail = np.concatenate([np.cumprod(a[:, ::-1], axis=1)[:, ::-1][:, 1:], np.ones((len(a), 1))], axis=1)
@@ -234,10 +237,15 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_
         A, F, nl_x, c = build(x)
         p = x[:m]
         Dp, Dk, _ = lag_sensitivity(model, p, f, g, nl_x["k_oil"])
-        J = A[:n].copy()
-        J[:, :ntab] = Dp[:n]  # the tables' exact derivative; the effect amplitudes keep their (additive) columns
-        cols = [J] + ([Dk[:n, None]] if free_k else [])
-        return np.vstack([np.hstack(cols), np.hstack([pen, np.zeros((len(pen), len(extra)))])]) / std
+        J = np.zeros((n + len(pen), m + len(extra)))  # filled in place: one (n, m) array, not four copies
+        J[:n, :m] = A[:n]
+        J[:n, :ntab] = Dp[:n]  # the tables' exact derivative; the effect amplitudes keep their (additive) columns
+        del Dp
+        if free_k:
+            J[:n, m] = Dk[:n]
+        J[n:, :m] = pen
+        J /= std
+        return J
 
     bnds = [model.nl_bounds(nm) for nm in extra]
     xl = np.concatenate([lo, [np.log(b[0]) for b in bnds]])

@@ -175,6 +175,11 @@ def check_data(d: RigData, n_params: int = 80) -> None:
                         f"(is the time column in the declared unit?)")
 
 
+def _cut(d: RigData, sl: slice, meta: dict) -> RigData:
+    """The samples ``sl`` of ``d`` as copies (a view would keep the whole record in memory)."""
+    return RigData(*(None if x is None else np.array(x[sl]) for x in (d.t, d.q, d.v, d.u, d.F, d.T)), d.source, meta)
+
+
 def prepare(path, fs: float | None = None, duration: float | None = None) -> Prepared:
     """Load and check the record; above 1.5 kHz (or above ``fs``) keep every k-th sample (k the integer
     ratio to about 1 kHz, or to ``fs``). Plain decimation, no filter: the noise stays white, and the
@@ -185,17 +190,15 @@ def prepare(path, fs: float | None = None, duration: float | None = None) -> Pre
     check_data(raw)
     target = fs if fs is not None else 1000.0
     k = int(raw.fs // target) if raw.fs > 1.5 * target else 1
-    data = raw
+    data, n_raw = raw, len(raw.t)
     if k > 1:
-        sl = slice(0, None, k)
-        data = RigData(raw.t[sl], raw.q[sl], raw.v[sl], raw.u[sl], raw.F[sl],
-                       raw.T[sl] if raw.T is not None else None, raw.source, {**raw.meta, "decimated_by": k})
+        data = _cut(raw, slice(0, None, k), {**raw.meta, "decimated_by": k})
+    del raw  # the cut copies: a 2 M-row record's columns (80 MB) are not held by views for the whole run
     if duration is not None:
         data = data.window(data.t[0], data.t[0] + duration)
     if len(data.t) > MAX_SAMPLES:  # a long record: its first MAX_SAMPLES samples (fit 70 %, held-out 30 %)
-        data = RigData(data.t[:MAX_SAMPLES], data.q[:MAX_SAMPLES], data.v[:MAX_SAMPLES], data.u[:MAX_SAMPLES],
-                       data.F[:MAX_SAMPLES], data.T[:MAX_SAMPLES] if data.T is not None else None, data.source,
-                       {**data.meta, "analysed_samples": MAX_SAMPLES, "record_samples": len(raw.t)})
+        data = _cut(data, slice(0, MAX_SAMPLES), {**data.meta, "analysed_samples": MAX_SAMPLES,
+                                                   "record_samples": n_raw})
     check_data(data)
     u_lo, u_hi = float(np.percentile(data.u, 1)), float(np.percentile(data.u, 99))
     has_valve = u_hi - u_lo > 0.05
@@ -302,11 +305,15 @@ def retry_family(prep: Prepared, model: Model, base: FitResult, selection: tuple
     on the next richer voltage-indexed families (three, then five tables). A static curve too poor for the record
     makes an effect's fit run away: a 20 % exponential thermal fade (blind r21) fitted beside soft/hard tables ran
     tau_th to its 500 s bound (held-out 0.112), beside five tables it took 22 s (true 19.5 s, held-out 0.037); the
-    baseline could not show the richer family's gain, which the fade hid (1.6 %). The new selection is kept when it
+    baseline could not show the richer family's gain, which the fade hid (1.6 %). Not run when the selection ended
+    within ``NO_EFFECT_FACTOR`` x the noise floor: there a bound is the answer (a dead time of zero), not a runaway,
+    and the rerun cost the 2 M-row benchmark 2 x 400 s for nothing. The new selection is kept when it
     lowers the held-out nrmse by ``MID_GAIN`` (the best family of those that do); its rounds are added to the report, marked ``family_retry``.
     Returns ``(model, base, selection)``."""
     final, steps, rounds, floor = selection
     last = rounds[-1]["tried"] if rounds else []
+    if final.nrmse_held <= NO_EFFECT_FACTOR * floor:  # at the noise floor a richer family has nothing to explain
+        return model, base, selection
     if not prep.has_valve or model.mid == 3 or not any(
             (t.get("rejected_because") or "").endswith("at its search bound") for t in last):
         return model, base, selection
