@@ -260,6 +260,10 @@ def series_spring_step(F_prev: float, v: float, hk: float, knots, values, g: flo
     return target - hk * w
 
 
+#: samples per chunk of :func:`series_spring_states`' Python loop (its lists are built per chunk)
+SPRING_CHUNK = 4096
+
+
 def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: float, knots, curves, nodes,
                          g=None, fade=None) -> tuple[np.ndarray, np.ndarray]:
     """The series spring over a record, sub-step by sub-step (:func:`series_spring_step`, the same arithmetic).
@@ -278,54 +282,59 @@ def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: fl
     fn = np.asarray(nodes, float)
     C = len(fn)
     ff = np.asarray(f_sub, float).ravel()
+    vflat = np.asarray(v_sub, float).ravel()
     if C > 1:
-        iseg = np.clip(np.searchsorted(fn, ff, side="left") - 1, 0, C - 2)
-        rr = ((ff - fn[iseg]) / (fn[iseg + 1] - fn[iseg])).tolist()
-        iseg = iseg.tolist()
+        iseg_all = np.clip(np.searchsorted(fn, ff, side="left") - 1, 0, C - 2)
+        rr_all = (ff - fn[iseg_all]) / (fn[iseg_all + 1] - fn[iseg_all])
     else:
-        iseg, rr = [0] * len(ff), [0.0] * len(ff)
+        iseg_all, rr_all = np.zeros(len(ff), dtype=int), np.zeros(len(ff))
         T = T + T
-    vv = np.asarray(v_sub, float).ravel().tolist()
     gl = None if g is None else np.asarray(g, float).tolist()
-    ys, ws = [0.0] * len(vv), [0.0] * len(vv)
+    y_out, w_out = np.empty(n1 * N), np.empty(n1 * N)
     y, th, gk, i_last = float(y0), 0.0, 1.0, 0
     if fade is not None:
         fb, fc, fv = fade[0], fade[1], np.asarray(fade[2], float).tolist()
-    idx = 0
-    for k in range(n1):
-        if gl is not None:
-            gk = gl[k + 1]
-        elif fade is not None:
-            gk = math.exp(-th)
-        for _ in range(N):
-            A, B = T[iseg[idx]], T[iseg[idx] + 1]
-            r = rr[idx]
-            target = y + hk * vv[idx]
-            # the last segment's start first (it rarely changes between sub-steps), else bisection; on a
-            # monotone curve both find the one segment series_spring_step finds
-            i = i_last
-            Fa = gk * (A[i] + r * (B[i] - A[i]))
-            if not ((i == 0 or Fa + hk * kn[i] <= target) and (
-                    i == K - 2 or target < gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) + hk * kn[i + 1])):
-                lo, hi = 0, K - 1
-                if gk * (A[0] + r * (B[0] - A[0])) + hk * kn[0] > target:
-                    hi = 0
-                while hi - lo > 1:
-                    mid = (lo + hi) >> 1
-                    if gk * (A[mid] + r * (B[mid] - A[mid])) + hk * kn[mid] <= target:
-                        lo = mid
-                    else:
-                        hi = mid
-                i = i_last = lo if lo < K - 1 else K - 2
+    for k0 in range(0, n1, SPRING_CHUNK):  # Python lists per chunk: a 60 000-sample record's would take 40 MB
+        k1 = min(n1, k0 + SPRING_CHUNK)
+        lo_i, hi_i = k0 * N, k1 * N
+        vv, rr, iseg = vflat[lo_i:hi_i].tolist(), rr_all[lo_i:hi_i].tolist(), iseg_all[lo_i:hi_i].tolist()
+        ys, ws = [0.0] * (hi_i - lo_i), [0.0] * (hi_i - lo_i)
+        idx = 0
+        for k in range(k0, k1):
+            if gl is not None:
+                gk = gl[k + 1]
+            elif fade is not None:
+                gk = math.exp(-th)
+            for _ in range(N):
+                A, B = T[iseg[idx]], T[iseg[idx] + 1]
+                r = rr[idx]
+                target = y + hk * vv[idx]
+                # the last segment's start first (it rarely changes between sub-steps), else bisection; on a
+                # monotone curve both find the one segment series_spring_step finds
+                i = i_last
                 Fa = gk * (A[i] + r * (B[i] - A[i]))
-            s = (gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) - Fa) / (kn[i + 1] - kn[i])
-            w = kn[i] + (target - Fa - hk * kn[i]) / max(s + hk, 1e-6 * hk)
-            y = target - hk * w
-            ys[idx], ws[idx] = y, w
-            idx += 1
-        if fade is not None:
-            th = th * fb + fc * y * fv[k + 1]
-    return np.array(ys).reshape(n1, N), np.array(ws).reshape(n1, N)
+                if not ((i == 0 or Fa + hk * kn[i] <= target) and (
+                        i == K - 2 or target < gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) + hk * kn[i + 1])):
+                    lo, hi = 0, K - 1
+                    if gk * (A[0] + r * (B[0] - A[0])) + hk * kn[0] > target:
+                        hi = 0
+                    while hi - lo > 1:
+                        mid = (lo + hi) >> 1
+                        if gk * (A[mid] + r * (B[mid] - A[mid])) + hk * kn[mid] <= target:
+                            lo = mid
+                        else:
+                            hi = mid
+                    i = i_last = lo if lo < K - 1 else K - 2
+                    Fa = gk * (A[i] + r * (B[i] - A[i]))
+                s = (gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) - Fa) / (kn[i + 1] - kn[i])
+                w = kn[i] + (target - Fa - hk * kn[i]) / max(s + hk, 1e-6 * hk)
+                y = target - hk * w
+                ys[idx], ws[idx] = y, w
+                idx += 1
+            if fade is not None:
+                th = th * fb + fc * y * fv[k + 1]
+        y_out[lo_i:hi_i], w_out[lo_i:hi_i] = ys, ws
+    return y_out.reshape(n1, N), w_out.reshape(n1, N)
 
 
 @functools.lru_cache(maxsize=256)

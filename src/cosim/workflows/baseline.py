@@ -570,8 +570,7 @@ class Model:
         """Use ``knots`` [m/s] (31, ascending, one at 0) and the convex bleed zone ``|v| <= v_conv``."""
         self.knots, self.v_conv = knots, v_conv
         self.M, self.n_conv, D = table_map(knots, v_conv)
-        self.W = hat_matrix(self.rec.v, knots)
-        self.WM = self.W @ self.M
+        self.WM = hat_matrix(self.rec.v, knots) @ self.M  # (n, 1 + 2 N_SIDE); the (n, 31) rows are not kept
         # penalty on both tables' slope changes, in the layout of the linear parameters (c0, soft, hard)
         ns = 2 * N_SIDE
         Z = np.zeros_like(D[:, 1:])

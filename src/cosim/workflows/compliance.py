@@ -226,7 +226,7 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_
             nl_x = {**nl, **{nm: float(np.exp(xi)) for nm, xi in zip(extra, x[m:])}}
             c = warm[0] = model.compliance_slope(x[:m], f, nl_x, g, warm[0])
             A, _, _ = columns(rec, model.knots, model.M, model.lo_hi, effects, nl_x, F_prev, **kw, c_slope=c)
-            cache[key] = (A, A @ x[:m], nl_x, c)
+            cache[key] = (A[:n, ntab:].copy(), A @ x[:m], nl_x, c)  # the Jacobian needs the effects' columns only
         return cache[key]
 
     def resid(x):
@@ -234,12 +234,12 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_
         return np.concatenate([(F[:n] - rec.F[:n]) / std, pen @ x[:m] / std])
 
     def jac(x):
-        A, F, nl_x, c = build(x)
+        A_eff, F, nl_x, c = build(x)
         p = x[:m]
         Dp, Dk, _ = lag_sensitivity(model, p, f, g, nl_x["k_oil"])
         J = np.zeros((n + len(pen), m + len(extra)))  # filled in place: one (n, m) array, not four copies
-        J[:n, :m] = A[:n]
-        J[:n, :ntab] = Dp[:n]  # the tables' exact derivative; the effect amplitudes keep their (additive) columns
+        J[:n, ntab:m] = A_eff  # the effect amplitudes' (additive) columns
+        J[:n, :ntab] = Dp[:n]  # the tables' exact derivative
         del Dp
         if free_k:
             J[:n, m] = Dk[:n]

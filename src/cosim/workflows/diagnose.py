@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record
+from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record, hat_matrix
 from .data import DataError, RigData, load_rig_data
 from ..engine.fmu import REPO_ROOT
 from .signatures import T_EVIDENCE, noise_floor, signatures
@@ -363,7 +363,7 @@ def evidence(model: Model, fit: FitResult, has_valve: bool):
     """Signature tests on the residual of ``fit`` (:func:`cosim.workflows.signatures.signatures`)."""
     rec = model.rec
     soft, hard = fit.tables(model.M)
-    dF_valve = (model.W @ (hard - soft)) * fit.f
+    dF_valve = (hat_matrix(rec.v, model.knots) @ (hard - soft)) * fit.f
     r = rec.F - fit.F
     band = max(0.25 * model.v_conv, float(np.quantile(np.abs(rec.v), 0.03)))
     return signatures(r, t=rec.t, q=rec.q, v=rec.v, u=rec.u, f=fit.f, F_model=fit.F, dF_valve=dF_valve,
