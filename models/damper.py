@@ -145,8 +145,9 @@ class ControllableDamper:
         self.f = self.v_sc
         self.F = self.force(v0, q0)
         if self.effects is not None:
-            self.effects.reset(self.F, v0, q0)
-            self.F = self.effects.output(self.F, v0, q0, self.f)
+            extra = self.extra_force(v0, q0) if self._spring and self._extra else 0.0  # beside the spring (step)
+            self.effects.reset(self.F - extra, v0, q0)
+            self.F = self.effects.output(self.F - extra, v0, q0, self.f) + extra
 
     def force(self, v: float, q: float) -> float:
         """Force [N] at the current setting for stroke velocity ``v`` [m/s], stroke ``q`` [m]."""
@@ -232,15 +233,20 @@ class ControllableDamper:
             self.valve.v = v
         f0 = self.f
         self.f = self.valve.step(self.v_sc, h)
-        self.F = self.force(v, q)
         chain = self._effects  # the attribute, not the property: this runs every step
-        if chain is not None:
+        if chain is None:
+            self.F = self.force(v, q)
+        elif self._spring:
+            # the series spring solves on the curve itself (curve_values): no base force, slope or sub-step
+            # forces; a subclass's extra force acts beside the spring and the valve, not through them
+            self.F = chain.step(0.0, v, q, h, self.f, n_sub=chain.substeps(h))
+            if self._extra:
+                self.F += self.extra_force(v, q)
+        else:
             n_sub = chain.substeps(h)
-            if chain.solves_spring:  # on the curve itself (curve_values): no slope, no base force at sub-steps
-                self.F = chain.step(self.F, v, q, h, self.f, n_sub=n_sub)
-            else:
-                subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
-                self.F = chain.step(self.F, v, q, h, self.f, self.slope(v), subs)
+            self.F = self.force(v, q)
+            subs = self._substeps(n_sub, f0, v, q) if n_sub > 1 else None
+            self.F = chain.step(self.F, v, q, h, self.f, self.slope(v), subs)
         return self.F
 
     @property
@@ -251,6 +257,7 @@ class ControllableDamper:
     @effects.setter
     def effects(self, chain) -> None:
         self._effects = chain
+        self._spring = chain is not None and chain.solves_spring  # fixed with the chain's values
         if chain is not None:
             chain.curve = self.curve_values
         # no mid curve, no extra force, no effect chain: the inline path of step() applies

@@ -615,7 +615,7 @@ def _blind_record(rid: str, tmp_path):
     return csv, spec
 
 
-def test_no_family_retry_when_the_selection_ended_at_the_noise_floor(monkeypatch):
+def test_family_retry_runs_on_a_bound_or_unexplained_and_not_at_the_noise_floor(monkeypatch):
     """The 2 M-row benchmark (hysteresis, 400 s at 5 kHz): Bouc-Wen took the held-out nrmse to 0.0107 against a
     floor of 0.0102, and the dead time the next round tried sat at its lower bound (no dead time). That bound is
     the answer, not a runaway: the retry must not run the selection again (it did, twice, 2 x 400 s). The same
@@ -646,6 +646,12 @@ def test_no_family_retry_when_the_selection_ended_at_the_noise_floor(monkeypatch
            [{"tried": tried}], floor)
     assert dg.retry_family(prep, model, base, far, family, 0.05, 3) == (model, base, far)
     assert reached == [1, 3], reached
+    # no candidate at a bound: between 1.15x and 1.5x of the floor no retry, above 1.5x (unexplained) a retry
+    reached.clear()
+    for ratio, want in ((0.99 * dg.UNEXPLAINED_FACTOR, []), (1.01 * dg.UNEXPLAINED_FACTOR, [1, 3])):
+        sel = (SimpleNamespace(nrmse_held=ratio * floor, effects=()), [], [{"tried": []}], floor)
+        assert dg.retry_family(prep, model, base, sel, family, 0.05, 3) == (model, base, sel)
+        assert reached == want, (ratio, reached)
 
 
 def test_a_fade_that_runs_to_a_bound_is_fitted_again_beside_richer_tables(tmp_path):

@@ -229,3 +229,25 @@ def test_series_spring_matches_an_independent_ode_solve():
         errs.append(np.max(np.abs(F - ref.sol(t)[0])) / np.max(np.abs(F)))
     assert errs[1] < 0.01, errs
     assert 1.5 < errs[0] / errs[1] < 2.5, errs
+
+
+def test_a_subclass_extra_force_acts_beside_the_series_spring():
+    """A ``ControllableDamper`` subclass whose ``extra_force`` is a linear stroke spring ``k_x q``, with the
+    series spring (``k_oil > 0``) on: the force is the plain damper's with the same chain plus ``k_x q`` at
+    every sample, to rounding (the extra force acts in parallel, not through the series spring)."""
+    t, q, v, u = inputs(2000)
+    ev = EffectValues(("oil_compressibility", "gas_spring"), F_g0=80.0, L_g=0.2, k_oil=2e6, oil_substep=H / 4)
+    k_x = 5e4
+
+    class Stiff(ControllableDamper):
+        def extra_force(self, v_, q_):
+            return k_x * q_
+
+    out = []
+    for cls in (ControllableDamper, Stiff):
+        d = cls(DamperParams(V_GRID, F_HARD, F_SOFT, 1.0, ValveParams(), 0.6, 0.0, 2.25, -1.0))
+        d.effects = EffectChain(ev)
+        d.reset(u[0], v[0], q[0])
+        out.append(np.array([d.F] + [d.step(v[k], q[k], u[k], H) for k in range(1, len(t))]))
+    assert np.max(np.abs(out[1] - out[0] - k_x * q)) < 1e-9 * np.max(np.abs(out[0]))
+    assert np.max(np.abs(k_x * q)) > 0.1 * np.max(np.abs(out[0]))  # the extra force is not negligible

@@ -254,12 +254,12 @@ def _fade_factor(rec: Record, effects: tuple, nl: dict, F_prev):
 
 
 def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots, M, has_valve: bool,
-                       mid: int, out: np.ndarray | None = None) -> np.ndarray:
+                       mid: int, out: np.ndarray) -> np.ndarray:
     """Per step, the table columns at the sub-steps' velocities ``vq`` and settings ``f_sub`` (both (n-1, N)),
     summed with weights ``wts`` (n-1, N): shape (n-1, n_table_params). The table columns are linear in the
     interpolation rows, so the sub-steps' weighted rows (two entries each) are summed per column block, then
-    multiplied by ``M`` once per block, instead of building N full column sets. ``out`` (n-1, n_table_params),
-    when given, receives the rows (and is returned): no second copy of them."""
+    multiplied by ``M`` once per block, instead of building N full column sets. ``out`` (n-1, n_table_params)
+    receives the rows (and is returned): no second copy of them."""
     n1 = len(vq)
     K = len(knots)
     i_seg = np.clip(np.searchsorted(knots, vq, side="right") - 1, 0, K - 2)
@@ -268,7 +268,6 @@ def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots
     flat = (np.arange(n1)[:, None] * K + i_seg).ravel()  # row-major index of (row, segment start)
     idx = np.concatenate([flat, flat + 1])
     xr = x.ravel()
-    parts = []
     col = 0
     for bi, wb in enumerate(blocks):
         ww = (wts * wb).ravel()
@@ -276,12 +275,22 @@ def substep_table_rows(vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, knots
         SM = S @ M
         del S
         part = SM if not has_valve else (SM[:, :1] if bi == 0 else SM[:, 1:])
-        if out is None:
-            parts.append(part)
-        else:
-            out[:, col:col + part.shape[1]] = part
-            col += part.shape[1]
-    return np.hstack(parts) if out is None else out
+        out[:, col:col + part.shape[1]] = part
+        col += part.shape[1]
+    return out
+
+
+def lagged_substep_rows(row0: np.ndarray, vq: np.ndarray, f_sub: np.ndarray, wts: np.ndarray, a_tot: np.ndarray,
+                        knots, M, has_valve: bool, mid: int) -> np.ndarray:
+    """The lag ``x_i = a_tot_i x_{i-1} + (weighted sub-step table rows)_i`` of the table columns, from ``row0``
+    (n_table_params,): the rows (:func:`substep_table_rows`, arguments as there) written into one
+    Fortran-ordered (n, n_table_params) array and solved in place (:func:`models.effects.lag_solve`)."""
+    from models.effects import lag_solve
+
+    R = np.empty((len(vq) + 1, len(row0)), order="F")
+    R[0] = row0
+    substep_table_rows(vq, f_sub, wts, knots, M, has_valve, mid, out=R[1:])
+    return lag_solve(R, a_tot)
 
 
 def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_slope) -> np.ndarray:
@@ -305,13 +314,12 @@ def _lag_columns(rec: Record, A, f, g, knots, M, has_valve, mid, effects, nl, c_
     else:
         a_sub = np.exp(-(h / N) / np.full((len(rec.t) - 1, N), nl["tau_c"]))
     a_tot, w = substep_weights(a_sub)
+    if N > 1:
+        return lagged_substep_rows(A[0], substep_points(rec.v, N), substep_points(f, N),
+                                   w if g is None else w * g[1:, None], a_tot, knots, M, has_valve, mid)
     R = np.empty((len(rec.t), A.shape[1]), order="F")  # x0 and the inputs, solved in place (lag_solve)
     R[0] = A[0]
-    if N == 1:
-        R[1:] = w[:, :1] * A[1:]
-    else:
-        v_sub, f_sub = substep_points(rec.v, N), substep_points(f, N)
-        substep_table_rows(v_sub, f_sub, w if g is None else w * g[1:, None], knots, M, has_valve, mid, out=R[1:])
+    R[1:] = w[:, :1] * A[1:]
     return lag_solve(R, a_tot)
 
 

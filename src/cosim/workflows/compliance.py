@@ -168,9 +168,9 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float):
         dy_j = a_j dy_{j-1} + (1 - a_j) dphi_j(w_j)        (the table columns at w_j)
         dy_j = a_j dy_{j-1} + a_j (y_j - y_{j-1})          (d / d ln k)
     """
-    from models.effects import lag_affine, lag_solve, substep_weights
+    from models.effects import lag_affine, substep_weights
 
-    from .baseline import _table_columns, hat_matrix, substep_table_rows
+    from .baseline import _table_columns, hat_matrix, lagged_substep_rows
 
     rec, kn = model.rec, model.knots
     st = spring_states(model, p, f, k_oil, g)
@@ -181,11 +181,8 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float):
     a = c_w / np.maximum(c_w + hk, 1e-6 * hk)  # the guard of models.effects.series_spring_step
     a_tot, wts = substep_weights(a)
     row0 = g0 * _table_columns(hat_matrix(rec.v[:1], kn) @ model.M, f[:1], model.has_valve, model.mid)[0]
-    D = np.empty((len(rec.t), len(row0)), order="F")  # x0 and the inputs, solved in place (lag_solve)
-    D[0] = row0
-    substep_table_rows(w, f_sub, wts if g is None else wts * g[1:, None], kn, model.M, model.has_valve, model.mid,
-                       out=D[1:])
-    D = lag_solve(D, a_tot)
+    D = lagged_substep_rows(row0, w, f_sub, wts if g is None else wts * g[1:, None], a_tot, kn, model.M,
+                            model.has_valve, model.mid)
     # d/d ln k: per sub-step the input a_j (y_j - y_{j-1}), then the later sub-steps' factors
     dy = np.diff(np.concatenate([np.concatenate([[y0], y[:-1, -1]])[:, None], y], axis=1), axis=1)
     tail = np.concatenate([np.cumprod(a[:, ::-1], axis=1)[:, ::-1][:, 1:], np.ones((len(a), 1))], axis=1)

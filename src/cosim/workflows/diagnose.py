@@ -39,8 +39,9 @@ calibrated FMU.
    located inside their sample intervals (:meth:`cosim.workflows.baseline.Model.locate_switches`)
    after the baseline and after each accepted effect (a dead time is traded against them
    by sub-sample shifts); with the effects chosen, the voltage-indexed families (three
-   tables, then five) are tried once more (:func:`revisit_family`) and, when the final is above 1.15x the floor, the
-   knots are placed again on the final tables (:func:`revisit_knots`).
+   tables, then five) are tried once more (:func:`revisit_family`); when the selection ended unexplained or on
+   a candidate at its search bound it is run again on the richer families (:func:`retry_family`); and when the
+   final is above 1.15x the floor, the knots are placed again on the final tables (:func:`revisit_knots`).
 6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
    tables and the accepted effects as start values; ``final.nrmse`` comes from
    re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
@@ -301,8 +302,12 @@ def revisit_family(prep: Prepared, model: Model, fit: FitResult, family: dict):
 
 def retry_family(prep: Prepared, model: Model, base: FitResult, selection: tuple, family: dict, min_gain: float,
                  max_effects: int, progress=print):
-    """When the selection stopped on a candidate rejected only for a parameter at its search bound, run it again
-    on the next richer voltage-indexed families (three, then five tables). A static curve too poor for the record
+    """When the selection stopped on a candidate rejected only for a parameter at its search bound, or ended
+    **unexplained** (above ``UNEXPLAINED_FACTOR`` x the noise floor), run it again on the next richer
+    voltage-indexed families (three, then five tables). A 6 % gas spring under a geometric sweep (tuned s49)
+    ended at 4.5x the floor with nothing named beside three tables (the spring took it to 3.3x), beside five to
+    1.0x; blind r16 (a compliance) and r18 (a loop and a fade) ended at 5.7x and 4.3x, rerun at 1.15x and
+    1.10x with the right effects. A static curve too poor for the record
     makes an effect's fit run away: a 20 % exponential thermal fade (blind r21) fitted beside soft/hard tables ran
     tau_th to its 500 s bound (held-out 0.112), beside five tables it took 22 s (true 19.5 s, held-out 0.037); the
     baseline could not show the richer family's gain, which the fade hid (1.6 %). Not run when the selection ended
@@ -314,8 +319,8 @@ def retry_family(prep: Prepared, model: Model, base: FitResult, selection: tuple
     last = rounds[-1]["tried"] if rounds else []
     if final.nrmse_held <= NO_EFFECT_FACTOR * floor:  # at the noise floor a richer family has nothing to explain
         return model, base, selection
-    if not prep.has_valve or model.mid == 3 or not any(
-            (t.get("rejected_because") or "").endswith("at its search bound") for t in last):
+    bound = any((t.get("rejected_because") or "").endswith("at its search bound") for t in last)
+    if not prep.has_valve or model.mid == 3 or not (bound or final.nrmse_held > UNEXPLAINED_FACTOR * floor):
         return model, base, selection
     best = None
     for nxt in {0: (1, 3), 1: (3,)}[model.mid]:

@@ -18,7 +18,9 @@ with what the others cannot explain):
 * ``coulomb_friction`` - a **jump across v = 0**: ``mean(r | 0 < v < d) - mean(r | -d < v < 0)``
   over a narrow band ``d``, positive for friction (force resisting motion);
 * ``gas_spring`` - **correlation with stroke**: the coefficient of ``q - mean(q)`` [N/m],
-  positive (a compressed gas pushes back harder);
+  positive (a compressed gas pushes back harder); per block after the other regressors' coefficients, fitted
+  over the whole record, are taken out (:func:`partialled_block_coefficient`), since within one block of a
+  sweep the stroke and the acceleration are collinear;
 * ``hysteresis`` - **loop opening**: the coefficient of the part of a Dahl state
   ``z(q)`` that is not a function of velocity (accelerating and decelerating samples at
   the same velocity differ) [N], positive;
@@ -95,6 +97,34 @@ def block_regression(r: np.ndarray, X: np.ndarray, B: int = N_BLOCKS) -> tuple[n
     coefs = np.array(coefs)
     out = [_t(coefs[:, j]) for j in range(X.shape[1])]
     return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+def partialled_block_coefficient(r: np.ndarray, X: np.ndarray, j: int, B: int = N_BLOCKS) -> tuple[float, float]:
+    """The coefficient of column ``j`` of ``X`` (n, m) in ``r`` and its t: the other columns' coefficients from
+    one joint least-squares fit over the whole record (with an intercept per block) are taken out of ``r``,
+    then column ``j`` alone is fitted per block (with an intercept) and the block estimates give the t as in
+    :func:`block_regression` (Student t with B - 1 degrees of freedom on noise).
+
+    The joint per-block fit cannot separate regressors that are collinear *within* a block but not across
+    blocks: under a sine sweep each block is nearly one frequency, where the acceleration is ``-omega^2 q``, and
+    per block the stroke's and the acceleration's coefficients trade against each other (tuned s49, a 0.06
+    gas spring: t = 2.3). Over the whole record the sweep separates them."""
+    blocks = _blocks(len(r), B)
+    Z = np.array(X, float)
+    e = np.array(r, float)
+    for sl in blocks:  # the per-block intercepts, taken out
+        Z[sl] -= Z[sl].mean(axis=0)
+        e[sl] -= e[sl].mean()
+    scale = np.sqrt(np.sum(Z * Z, axis=0))
+    scale[scale == 0.0] = 1.0
+    c, *_ = np.linalg.lstsq(Z / scale, e, rcond=None)
+    others = np.delete(np.arange(X.shape[1]), j)
+    e -= (Z[:, others] / scale[others]) @ c[others]
+    est = []
+    for sl in blocks:
+        zz = float(Z[sl, j] @ Z[sl, j])
+        est.append(float(Z[sl, j] @ e[sl]) / zz if zz > 0 else np.nan)
+    return _t(np.array(est))
 
 
 def _residual_of_velocity(x: np.ndarray, v: np.ndarray, bins: int = 40) -> np.ndarray:
@@ -179,6 +209,8 @@ def _regression_signatures(r: np.ndarray, h: float, q: np.ndarray, v: np.ndarray
     coef, tt = block_regression(r, X)
     c = dict(zip(names, coef))
     ts = dict(zip(names, tt))
+    # the stroke with the other regressors' record-wide coefficients taken out (partialled_block_coefficient)
+    c["gas_spring"], ts["gas_spring"] = partialled_block_coefficient(r, X, 0)
     out = [Signature("gas_spring", "correlation with stroke (coefficient of q - mean q)", c["gas_spring"], "N/m",
                      ts["gas_spring"], ts["gas_spring"] >= T_EVIDENCE),
            Signature("hysteresis", "loop opening (coefficient of the velocity-free part of a Dahl state)",
