@@ -230,6 +230,32 @@ def test_calibrated_fmu_reproduces_the_substepped_compliance(records, fmu_dir, t
         np.testing.assert_allclose(F_fmu, fit.F, rtol=1e-7 if len(effects) == 1 else 0, atol=atol)
 
 
+def test_a_strong_fade_beside_the_compliance_is_iterated_to_its_heat_fixed_point(tmp_path):
+    """A strong thermal fade (theta about 0.5 at steady state: k_fade 1e-3 1/J, tau_th 5 s, mean |F v| about
+    100 W) beside the series compliance: the heat input is the model's own hydraulic force, and the plain
+    iteration converges at about theta per pass, so three passes (the code until 2026-12-18) left the force
+    0.1 std from the FMU's (blind r00 was rejected for it). The polished fit's force, iterated until it changes by less than
+    COMPLIANCE_RTOL, is the one the written FMU computes (within that stop), and its fit part is no worse than
+    the fixed point's."""
+    from cosim.workflows.baseline import COMPLIANCE_RTOL
+
+    tr = generate(Spec(damper="table", effects=("oil_compressibility", "thermal_fade"), excitation="random",
+                       fs=500.0, noise=0.01, seed=16, duration=10.0), tmp_path)
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    P = float(np.mean(np.abs(prep.rec.F * prep.rec.v)))
+    effects = ("oil_compliance", "thermal_fade")
+    nl = {"tau": 0.0055, "k_oil": 5e6, "k_fade": 1e-3, "tau_th": 5.0}
+    assert nl["k_fade"] * nl["tau_th"] * P > 0.3  # the strong-fade regime this test is about
+    _, F_fixed, _, _ = model.solve_linear(effects, nl)
+    fit = model.fit(effects, nl, free=())
+    n = model.n_fit
+    assert fit.nrmse_fit <= model.nrmse(F_fixed, slice(0, n)), (fit.nrmse_fit, model.nrmse(F_fixed, slice(0, n)))
+    fmu = write_calibrated_fmu(fmu_parameters(prep, model, fit), tmp_path)
+    F_fmu = resimulate(fmu, prep.rec, tmp_path, u=model.u_valve)
+    np.testing.assert_allclose(F_fmu, fit.F, rtol=0, atol=COMPLIANCE_RTOL * np.std(fit.F))
+
+
 def test_real_mr_damper_data_end_to_end(tmp_path, fmu_dir):
     """Dyke MR damper (NEES-2012-1158, DOI 10.4231/D3V11VM6X) from its dataset card: the re-simulated
     calibrated FMU reaches nrmse <= 0.12 (issue 9's bar; a public LSTM on this damper reaches about 0.22); the

@@ -189,6 +189,8 @@ def dahl(q: np.ndarray, rho: float) -> np.ndarray:
 #: largest change of that slope relative to its largest value
 COMPLIANCE_PASSES = 8
 COMPLIANCE_RTOL = 1e-3
+#: most evaluations of a compliance model's fade heat input (its own hydraulic force) in its final columns
+COMPLIANCE_HEAT_PASSES = 20
 #: slope-smoothness weight (in samples) while the series compliance is in the model: its time constant is the
 #: tables' own slope, and with the light weight the fixed point settles on tables with flat segments (no lag)
 #: next to spikes (long lags) that fit the force as well as the true curve does
@@ -738,15 +740,22 @@ class Model:
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c_slope, u_valve=self.u_valve)
         return p, A @ p, f, names
 
-    def compliance_columns(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray, passes: int = 3):
+    def compliance_columns(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray,
+                           passes: int = COMPLIANCE_HEAT_PASSES):
         """Columns (n, m) of the series-compliance model with the slope of the tables ``p`` and, with a thermal
-        fade, its heat input from its own hydraulic force (``passes`` evaluations, the first without fade).
+        fade, its heat input from its own hydraulic force: evaluated again (the first time without fade) until
+        that force changes by less than :data:`COMPLIANCE_RTOL` of its largest value, at most ``passes`` times
+        (a strong fade needs about 8; three left blind r00's held-out part at 0.26 against 0.024 converged).
         Returns ``(A, names, F_prev)``: ``F_prev`` (n,) the hydraulic force the last columns' fade used, or None."""
         F_prev, c = None, None
         for i in range(passes if "thermal_fade" in effects else 1):
             if i:
                 ntab = n_table_params(names)
-                F_prev = A[:, :ntab] @ p[:ntab]
+                F_new = A[:, :ntab] @ p[:ntab]
+                if F_prev is not None and (np.max(np.abs(F_new - F_prev))
+                                           < COMPLIANCE_RTOL * max(float(np.max(np.abs(F_new))), 1e-9)):
+                    break
+                F_prev = F_new
             c = self.compliance_slope(p, f, nl, _fade_factor(self.rec, effects, nl, F_prev), c)
             A, names, _ = columns(self.rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,
                                   has_valve=self.has_valve, mid=self.mid, c_slope=c, u_valve=self.u_valve)
@@ -754,12 +763,20 @@ class Model:
 
     def polished(self, effects: tuple, nl: dict, p: np.ndarray, f: np.ndarray, free: tuple = ()):
         """The compliance model's fixed point ``p`` refined by :func:`cosim.workflows.compliance.polish` (with
-        ``k_oil`` when it is in ``free``); returns ``(p, F, nl)``, ``F`` (n,) as the FMU computes it."""
+        ``k_oil`` when it is in ``free``); returns ``(p, F, nl)``, ``F`` (n,) as the FMU computes it. The
+        polish is kept only when it lowers the fit part's nrmse of that force (its fade's heat input is held
+        at the fixed point's, so its own cost is not the FMU's)."""
         from .compliance import polish
 
-        p, nl = polish(self, effects, nl, p, f, free_k="k_oil" in free)
         A, _, _ = self.compliance_columns(effects, nl, p, f)
-        return p, A @ p, nl
+        F0, n = A @ p, self.n_fit
+        A = None  # (n, m): freed before the polish builds its own
+        p1, nl1 = polish(self, effects, nl, p, f, free_k="k_oil" in free)
+        A, _, _ = self.compliance_columns(effects, nl1, p1, f)
+        F1 = A @ p1
+        if self.nrmse(F1, slice(0, n)) < self.nrmse(F0, slice(0, n)):
+            return p1, F1, nl1
+        return p, F0, dict(nl)
 
     def compliance_slope(self, p: np.ndarray, f: np.ndarray, nl: dict | None = None, g=None, c=None,
                          iters: int | None = None) -> np.ndarray:
