@@ -234,9 +234,9 @@ def test_a_strong_fade_beside_the_compliance_is_iterated_to_its_heat_fixed_point
     """A strong thermal fade (theta about 0.5 at steady state: k_fade 1e-3 1/J, tau_th 5 s, mean |F v| about
     100 W) beside the series compliance: the heat input is the model's own hydraulic force, and the plain
     iteration converges at about theta per pass, so three passes (the code until 2026-12-18) left the force
-    0.1 std from the FMU's (blind r00 was rejected for it). The polished fit's force, iterated until it changes by less than
-    COMPLIANCE_RTOL, is the one the written FMU computes (within that stop), and its fit part is no worse than
-    the fixed point's."""
+    0.1 std from the FMU's (blind r00 was rejected for it). The polished fit's force, iterated until it changes
+    by less than COMPLIANCE_RTOL, is the one the written FMU computes (within that stop), and its fit part is no
+    worse than the fixed point's."""
     from cosim.workflows.baseline import COMPLIANCE_RTOL
 
     tr = generate(Spec(damper="table", effects=("oil_compressibility", "thermal_fade"), excitation="random",

@@ -768,10 +768,10 @@ class Model:
         at the fixed point's, so its own cost is not the FMU's)."""
         from .compliance import polish
 
-        A, _, _ = self.compliance_columns(effects, nl, p, f)
+        A, names, F_prev = self.compliance_columns(effects, nl, p, f)
         F0, n = A @ p, self.n_fit
         A = None  # (n, m): freed before the polish builds its own
-        p1, nl1 = polish(self, effects, nl, p, f, free_k="k_oil" in free)
+        p1, nl1 = polish(self, effects, nl, p, f, names, F_prev, free_k="k_oil" in free)
         A, _, _ = self.compliance_columns(effects, nl1, p1, f)
         F1 = A @ p1
         if self.nrmse(F1, slice(0, n)) < self.nrmse(F0, slice(0, n)):

@@ -190,13 +190,14 @@ def lag_sensitivity(model, p: np.ndarray, f: np.ndarray, g, k_oil: float):
     return D, Dk, np.concatenate([[y0], y[:, -1]])
 
 
-def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_k: bool = True,
-           nfev: int = POLISH_NFEV):
+def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, names: list, F_prev,
+           free_k: bool = True, nfev: int = POLISH_NFEV):
     """Least squares of the compliance model over the linear parameters (and ``ln k_oil`` when ``free_k``),
     started from the fixed point's ``p0`` with its setting ``f`` (n,). Returns ``(p, nl)``, ``nl`` with the
     polished ``k_oil``. The other nonlinear parameters keep their values (freeing a thermal fade's two here
     did not help on the score's compliance + fade record: 4.72x against 4.57x the noise), and the fade's heat
-    input is the hydraulic force of ``p0`` (it changes slowly)."""
+    input is held at ``F_prev`` (n,) [N], the converged hydraulic force of ``p0``; ``names`` and ``F_prev``
+    as :meth:`Model.compliance_columns` returns them for ``p0`` (``F_prev`` None without a fade)."""
     from scipy.optimize import least_squares
 
     from .baseline import COMPLIANCE_SMOOTH_WEIGHT, SMOOTH_WEIGHT, columns, n_table_params
@@ -204,7 +205,6 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, free_
     rec, n = model.rec, model.n_fit
     nl = dict(nl)
     kw = dict(WM=model.WM, has_valve=model.has_valve, mid=model.mid, u_valve=model.u_valve)
-    _, names, F_prev = model.compliance_columns(effects, nl, p0, f)
     ntab = n_table_params(names)
     g = _fade(rec, nl, F_prev)
     lo, hi = model._bounds(names)
