@@ -216,8 +216,9 @@ TABLE_PREFIXES = ("soft_", "hard_", "mid_", "q1_", "q3_")
 def block_weights(f: np.ndarray, has_valve: bool, mid: int) -> list[np.ndarray]:
     """Weights of the table blocks in the interpolated curve at settings ``f`` (any shape), in the order of the
     linear parameters: soft, hard (``f H + (1 - f) S``, [39]), and with ``mid`` the interior tables of
-    :data:`INNER_F` (voltage-indexed family, piecewise linear in f through the tables' settings, end segments
-    extended); one curve without a valve."""
+    :data:`INNER_F` (voltage-indexed family through the tables' settings, :func:`models.effects.setting_weights`:
+    piecewise linear in f for three tables, a cubic spline in f for five; end segments extended); one curve
+    without a valve."""
     if has_valve and mid == 1:
         ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
         return [ws, wh, 1.0 - ws - wh]
