@@ -25,11 +25,15 @@ f = 0.5) the interpolation is piecewise linear in ``f`` through soft, mid and ha
 
 for dampers whose force is not linear in the valve setting (an MR damper's yield,
 a valve whose blow-off point moves with the setting). With two more curves ``F_q1``
-(f = 0.25) and ``F_q3`` (f = 0.75) the force is the not-a-knot cubic spline in ``f``
-through the five curves at f = 0, 0.25, 0.5, 0.75, 1 (for a force far from linear in
-the setting, e.g. a knee force growing geometrically with it; the weights of
-:func:`models.effects.setting_weights`). Outside [0, 1] (an overshooting valve) the end
-segments (three curves) or the spline's end tangents (five) are extended. Without them, [39].
+and ``F_q3`` the force is a clamped cubic B-spline in ``f`` with soft, ``F_q1``, ``F_mid``,
+``F_q3``, hard as its control curves (interior knot at f = 0.5; for a force far from
+linear in the setting, e.g. a knee force growing geometrically with it; the weights of
+:func:`models.effects.setting_weights`): it passes through soft at f = 0 and hard at
+f = 1, and the three interior curves shape it in between (each acts most near
+f = 1/6, 1/2, 5/6; they are not the curve at those settings). Its weights are never
+negative, so monotone curves give a monotone damper at every setting. Outside [0, 1]
+(an overshooting valve) the end segments (three curves) or the spline's end tangents
+(five) are extended. Without them, [39].
 
 **Extension point.** Further physical effects (the discrepancy workflow's catalogue)
 are added as terms of :meth:`ControllableDamper.extra_force`; in this core model it is
@@ -166,7 +170,7 @@ class ControllableDamper:
     def _blend(self, f: float, v: float, slope: bool) -> float:
         """Force [N] (or with ``slope`` the slope [N s/m]) of the family at setting ``f``: the curves weighted by
         :func:`models.effects.setting_weights_at` (linear between the two curves whose settings hold ``f``, ``f``
-        on a setting taking the lower segment; five curves: the cubic spline in ``f``; end segments extended)."""
+        on a setting taking the lower segment; five curves: the cubic B-spline in ``f``; end segments extended)."""
         lv = self.levels
         if len(lv) >= SPLINE_CURVES:
             return sum(w * (T.slope(v) if slope else T(v))

@@ -270,7 +270,7 @@ def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: fl
 
     ``v_sub``, ``f_sub`` (n-1, N): stroke velocity [m/s] and setting [-] at the sub-steps' ends; ``curves``
     (C, K) [N] on ``knots`` (K,) [m/s] at the ascending settings ``nodes`` (C,), weighted by
-    :func:`setting_weights` (piecewise linear in the setting; the five-curve family's cubic spline);
+    :func:`setting_weights` (piecewise linear in the setting; the five-curve family's cubic B-spline);
     ``hk`` [N s/m] the sub-step times ``k_oil``; ``y0`` [N] the force at the first sample. The thermal fade's
     factor is ``g`` (n,) given, or with ``fade = (b, c, v)`` advanced per sample from the force itself
     (``theta <- theta b + c F v[k]``, the FMU's). Returns the force after each sub-step and the element's
@@ -450,51 +450,71 @@ def lag_solve(R: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
 
 #: settings f [-] of the five-curve family's curves: soft, F_q1, F_mid, F_q3, hard
 FIVE_SETTINGS = (0.0, 0.25, 0.5, 0.75, 1.0)
-#: from this many curves on, the family is a cubic spline in the setting (:func:`setting_weights`)
+#: from this many curves on, the family is a cubic B-spline in the setting (:func:`setting_weights`)
 SPLINE_CURVES = 5
 
 
 @functools.lru_cache(maxsize=8)
 def spline_coefficients(nodes: tuple) -> tuple:
-    """Per segment of the ascending settings ``nodes`` (C,), the cubic coefficients of each curve's weight in the
-    not-a-knot cubic spline through the curves: ``c[s][j] = (a, b, c, d)``, weight ``((a x + b) x + c) x + d``
-    at ``x = f - nodes[s]``; a tuple of C-1 segments of C quadruples (plain floats, for the FMU's scalar step)."""
-    from scipy.interpolate import CubicSpline
+    """The clamped cubic B-spline in the setting over the C curves of ``nodes`` (C >= 5; only its range
+    ``nodes[0]..nodes[-1]`` is used), with C - 4 equally spaced interior knots: ``(breaks, coeffs)``, the
+    polynomial pieces' ends (C - 2,) and, per piece ``s`` and curve ``j``, the cubic ``(a, b, c, d)`` of the
+    curve's weight ``((a x + b) x + c) x + d`` at ``x = f - breaks[s]`` (plain floats, for the FMU's step)."""
+    from scipy.interpolate import BSpline, PPoly
 
-    cs = CubicSpline(np.asarray(nodes, float), np.eye(len(nodes)), bc_type="not-a-knot")
-    return tuple(tuple(tuple(float(cs.c[k, s, j]) for k in range(4)) for j in range(len(nodes)))
-                 for s in range(len(nodes) - 1))
+    C = len(nodes)
+    lo, hi = float(nodes[0]), float(nodes[-1])
+    inner = [lo + (hi - lo) * i / (C - 3) for i in range(1, C - 3)]
+    t = np.array([lo] * 4 + inner + [hi] * 4)
+    pieces = [PPoly.from_spline(BSpline(t, np.eye(C)[j], 3)) for j in range(C)]
+    x = pieces[0].x
+    keep = [s for s in range(len(x) - 1) if x[s + 1] > x[s]]
+    breaks = tuple(float(x[s]) for s in keep) + (hi,)
+    coeffs = tuple(tuple(tuple(float(pp.c[k, s]) for k in range(4)) for pp in pieces) for s in keep)
+    return breaks, coeffs
+
+
+def spline_abscissae(nodes) -> tuple:
+    """The settings (Greville abscissae) of the B-spline's control curves over ``nodes`` (C >= 5): the mean of
+    each curve's three inner knots; (0, 1/6, 1/2, 5/6, 1) for five curves on [0, 1]. A family linear in f has
+    its control curves linear in these settings."""
+    C = len(nodes)
+    lo, hi = float(nodes[0]), float(nodes[-1])
+    t = [lo] * 4 + [lo + (hi - lo) * i / (C - 3) for i in range(1, C - 3)] + [hi] * 4
+    return tuple(sum(t[j + 1:j + 4]) / 3.0 for j in range(C))
 
 
 def setting_weights(f, nodes) -> list[np.ndarray]:
-    """Weights [-] of curves at the ascending settings ``nodes`` in the family's curve at setting ``f`` (any
+    """Weights [-] of the family's curves (ascending settings ``nodes``) in its curve at setting ``f`` (any
     shape); they sum to one.
 
     Fewer than :data:`SPLINE_CURVES` curves: piecewise linear in ``f``, curve ``j`` has ``1 - w`` on the
     segment it starts, ``w`` on the one it ends; ``f`` on a node takes the lower segment, and the end segments
     are extended past ``nodes[0]`` and ``nodes[-1]``.
 
-    The five-curve family: the not-a-knot cubic spline in ``f`` through the curves (linear in the curves'
-    values, so the fit stays a linear least-squares problem), extended past the end nodes along its end
-    tangent (an overshooting valve). A force whose knee force and slope grow geometrically with the setting
-    (``m^f``, an MR damper's field, a valve whose blow-off moves) has curvature in ``f`` that the piecewise
-    linear family leaves as an error of ``(0.25)^2 / 8 * ln(m)^2`` of the force between nodes (2 % of the
-    hard force for ``m = 4``); the spline's error is of order ``0.25^4``. On an independent generator's
-    record with 0.5 % noise (blind r03) the baseline's held-out nrmse went from 0.0106 (2.1x the noise, the
-    excess all at f > 0.6) to 0.0064. The weights are not all positive (the f = 0.5 curve's reaches -0.41 at
-    f = 0.11; a natural spline's lobes are smaller, -0.16, but its zero end curvature leaves 0.4-0.8 % of the
-    hard force for ``m`` = 3-5, the not-a-knot spline 0.01-0.05 %): a family of passive curves far from smooth
-    in ``f`` could leave the band of its neighbours."""
+    The five-curve family: a clamped cubic B-spline in ``f`` whose control curves are the five (interior
+    knot at f = 0.5, :func:`spline_coefficients`), extended past f = 0 and 1 along its end tangent (an
+    overshooting valve). It passes through the soft curve at f = 0 and the hard one at f = 1; the three
+    interior curves shape it in between (each acts most near f = 1/6, 1/2, 5/6) and are not the curve at
+    their settings. Linear in the curves, so the fit stays a linear least-squares problem, and the weights
+    are never negative inside [0, 1]: monotone curves with one rest force give a monotone family at every
+    setting (an interpolating spline's weights dip to -0.41, and on a record that leaves the interior
+    settings open its family turned non-monotone, a negative slope, and the series spring's lag diverged).
+    A force whose knee force and slope grow geometrically with the setting (``m^f``, an MR damper's field, a
+    valve whose blow-off moves) has a curvature in ``f`` that straight segments between f = 0.25 nodes leave
+    as up to 1.3 % of the hard force (``m = 4``); the B-spline's best fit of ``m^f`` is within 0.01-0.04 %
+    for ``m`` = 3-5."""
     fn = np.asarray(nodes, float)
     f = np.asarray(f, float)
     if len(fn) < SPLINE_CURVES:
         i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
         w = (f - fn[i]) / (fn[i + 1] - fn[i])
         return [np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0) for j in range(len(fn))]
-    c = np.asarray(spline_coefficients(tuple(float(x) for x in fn)))  # (C-1, C, 4)
-    fc = np.clip(f, fn[0], fn[-1])
-    i = np.clip(np.searchsorted(fn, fc, side="left") - 1, 0, len(fn) - 2)
-    x = fc - fn[i]
+    breaks, coeffs = spline_coefficients(tuple(float(x) for x in fn))
+    br, c = np.asarray(breaks), np.asarray(coeffs)  # (S + 1,), (S, C, 4)
+    fc = np.clip(f, br[0], br[-1])
+    i = np.clip(np.searchsorted(br, fc, side="right") - 1, 0, len(br) - 2)
+    x = fc - br[i]
     out = []
     for j in range(len(fn)):
         a, b, cc, d = (c[i, j, k] for k in range(4))
@@ -514,13 +534,13 @@ def setting_weights_at(f: float, nodes) -> list[float]:
         out = [0.0] * C
         out[i], out[i + 1] = 1.0 - w, w
         return out
-    fc = min(max(f, nodes[0]), nodes[-1])
+    breaks, coeffs = spline_coefficients(tuple(nodes))
+    fc = min(max(f, breaks[0]), breaks[-1])
     i = 0
-    while i < C - 2 and fc > nodes[i + 1]:
+    while i < len(breaks) - 2 and fc >= breaks[i + 1]:
         i += 1
-    x, e = fc - nodes[i], f - fc
-    return [((a * x + b) * x + c) * x + d + e * ((3.0 * a * x + 2.0 * b) * x + c)
-            for a, b, c, d in spline_coefficients(tuple(nodes))[i]]
+    x, e = fc - breaks[i], f - fc
+    return [((a * x + b) * x + c) * x + d + e * ((3.0 * a * x + 2.0 * b) * x + c) for a, b, c, d in coeffs[i]]
 
 
 def table_slope(v: np.ndarray, v_table, F_table) -> np.ndarray:
@@ -668,7 +688,7 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
             sm = table_slope(vv, vt, F_mid)
             return (n_parallel * np.where(ff <= 0.5, Fs + 2 * ff * (Fm - Fs), Fm + (2 * ff - 1) * (Fh - Fm)),
                     n_parallel * np.where(ff <= 0.5, ss + 2 * ff * (sm - ss), sm + (2 * ff - 1) * (sh - sm)))
-        # five curves, the cubic spline in the setting of setting_weights (the FMU's ControllableDamper._blend)
+        # five curves, the cubic B-spline in the setting of setting_weights (the FMU's ControllableDamper._blend)
         F_out, s_out = np.zeros(np.shape(vv)), np.zeros(np.shape(vv))
         for wj, tab in zip(setting_weights(ff, FIVE_SETTINGS), (F_soft, F_q1, F_mid, F_q3, F_hard)):
             if np.any(wj != 0.0):
