@@ -79,7 +79,7 @@ def test_five_tables_leave_no_setting_band_excess_on_a_geometric_knee(records, m
     """The knee damper (knee force 3-5x and knee speed 1/4-1/2 across the setting, both geometric; continuous
     voltage levels) at 0.5 % noise, no effect: in every band of the fitted valve setting (eighths of [0, 1],
     at least 500 samples) the baseline's residual rms stays within the issue's 1.5x of the added noise. With
-    the five tables joined by straight segments in f instead of the cubic spline, the same record leaves more
+    the five tables joined by straight segments in f instead of the cubic B-spline, the same record leaves more
     than 1.5x in some band (the curvature in f between nodes): the check can fail."""
     import models.effects
 
