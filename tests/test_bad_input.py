@@ -228,6 +228,22 @@ def test_diagnose_on_too_few_rows(tmp_path, rows):
         assert r.returncode == 2 and "Traceback" not in r.stderr and "at least 10 are needed" in r.stderr
 
 
+def test_diagnose_without_our_damper_fmu_stops_before_the_fit(tmp_path, monkeypatch):
+    """diagnose's product is our damper FMU, calibrated: without the build it says so (exit 2) before any
+    work, instead of a traceback after a fit of minutes (the path that was open)."""
+    import cosim.workflows.diagnose as dg
+
+    p = tmp_path / "d.csv"
+    p.write_text("time,displacement,velocity,voltage,force\n" +
+                 "".join(f"{0.001 * i},0,{i % 7 - 3},1.5,{100 * (i % 7 - 3)}\n" for i in range(500)))
+    monkeypatch.setattr(dg, "REPO_ROOT", tmp_path / "nowhere")
+    missing = tmp_path / "nowhere" / "build" / "fmus" / "ControllableDamper.fmu"
+    with pytest.raises(FMUError, match=rf"{missing} is missing \(run 'make fmus' to build it\)") as ei:
+        dg.diagnose(p, tmp_path / "o", progress=lambda m: None)
+    assert ei.value.exit_code == 2
+    assert not (tmp_path / "o").exists()  # nothing was started
+
+
 # ----------------------------------------------------------------------------- 7. ranges before t=0
 
 

@@ -62,6 +62,7 @@ import numpy as np
 from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record, hat_matrix
 from .data import DataError, RigData, load_rig_data
 from ..engine.fmu import REPO_ROOT
+from ..errors import FMUError
 from .signatures import T_EVIDENCE, noise_floor, signatures
 
 #: samples analysed at most (after decimation): 60 s at 1 kHz; longer records are cut (the report says so)
@@ -684,11 +685,23 @@ def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
     return out
 
 
+def base_damper_fmu() -> Path:
+    """Our ControllableDamper FMU, the template of ``damper_calibrated.fmu``.
+
+    Raises :class:`FMUError` (exit 2) naming the path when it has not been built; ``diagnose``
+    checks this before the fit, so a missing build costs nothing."""
+    path = REPO_ROOT / "build" / "fmus" / "ControllableDamper.fmu"
+    if not path.is_file():
+        raise FMUError(f"diagnose writes damper_calibrated.fmu from our damper FMU, and {path} is missing "
+                       "(run 'make fmus' to build it)")
+    return path
+
+
 def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None) -> Path:
     """Copy our damper FMU with ``params`` as start values (resources/start_values.json + model description)."""
     from xml.etree import ElementTree as ET
 
-    base_fmu = base_fmu or REPO_ROOT / "build" / "fmus" / "ControllableDamper.fmu"
+    base_fmu = base_fmu or base_damper_fmu()
     with zipfile.ZipFile(base_fmu) as z:
         items = {i.filename: z.read(i.filename) for i in z.infolist()}
     root = ET.fromstring(items["modelDescription.xml"])
@@ -783,6 +796,7 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
 
     t_start = time.perf_counter()
     out = Path(out)
+    base_damper_fmu()  # before any work: the fit's product is this FMU, calibrated
     out.mkdir(parents=True, exist_ok=True)
     prep = prepare(data_path, fs, duration)
     rec = prep.rec
