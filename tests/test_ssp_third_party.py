@@ -15,6 +15,7 @@ from cosim.engine.master import simulate
 from cosim.engine.scenario import load_scenario
 from cosim.engine.ssp import NS, export_ssp, import_ssp, open_ssp
 
+ROOT = Path(__file__).resolve().parents[1]
 OSP = Path(__file__).parent / "data" / "osp_quarter_truck"
 STOP = 0.5
 
@@ -124,6 +125,22 @@ def test_run_of_an_ssp_leaves_no_temporary_folders(fmu_dir, tmp_path):
         folder = s.components["damper"].fmu_path.parent.parent
         assert folder.is_dir()
     assert not folder.exists()
+
+
+def test_every_command_that_loads_an_fmu_leaves_no_temporary_folders(fmu_dir, tmp_path):
+    """The CLI leaves with os._exit (no atexit handlers): a serial sweep, which loads the FMUs in the CLI's
+    own process like diagnose and identify, left fmpy's extraction folders in $TMPDIR."""
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text(f"name: s\nbase: {ROOT / 'scenarios' / 'hump_passive.yaml'}\nexperiment: {{stop: 0.05}}\n"
+                     "grid:\n  road.seed: [1]\nmetrics: [rms_a_d]\n")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp), "MPLCONFIGDIR": str(tmp_path / "mpl")}
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "sweep", str(sweep), "--serial", "--out",
+                        str(tmp_path / "o"), "--quiet"], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert "1 run" in p.stdout and (tmp_path / "o" / "table.csv").is_file()
+    assert list(tmp.iterdir()) == []
 
 
 def test_export_defines_every_unit_it_references(fmu_dir, tmp_path):

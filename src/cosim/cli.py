@@ -71,8 +71,6 @@ def _formats(args) -> list[str]:
 
 
 def _run(args) -> int:
-    from .engine.fmu import forget_extracted
-
     formats = _formats(args)
     if args.reference and not args.plots:
         raise UsageError("run --reference is the passive run drawn in the plots: add --plots")
@@ -81,25 +79,22 @@ def _run(args) -> int:
     if args.precision is not None and not 1 <= args.precision <= 17:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     sets = _overrides(args)
-    try:
-        if str(args.scenario).endswith(".ssp"):
-            from .engine.ssp import open_ssp
+    if str(args.scenario).endswith(".ssp"):
+        from .engine.ssp import open_ssp
 
-            with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
-                          algorithm=args.algorithm) as scenario:  # extracted files removed afterwards
-                rest = {k: v for k, v in sets.items()
-                        if k not in ("experiment.step", "experiment.stop", "experiment.algorithm")}
-                if rest:
-                    scenario = scenario.with_overrides(rest, origin="--set")
-                return _run_scenario(args, scenario, formats)
-        from .api import load_scenario
+        with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
+                      algorithm=args.algorithm) as scenario:  # extracted files removed afterwards
+            rest = {k: v for k, v in sets.items()
+                    if k not in ("experiment.step", "experiment.stop", "experiment.algorithm")}
+            if rest:
+                scenario = scenario.with_overrides(rest, origin="--set")
+            return _run_scenario(args, scenario, formats)
+    from .api import load_scenario
 
-        origin = {"experiment.stop": "--stop", "experiment.step": "--step", "experiment.algorithm": "--algorithm",
-                  "": "--set"}  # each flag's value located under its own name
-        origin = {k: v for k, v in origin.items() if k == "" or getattr(args, k.split(".")[1]) is not None}
-        return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin=origin), formats)
-    finally:
-        forget_extracted()  # the FMUs' extraction folders (main() leaves with os._exit: no atexit handlers)
+    origin = {"experiment.stop": "--stop", "experiment.step": "--step", "experiment.algorithm": "--algorithm",
+              "": "--set"}  # each flag's value located under its own name
+    origin = {k: v for k, v in origin.items() if k == "" or getattr(args, k.split(".")[1]) is not None}
+    return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin=origin), formats)
 
 
 def _run_scenario(args, scenario, formats) -> int:
@@ -569,12 +564,23 @@ def main(argv=None) -> int:
         print("cosim: interrupted", file=sys.stderr)
         code = 130
     except BrokenPipeError:  # output piped into head & co.: stop quietly
-        os._exit(0)
+        _leave(0)
     sys.stdout.flush()
     sys.stderr.flush()
-    # Leave without interpreter finalisation: pythonfmu binaries loaded in this
-    # process were seen to corrupt the heap during finalisation (rarely), turning a
-    # finished run into an abort. All output is flushed and files are closed here.
+    _leave(code)
+
+
+def _leave(code: int):
+    """Remove the FMUs' extraction folders, then leave without interpreter finalisation.
+
+    pythonfmu binaries loaded in this process were seen to corrupt the heap during
+    finalisation (rarely), turning a finished run into an abort, so the process ends with
+    ``os._exit``. That skips ``atexit``, where the extraction folders (fmpy extracts each
+    FMU into a temporary folder) would otherwise go: every command that loaded an FMU
+    (run, sweep --serial, diagnose, identify, report) left them in the temporary folder."""
+    fmu = sys.modules.get(f"{__package__}.engine.fmu")
+    if fmu is not None:
+        fmu.forget_extracted()
     os._exit(code)
 
 
