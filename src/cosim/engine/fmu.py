@@ -170,9 +170,13 @@ _EXTRACTED: dict[tuple, str] = {}
 
 
 def extracted_dir(path: Path) -> str:
-    """Extract an FMU once per process (cached by path and mtime)."""
+    """Extract an FMU once per process (cached by path and mtime).
+
+    Extracted again if its folder has gone: a long sweep or scoring run outlives the
+    temporary folders a cleaner (tmpfiles, a user) removes, and a cached path to a
+    deleted binary failed every later instantiation of that FMU."""
     key = (str(path), Path(path).stat().st_mtime)
-    if key not in _EXTRACTED:
+    if key not in _EXTRACTED or not Path(_EXTRACTED[key]).is_dir():
         _EXTRACTED[key] = extract(str(path))
     return _EXTRACTED[key]
 
