@@ -143,6 +143,21 @@ def test_every_command_that_loads_an_fmu_leaves_no_temporary_folders(fmu_dir, tm
     assert list(tmp.iterdir()) == []
 
 
+def test_a_removed_extraction_folder_is_extracted_again(fmu_dir):
+    """A cleaner removing $TMPDIR folders during a long run: the next instance of that FMU still runs."""
+    import shutil
+
+    from cosim.engine.fmu import extracted_dir
+
+    s = load_scenario("scenarios/hump_passive.yaml", overrides={"experiment.stop": 0.01})
+    first = extracted_dir(s.components["damper"].fmu_path)
+    shutil.rmtree(first)
+    again = extracted_dir(s.components["damper"].fmu_path)
+    assert Path(again, "modelDescription.xml").is_file()
+    r = simulate(s)
+    assert np.isfinite(r["damper.F"]).all() and len(r["damper.F"]) == 11
+
+
 def test_export_defines_every_unit_it_references(fmu_dir, tmp_path):
     s = load_scenario("scenarios/stochastic_whitebox_passive.yaml", overrides={"experiment.stop": 0.01})
     root = ET.fromstring(zipfile.ZipFile(export_ssp(s, tmp_path / "w.ssp")).read("SystemStructure.ssd"))
