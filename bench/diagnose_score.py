@@ -15,6 +15,7 @@ the (true) noise floor when the effect is in the catalogue.
 from __future__ import annotations
 
 import argparse
+import subprocess
 import json
 import os
 import sys
@@ -90,6 +91,12 @@ def run_one(spec):
         return row
 
 
+def code_commit() -> str:
+    """The commit that was scored (``git describe --always --dirty``): a score is a property of the code."""
+    p = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True)
+    return p.stdout.strip() or "unknown"
+
+
 def summarise(rows: list[dict]) -> dict:
     n = len(rows)
     none = [r for r in rows if not r.get("error") and r["expected"] in ([], ["gas_spring"])
@@ -118,6 +125,7 @@ def main(argv=None):
     summary = summarise(rows)
     summary["wall_time_s"] = time.perf_counter() - t0
     summary["seed_offset"] = a.seed_offset
+    summary["commit"] = code_commit()
     Path(a.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1, default=str))
     for r in rows:
         print(f"{'ok ' if r['right'] else 'BAD'} {r['record']:60s} expected {r['expected']} named {r.get('named')} "

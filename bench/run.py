@@ -276,7 +276,7 @@ def _timed_cli(args: list, cwd=None) -> dict:
 
 
 def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from: str | None = None,
-                   blind_from: str | None = None) -> dict:
+                   blind_from: str | None = None, samples_from: tuple[str, ...] = ()) -> dict:
     """Discrepancy workflow (issue 9), each measured as the whole ``cosim diagnose`` command:
 
     * ``independent_20s``: 20 s at 1 kHz from tests/rigphysics.py (asymmetric table damper,
@@ -287,7 +287,10 @@ def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from
     * ``score_fresh``: the same design drawn with other seeds (``--seed-offset``), records the workflow was
       never tuned on, from ``fresh_from``;
     * ``score_blind``: bench/blind/run.py, records of a generator written blind (other physics), from
-      ``blind_from``.
+      ``blind_from``;
+    * ``score_samples``: ``bench/diagnose_score.py --quick`` outputs (every fifth record), from
+      ``samples_from``: a check of newer code when the full sets were scored on older code (each
+      file's ``summary.commit`` says which).
     """
     import os
     import tempfile
@@ -318,6 +321,8 @@ def diagnose_bench(score: bool = True, score_from: str | None = None, fresh_from
         rows = sum(1 for _ in open(big.path)) - 1
         r = _timed_cli(["diagnose", big.path, "--out", d / "big_out", "--quiet"])
         out["rows_2M"] = {**r, "rows": rows, "target_peak_rss_gb": 0.6}
+    if samples_from:
+        out["score_samples"] = [{**json.loads(Path(p).read_text()), "from": str(p)} for p in samples_from]
     for key, path in (("score_fresh", fresh_from), ("score_blind", blind_from)):
         if path:
             out[key] = json.loads(Path(path).read_text())
@@ -581,6 +586,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fresh-from", help="diagnose: also report this bench/diagnose_score.py --seed-offset output "
                     "(records drawn with other seeds)")
     ap.add_argument("--blind-from", help="diagnose: also report this bench/blind/run.py output (blind generator)")
+    ap.add_argument("--samples-from", action="append", default=[],
+                    help="diagnose: also report this bench/diagnose_score.py --quick output (repeatable)")
     a = ap.parse_args(argv)
     sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown,controllers").split(","))
     known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown", "controllers"}
@@ -597,7 +604,8 @@ def main(argv=None) -> int:
     if "sweep" in sections:
         res["sweep"] = sweep_bench()
     if "diagnose" in sections:
-        res["diagnose"] = diagnose_bench(score_from=a.score_from, fresh_from=a.fresh_from, blind_from=a.blind_from)
+        res["diagnose"] = diagnose_bench(score_from=a.score_from, fresh_from=a.fresh_from, blind_from=a.blind_from,
+                                           samples_from=tuple(a.samples_from))
     if "teardown" in sections:
         res["teardown"] = teardown_bench()
     if "controllers" in sections:

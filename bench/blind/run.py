@@ -54,6 +54,12 @@ RECS = [
 MAP = {'oil_compliance': 'oil_compressibility', 'field_hysteresis': 'hysteresis', 'bouc_wen': 'hysteresis'}
 
 
+def code_commit() -> str:
+    """The commit that was scored (``git describe --always --dirty``): a score is a property of the code."""
+    p = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True)
+    return p.stdout.strip() or "unknown"
+
+
 def summarize_rounds(rep):
     out = []
     for r in rep.get('rounds', []):
@@ -110,7 +116,7 @@ def main():
                    false_effect_records=sum(bool(r['false_effects']) for r in ok),
                    false_on_no_effect=sum(bool(r['false_effects']) for r in none), no_effect_records=len(none),
                    final_within_1_5x_noise=sum(r['ratio'] <= 1.5 for r in ok),
-                   wall_s_total=sum(r['wall_s'] for r in rows))
+                   wall_s_total=sum(r['wall_s'] for r in rows), commit=code_commit())
     Path(a.out).write_text(json.dumps(dict(summary=summary, rows=rows), indent=1, default=float))
     print(json.dumps(summary))
 
