@@ -114,11 +114,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(ROOT / "bench" / "diagnose_score.json"))
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="every fifth record")
+    ap.add_argument("--damper", choices=["table", "whitebox", "geometric"],
+                    help="only the records of this damper (e.g. geometric: the knee damper of the five-table family)")
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="draw the records with seeds shifted by this much (a fresh set, not the tuned one)")
     a = ap.parse_args(argv)
-    sp = specs(a.quick, a.seed_offset)
+    sp = [s for s in specs(a.quick, a.seed_offset) if a.damper in (None, s.damper)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.workers) as ex:
         rows = list(ex.map(run_one, sp))
@@ -126,6 +128,7 @@ def main(argv=None):
     summary["wall_time_s"] = time.perf_counter() - t0
     summary["seed_offset"] = a.seed_offset
     summary["commit"] = code_commit()
+    summary["subset"] = {"quick": a.quick, "damper": a.damper}
     Path(a.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1, default=str))
     for r in rows:
         print(f"{'ok ' if r['right'] else 'BAD'} {r['record']:60s} expected {r['expected']} named {r.get('named')} "
