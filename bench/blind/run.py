@@ -24,6 +24,9 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 import gen  # noqa: E402
 
+sys.path.insert(0, str(HERE.parent))
+from diagnose_score import code_commit  # noqa: E402  (one definition of the scored commit)
+
 RECS = [
  dict(id='r00', seed=1, effects=['oil_compliance','thermal_fade'], kind='random', fs=1000, noise=0.01),  # pilot
  dict(id='r01', seed=11, effects=[], kind='random', fs=1000, noise=0.01),
@@ -52,12 +55,6 @@ RECS = [
  dict(id='r24', seed=74, effects=['oil_compliance'], kind='random', fs=5000, noise=0.01, k=4e6),
 ]
 MAP = {'oil_compliance': 'oil_compressibility', 'field_hysteresis': 'hysteresis', 'bouc_wen': 'hysteresis'}
-
-
-def code_commit() -> str:
-    """The commit that was scored (``git describe --always --dirty``): a score is a property of the code."""
-    p = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True)
-    return p.stdout.strip() or "unknown"
 
 
 def summarize_rounds(rep):
