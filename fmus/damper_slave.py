@@ -75,7 +75,9 @@ class ControllableDamper(CosimSlave):
         Var("F_hard", "parameter", "N", "Hard curve of one damper", F_HARD, size=N_TABLE),
         Var("F_soft", "parameter", "N", "Soft curve of one damper", F_SOFT, size=N_TABLE),
         Var("mid_curve", "parameter", "", "1: interpolate soft - F_mid (f = 0.5) - hard piecewise linearly in f "
-            "(voltage-indexed family); 2: soft - F_q1 (f = 0.25) - F_mid - F_q3 (f = 0.75) - hard; 0: eq. [39]",
+            "(voltage-indexed family); 2: a clamped cubic B-spline in f (interior knot 0.5) with soft, F_q1, F_mid, "
+            "F_q3, hard as control curves (through soft at f = 0 and hard at f = 1; end tangents past them); "
+            "0: eq. [39]",
             0, "Integer", min=0, max=2),
         Var("F_mid", "parameter", "N", "Curve of one damper at the setting f = 0.5 (used when mid_curve >= 1)",
             tuple(0.5 * (a + b) for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),

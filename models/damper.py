@@ -25,10 +25,15 @@ f = 0.5) the interpolation is piecewise linear in ``f`` through soft, mid and ha
 
 for dampers whose force is not linear in the valve setting (an MR damper's yield,
 a valve whose blow-off point moves with the setting). With two more curves ``F_q1``
-(f = 0.25) and ``F_q3`` (f = 0.75) the interpolation runs piecewise linearly through the
-five curves at f = 0, 0.25, 0.5, 0.75, 1 (for a force far from linear in the setting,
-e.g. a knee force growing geometrically with it). Outside [0, 1] (an overshooting
-valve) the end segments are extended. Without them, [39].
+and ``F_q3`` the force is a clamped cubic B-spline in ``f`` with soft, ``F_q1``, ``F_mid``,
+``F_q3``, hard as its control curves (interior knot at f = 0.5; for a force far from
+linear in the setting, e.g. a knee force growing geometrically with it; the weights of
+:func:`models.effects.setting_weights`): it passes through soft at f = 0 and hard at
+f = 1, and the three interior curves shape it in between (each acts most near
+f = 1/6, 1/2, 5/6; they are not the curve at those settings). Its weights are never
+negative, so monotone curves give a monotone damper at every setting. Outside [0, 1]
+(an overshooting valve) the end segments (three curves) or the spline's end tangents
+(five) are extended. Without them, [39].
 
 **Extension point.** Further physical effects (the discrepancy workflow's catalogue)
 are added as terms of :meth:`ControllableDamper.extra_force`; in this core model it is
@@ -40,6 +45,7 @@ from bisect import bisect_right
 from dataclasses import dataclass, field
 
 from .curves import F_HARD, F_SOFT, V_GRID, Table
+from .effects import SPLINE_CURVES, setting_weights_at
 from .valve import Valve, ValveParams, make_valve, resample_zoh, same_step
 
 U_SOFT = 0.5  # [V] lower end of the linear range [40]
@@ -123,6 +129,7 @@ class ControllableDamper:
             inner = [(0.5, self.mid)] if self.p.F_q1 is None else [
                 (0.25, Table(self.p.v_table, self.p.F_q1)), (0.5, self.mid), (0.75, Table(self.p.v_table, self.p.F_q3))]
             self.levels = [(0.0, self.soft)] + inner + [(1.0, self.hard)]
+            self._nodes = tuple(x for x, _ in self.levels)
         self.valve = make_valve(self.p.valve)
         self._sched = getattr(self.valve, "needs_velocity", False)
         self._last = len(self.hard.v) - 2  # last segment index (end segments extended)
@@ -161,9 +168,13 @@ class ControllableDamper:
         return self.p.n_parallel * (f * Fh + (1.0 - f) * Fs) + self.extra_force(v, q)
 
     def _blend(self, f: float, v: float, slope: bool) -> float:
-        """Force [N] (or with ``slope`` the slope [N s/m]) of the family at setting ``f``: linear between the two
-        curves whose settings hold ``f`` (``f`` on a setting: the lower segment; end segments extended)."""
+        """Force [N] (or with ``slope`` the slope [N s/m]) of the family at setting ``f``: the curves weighted by
+        :func:`models.effects.setting_weights_at` (linear between the two curves whose settings hold ``f``, ``f``
+        on a setting taking the lower segment; five curves: the cubic B-spline in ``f``; end segments extended)."""
         lv = self.levels
+        if len(lv) >= SPLINE_CURVES:
+            return sum(w * (T.slope(v) if slope else T(v))
+                       for w, (_, T) in zip(setting_weights_at(f, self._nodes), lv))
         i = 0
         while i < len(lv) - 2 and f > lv[i + 1][0]:
             i += 1
@@ -179,6 +190,10 @@ class ControllableDamper:
             Fh, Fs = self.hard.F, self.soft.F
             return self.hard.v, [n_par * (f * a + (1.0 - f) * b) for a, b in zip(Fh, Fs)]
         lv = self.levels
+        if len(lv) >= SPLINE_CURVES:
+            w = setting_weights_at(f, self._nodes)
+            return self.hard.v, [n_par * sum(wj * x for wj, x in zip(w, col))
+                                 for col in zip(*(T.F for _, T in lv))]
         i = 0
         while i < len(lv) - 2 and f > lv[i + 1][0]:
             i += 1

@@ -269,8 +269,8 @@ def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: fl
     """The series spring over a record, sub-step by sub-step (:func:`series_spring_step`, the same arithmetic).
 
     ``v_sub``, ``f_sub`` (n-1, N): stroke velocity [m/s] and setting [-] at the sub-steps' ends; ``curves``
-    (C, K) [N] on ``knots`` (K,) [m/s] at the ascending settings ``nodes`` (C,), piecewise linear between them
-    (end segments extended, a setting on a node takes the lower segment, as :func:`setting_weights`);
+    (C, K) [N] on ``knots`` (K,) [m/s] at the ascending settings ``nodes`` (C,), weighted by
+    :func:`setting_weights` (piecewise linear in the setting; the five-curve family's cubic B-spline);
     ``hk`` [N s/m] the sub-step times ``k_oil``; ``y0`` [N] the force at the first sample. The thermal fade's
     factor is ``g`` (n,) given, or with ``fade = (b, c, v)`` advanced per sample from the force itself
     (``theta <- theta b + c F v[k]``, the FMU's). Returns the force after each sub-step and the element's
@@ -278,26 +278,33 @@ def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: fl
     n1, N = np.shape(v_sub)
     kn = [float(x) for x in knots]
     K = len(kn)
-    T = [list(map(float, row)) for row in np.asarray(curves, float)]
+    T = np.asarray(curves, float)
     fn = np.asarray(nodes, float)
     C = len(fn)
     ff = np.asarray(f_sub, float).ravel()
     vflat = np.asarray(v_sub, float).ravel()
-    if C > 1:
+    if C > 1 and C < SPLINE_CURVES:  # two curves per sub-step: A + r (B - A), the arithmetic of curve_values
         iseg_all = np.clip(np.searchsorted(fn, ff, side="left") - 1, 0, C - 2)
         rr_all = (ff - fn[iseg_all]) / (fn[iseg_all + 1] - fn[iseg_all])
-    else:
-        iseg_all, rr_all = np.zeros(len(ff), dtype=int), np.zeros(len(ff))
-        T = T + T
     gl = None if g is None else np.asarray(g, float).tolist()
     y_out, w_out = np.empty(n1 * N), np.empty(n1 * N)
     y, th, gk, i_last = float(y0), 0.0, 1.0, 0
     if fade is not None:
         fb, fc, fv = fade[0], fade[1], np.asarray(fade[2], float).tolist()
-    for k0 in range(0, n1, SPRING_CHUNK):  # Python lists per chunk: a 60 000-sample record's would take 40 MB
-        k1 = min(n1, k0 + SPRING_CHUNK)
+    chunk = max(1, SPRING_CHUNK // N)
+    for k0 in range(0, n1, chunk):  # Python lists per chunk: a 60 000-sample record's would take 40 MB
+        k1 = min(n1, k0 + chunk)
         lo_i, hi_i = k0 * N, k1 * N
-        vv, rr, iseg = vflat[lo_i:hi_i].tolist(), rr_all[lo_i:hi_i].tolist(), iseg_all[lo_i:hi_i].tolist()
+        vv = vflat[lo_i:hi_i].tolist()
+        # the curve at each sub-step's setting on the knots, (sub-steps, K)
+        if C == 1:
+            rows = np.broadcast_to(T[0], (hi_i - lo_i, K))
+        elif C < SPLINE_CURVES:
+            A, r = T[iseg_all[lo_i:hi_i]], rr_all[lo_i:hi_i, None]
+            rows = A + r * (T[iseg_all[lo_i:hi_i] + 1] - A)
+        else:
+            rows = np.stack(setting_weights(ff[lo_i:hi_i], fn), axis=1) @ T
+        rows = rows.tolist()
         ys, ws = [0.0] * (hi_i - lo_i), [0.0] * (hi_i - lo_i)
         idx = 0
         for k in range(k0, k1):
@@ -306,27 +313,26 @@ def series_spring_states(y0: float, v_sub: np.ndarray, f_sub: np.ndarray, hk: fl
             elif fade is not None:
                 gk = math.exp(-th)
             for _ in range(N):
-                A, B = T[iseg[idx]], T[iseg[idx] + 1]
-                r = rr[idx]
+                R = rows[idx]
                 target = y + hk * vv[idx]
                 # the last segment's start first (it rarely changes between sub-steps), else bisection; on a
                 # monotone curve both find the one segment series_spring_step finds
                 i = i_last
-                Fa = gk * (A[i] + r * (B[i] - A[i]))
+                Fa = gk * R[i]
                 if not ((i == 0 or Fa + hk * kn[i] <= target) and (
-                        i == K - 2 or target < gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) + hk * kn[i + 1])):
+                        i == K - 2 or target < gk * R[i + 1] + hk * kn[i + 1])):
                     lo, hi = 0, K - 1
-                    if gk * (A[0] + r * (B[0] - A[0])) + hk * kn[0] > target:
+                    if gk * R[0] + hk * kn[0] > target:
                         hi = 0
                     while hi - lo > 1:
                         mid = (lo + hi) >> 1
-                        if gk * (A[mid] + r * (B[mid] - A[mid])) + hk * kn[mid] <= target:
+                        if gk * R[mid] + hk * kn[mid] <= target:
                             lo = mid
                         else:
                             hi = mid
                     i = i_last = lo if lo < K - 1 else K - 2
-                    Fa = gk * (A[i] + r * (B[i] - A[i]))
-                s = (gk * (A[i + 1] + r * (B[i + 1] - A[i + 1])) - Fa) / (kn[i + 1] - kn[i])
+                    Fa = gk * R[i]
+                s = (gk * R[i + 1] - Fa) / (kn[i + 1] - kn[i])
                 w = kn[i] + (target - Fa - hk * kn[i]) / max(s + hk, 1e-6 * hk)
                 y = target - hk * w
                 ys[idx], ws[idx] = y, w
@@ -444,17 +450,97 @@ def lag_solve(R: np.ndarray, a_tot: np.ndarray) -> np.ndarray:
 
 #: settings f [-] of the five-curve family's curves: soft, F_q1, F_mid, F_q3, hard
 FIVE_SETTINGS = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: from this many curves on, the family is a cubic B-spline in the setting (:func:`setting_weights`)
+SPLINE_CURVES = 5
+
+
+@functools.lru_cache(maxsize=8)
+def spline_coefficients(nodes: tuple) -> tuple:
+    """The clamped cubic B-spline in the setting over the C curves of ``nodes`` (C >= 5; only its range
+    ``nodes[0]..nodes[-1]`` is used), with C - 4 equally spaced interior knots: ``(breaks, coeffs)``, the
+    polynomial pieces' ends (C - 2,) and, per piece ``s`` and curve ``j``, the cubic ``(a, b, c, d)`` of the
+    curve's weight ``((a x + b) x + c) x + d`` at ``x = f - breaks[s]`` (plain floats, for the FMU's step)."""
+    from scipy.interpolate import BSpline, PPoly
+
+    C = len(nodes)
+    lo, hi = float(nodes[0]), float(nodes[-1])
+    inner = [lo + (hi - lo) * i / (C - 3) for i in range(1, C - 3)]
+    t = np.array([lo] * 4 + inner + [hi] * 4)
+    pieces = [PPoly.from_spline(BSpline(t, np.eye(C)[j], 3)) for j in range(C)]
+    x = pieces[0].x
+    keep = [s for s in range(len(x) - 1) if x[s + 1] > x[s]]
+    breaks = tuple(float(x[s]) for s in keep) + (hi,)
+    coeffs = tuple(tuple(tuple(float(pp.c[k, s]) for k in range(4)) for pp in pieces) for s in keep)
+    return breaks, coeffs
+
+
+def spline_abscissae(nodes) -> tuple:
+    """The settings (Greville abscissae) of the B-spline's control curves over ``nodes`` (C >= 5): the mean of
+    each curve's three inner knots; (0, 1/6, 1/2, 5/6, 1) for five curves on [0, 1]. A family linear in f has
+    its control curves linear in these settings."""
+    C = len(nodes)
+    lo, hi = float(nodes[0]), float(nodes[-1])
+    t = [lo] * 4 + [lo + (hi - lo) * i / (C - 3) for i in range(1, C - 3)] + [hi] * 4
+    return tuple(sum(t[j + 1:j + 4]) / 3.0 for j in range(C))
 
 
 def setting_weights(f, nodes) -> list[np.ndarray]:
-    """Weights [-] of curves at the ascending settings ``nodes`` in the curve piecewise linear in the setting
-    ``f`` (any shape): curve ``j`` has ``1 - w`` on the segment it starts, ``w`` on the one it ends; ``f`` on a
-    node takes the lower segment, and the end segments are extended past ``nodes[0]`` and ``nodes[-1]``."""
+    """Weights [-] of the family's curves (ascending settings ``nodes``) in its curve at setting ``f`` (any
+    shape); they sum to one.
+
+    Fewer than :data:`SPLINE_CURVES` curves: piecewise linear in ``f``, curve ``j`` has ``1 - w`` on the
+    segment it starts, ``w`` on the one it ends; ``f`` on a node takes the lower segment, and the end segments
+    are extended past ``nodes[0]`` and ``nodes[-1]``.
+
+    The five-curve family: a clamped cubic B-spline in ``f`` whose control curves are the five (interior
+    knot at f = 0.5, :func:`spline_coefficients`), extended past f = 0 and 1 along its end tangent (an
+    overshooting valve). It passes through the soft curve at f = 0 and the hard one at f = 1; the three
+    interior curves shape it in between (each acts most near f = 1/6, 1/2, 5/6) and are not the curve at
+    their settings. Linear in the curves, so the fit stays a linear least-squares problem, and the weights
+    are never negative inside [0, 1]: monotone curves with one rest force give a monotone family at every
+    setting (an interpolating spline's weights dip to -0.41, and on a record that leaves the interior
+    settings open its family turned non-monotone, a negative slope, and the series spring's lag diverged).
+    A force whose knee force and slope grow geometrically with the setting (``m^f``, an MR damper's field, a
+    valve whose blow-off moves) has a curvature in ``f`` that straight segments between f = 0.25 nodes leave
+    as up to 1.3 % of the hard force (``m = 4``); the B-spline's best fit of ``m^f`` is within 0.01-0.04 %
+    for ``m`` = 3-5."""
     fn = np.asarray(nodes, float)
     f = np.asarray(f, float)
-    i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
-    w = (f - fn[i]) / (fn[i + 1] - fn[i])
-    return [np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0) for j in range(len(fn))]
+    if len(fn) < SPLINE_CURVES:
+        i = np.clip(np.searchsorted(fn, f, side="left") - 1, 0, len(fn) - 2)
+        w = (f - fn[i]) / (fn[i + 1] - fn[i])
+        return [np.where(i == j, 1.0 - w, 0.0) + np.where(i == j - 1, w, 0.0) for j in range(len(fn))]
+    breaks, coeffs = spline_coefficients(tuple(float(x) for x in fn))
+    br, c = np.asarray(breaks), np.asarray(coeffs)  # (S + 1,), (S, C, 4)
+    fc = np.clip(f, br[0], br[-1])
+    i = np.clip(np.searchsorted(br, fc, side="right") - 1, 0, len(br) - 2)
+    x = fc - br[i]
+    out = []
+    for j in range(len(fn)):
+        a, b, cc, d = (c[i, j, k] for k in range(4))
+        w = ((a * x + b) * x + cc) * x + d
+        out.append(w + (f - fc) * ((3.0 * a * x + 2.0 * b) * x + cc))
+    return out
+
+
+def setting_weights_at(f: float, nodes) -> list[float]:
+    """:func:`setting_weights` at one setting ``f`` [-], in plain floats (the FMU's per-step path)."""
+    C = len(nodes)
+    if C < SPLINE_CURVES:
+        i = 0
+        while i < C - 2 and f > nodes[i + 1]:
+            i += 1
+        w = (f - nodes[i]) / (nodes[i + 1] - nodes[i])
+        out = [0.0] * C
+        out[i], out[i + 1] = 1.0 - w, w
+        return out
+    breaks, coeffs = spline_coefficients(tuple(nodes))
+    fc = min(max(f, breaks[0]), breaks[-1])
+    i = 0
+    while i < len(breaks) - 2 and fc >= breaks[i + 1]:
+        i += 1
+    x, e = fc - breaks[i], f - fc
+    return [((a * x + b) * x + c) * x + d + e * ((3.0 * a * x + 2.0 * b) * x + c) for a, b, c, d in coeffs[i]]
 
 
 def table_slope(v: np.ndarray, v_table, F_table) -> np.ndarray:
@@ -602,7 +688,7 @@ def simulate(t, q, v, u, *, F_hard, F_soft, v_table, n_parallel=1.0, tau=0.0065,
             sm = table_slope(vv, vt, F_mid)
             return (n_parallel * np.where(ff <= 0.5, Fs + 2 * ff * (Fm - Fs), Fm + (2 * ff - 1) * (Fh - Fm)),
                     n_parallel * np.where(ff <= 0.5, ss + 2 * ff * (sm - ss), sm + (2 * ff - 1) * (sh - sm)))
-        # five curves, each weighted linearly between its neighbours' settings (the FMU's ControllableDamper._blend)
+        # five curves, the cubic B-spline in the setting of setting_weights (the FMU's ControllableDamper._blend)
         F_out, s_out = np.zeros(np.shape(vv)), np.zeros(np.shape(vv))
         for wj, tab in zip(setting_weights(ff, FIVE_SETTINGS), (F_soft, F_q1, F_mid, F_q3, F_hard)):
             if np.any(wj != 0.0):

@@ -75,6 +75,31 @@ def test_baseline_has_no_static_velocity_band_bias(baselines, fmu_dir):
     assert worst > 10 * sigma
 
 
+def test_five_tables_leave_no_setting_band_excess_on_a_geometric_knee(records, monkeypatch):
+    """The knee damper (knee force 3-5x and knee speed 1/4-1/2 across the setting, both geometric; continuous
+    voltage levels) at 0.5 % noise, no effect: in every band of the fitted valve setting (eighths of [0, 1],
+    at least 500 samples) the baseline's residual rms stays within the issue's 1.5x of the added noise. With
+    the five tables joined by straight segments in f instead of the cubic B-spline, the same record leaves more
+    than 1.5x in some band (the curvature in f between nodes): the check can fail."""
+    import models.effects
+
+    tr = records(damper="geometric", effects=(), excitation="random", fs=1000.0, noise=0.005, seed=61)
+
+    def band_rms():
+        prep = prepare(tr.path)
+        model, fit, _ = fit_baseline(prep)
+        assert model.mid == 3  # the five-table family
+        r = (prep.rec.F - fit.F) / np.std(prep.rec.F)
+        bands = [(fit.f >= a) & (fit.f < a + 0.125) for a in np.arange(0.0, 1.0, 0.125)]
+        return [float(np.sqrt(np.mean(r[b] ** 2))) / tr.noise_nrmse for b in bands if b.sum() >= 500]
+
+    spline = band_rms()
+    assert max(spline) <= 1.5, spline
+    monkeypatch.setattr(models.effects, "SPLINE_CURVES", 99)  # five curves, piecewise linear in f
+    straight = band_rms()
+    assert max(straight) > 1.5, straight
+
+
 @pytest.mark.parametrize("effect", ["coulomb_friction", "gas_spring", "hysteresis", "oil_compressibility",
                                     "valve_dead_time", "thermal_fade"])
 def test_signature_of_a_hidden_effect_is_evidence(baselines, effect):

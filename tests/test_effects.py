@@ -104,8 +104,9 @@ def test_vectorised_equals_scalar_for_the_mr_and_compliance_terms():
 
 def test_five_curve_family_vectorised_equals_scalar_and_passes_through_its_curves():
     """The five-curve family (F_q1, F_mid, F_q3 at f = 0.25, 0.5, 0.75) with an overshooting valve (f leaves
-    [0, 1]: end segments extended) and a series compliance (its slope from the same blend): the fitting twin
-    equals the FMU's per-step model to rounding; held at f = 0.25 the force is F_q1's, not the linear blend's."""
+    [0, 1]: end tangents extended) and a series compliance (its slope from the same blend): the fitting twin
+    equals the FMU's per-step model to rounding; held at f = 0.25 the force is the B-spline's blend of the five,
+    not the linear blend's."""
     t, q, v, u = inputs()
     ev = EffectValues(("oil_compressibility", "coulomb_friction"), F_c=40.0, v_s=0.01, k_oil=4e5)
     valve = ValveParams("second_order", 0.004, 0.3, 0.0)
@@ -124,12 +125,66 @@ def test_five_curve_family_vectorised_equals_scalar_and_passes_through_its_curve
               u_failsafe=-1.0, F_mid=F_mid, F_q1=F_q1, F_q3=F_q3)
     Fv = simulate(t, q, v, u, effects=ev, **kw)
     np.testing.assert_allclose(Fv, Fs, rtol=1e-9, atol=1e-7)
-    # held at f = 0.25 (u = 0.5625 V on 0..2.25 V), no effects: the force is F_q1 at each velocity
+    # held at f = 0.25 (u = 0.5625 V on 0..2.25 V), no effects: the force is the B-spline's blend of the five
+    # curves (weights 0.125, 0.594, 0.25, 0.031, 0 from scipy's BSpline: F_q1 weighs most), not [39]'s linear blend
+    from scipy.interpolate import BSpline
+
     uq = np.full_like(t, 0.25 * 2.25)
     Fq = simulate(t, q, v, uq, **kw)
-    np.testing.assert_allclose(Fq, np.interp(v, V_GRID, F_q1), rtol=1e-9, atol=1e-6)
+    w = BSpline(np.array([0.0] * 4 + [0.5] + [1.0] * 4), np.eye(5), 3)(0.25)
+    blend = [sum(wj * c[i] for wj, c in zip(w, (F_SOFT, F_q1, F_mid, F_q3, F_HARD))) for i in range(len(V_GRID))]
+    np.testing.assert_allclose(Fq, np.interp(v, V_GRID, blend), rtol=1e-9, atol=1e-6)
     lin = np.interp(v, V_GRID, [0.25 * a + 0.75 * b for a, b in zip(F_HARD, F_SOFT)])
     assert np.max(np.abs(Fq - lin)) > 100.0
+
+
+def test_five_curve_family_is_a_clamped_cubic_b_spline_in_the_setting():
+    """Five curves are the control curves of a clamped cubic B-spline in the setting f (interior knot 0.5).
+    Checked against an independent reference (scipy's BSpline) in the FMU's per-step model and in the fitting
+    weights; the weights sum to one and are never negative in [0, 1], so random monotone curves give a
+    monotone family at every setting, and the spline passes through soft at f = 0 and hard at f = 1. A force
+    cubic in f is reproduced to rounding, which straight segments through the curves at f = 0, 0.25, ..., 1
+    miss by far more. Past f = 1 the end tangent is extended; three curves stay piecewise linear."""
+    from scipy.interpolate import BSpline
+
+    from models.effects import FIVE_SETTINGS, setting_weights, setting_weights_at
+
+    knots = np.array([0.0] * 4 + [0.5] + [1.0] * 4)
+    hard, soft = np.array(F_HARD), np.array(F_SOFT)
+
+    def family(f):  # cubic in f, from soft (f = 0) to hard (f = 1) [N]
+        return soft + (hard - soft) * (0.2 * f + 0.5 * f ** 2 + 0.3 * f ** 3)
+
+    fs = np.linspace(0.0, 1.0, 41)
+    P, *_ = np.linalg.lstsq(BSpline(knots, np.eye(5), 3)(fs), np.array([family(x) for x in fs]), rcond=None)
+    d = ControllableDamper(DamperParams(V_GRID, tuple(P[4]), tuple(P[0]), 1.0,
+                                        ValveParams("first_order", 0.004, 0.6, 0.0), 0.6, 0.0, 1.0, -1.0,
+                                        tuple(P[2]), tuple(P[1]), tuple(P[3])))
+    ref = BSpline(knots, P, 3)
+    for f in (0.0, 0.1, 0.37, 0.5, 0.9, 1.0):
+        d.reset(f)  # u = f on 0..1 V: the setting f
+        assert d.f == pytest.approx(f)
+        F = np.array([d.force(v, 0.0) for v in V_GRID])
+        np.testing.assert_allclose(F, ref(f), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(F, family(f), rtol=1e-10, atol=1e-8)
+        lin = np.array([np.interp(f, FIVE_SETTINGS, [family(x)[i] for x in FIVE_SETTINGS])
+                        for i in range(len(V_GRID))])
+        assert f in (0.0, 0.5, 1.0) or np.max(np.abs(lin - family(f))) > 1.0  # straight segments [N]: no rounding
+    f = np.linspace(-0.3, 1.3, 161)
+    W = np.array(setting_weights(f, FIVE_SETTINGS))
+    np.testing.assert_allclose(W.sum(axis=0), 1.0, atol=1e-12)
+    inside = (f >= 0.0) & (f <= 1.0)
+    B = BSpline(knots, np.eye(5), 3)
+    np.testing.assert_allclose(W[:, inside].T, B(f[inside]), atol=1e-12)
+    assert W[:, inside].min() >= -1e-15
+    past = f > 1.0
+    np.testing.assert_allclose(W[:, past].T, B(1.0) + (f[past] - 1.0)[:, None] * B(1.0, 1), atol=1e-12)
+    np.testing.assert_allclose(np.array([setting_weights_at(float(x), FIVE_SETTINGS) for x in f]).T, W, atol=1e-12)
+    rng = np.random.default_rng(3)
+    curves = np.cumsum(rng.exponential(100.0, size=(5, 31)), axis=1)  # five random increasing curves [N]
+    assert np.min(np.diff(W[:, inside].T @ curves, axis=1)) > 0.0
+    W3 = np.array(setting_weights(f[inside], (0.0, 0.5, 1.0)))
+    np.testing.assert_allclose(W3[1], 1.0 - np.abs(2.0 * f[inside] - 1.0), atol=1e-12)
 
 
 def test_compliance_substeps_converge_to_the_continuous_lag():

@@ -202,13 +202,17 @@ POLISH = True
 
 
 #: the interior settings of the voltage-indexed family by ``mid`` (how many interior tables), in the order of
-#: their parameter blocks after soft and hard: 1 -> the f = 0.5 table; 3 -> f = 0.5, 0.25, 0.75 (five curves)
+#: their parameter blocks after soft and hard: 1 -> the f = 0.5 table; 3 -> f = 0.5, 0.25, 0.75 (five curves: the
+#: labels of the B-spline's interior control curves, F_mid, F_q1, F_q3, in the order of their settings)
 INNER_F = {1: (0.5,), 3: (0.5, 0.25, 0.75)}
 #: weight of the five-table family's curvature across the setting, relative to ``SMOOTH_WEIGHT`` (in samples).
 #: Without it, table segments that few samples at an interior setting reach drift, and five tables lost to
-#: three on held-out data (an independent record: 0.0625 against 0.0538); 1, 10 and 100 gave 0.0563, 0.0534
-#: and 0.0518 there and 1.79x, 1.76x and 1.93x the noise on a record that needs five tables (0.5 % noise)
-F_SMOOTH_WEIGHT = 10.0
+#: three on held-out data (an independent record: 0.0625 against 0.0538; then, with straight segments in f and
+#: the second difference on equally spaced settings, 1, 10 and 100 gave 0.0563, 0.0534 and 0.0518 there). With
+#: the B-spline and its control curves' own settings (a linear family costs nothing), 1 and 10 gave 1.23x and
+#: 1.58x the noise on blind r03 (0.5 % noise, held-out) and 1.03x / 1.02x and 1.05x / 1.08x on two knee-damper
+#: records of tests/rigphysics.py (seeds 61, 62, 0.5 % noise)
+F_SMOOTH_WEIGHT = 1.0
 #: prefixes of the table parameters' names, in block order (soft, hard, then ``INNER_F``'s)
 TABLE_PREFIXES = ("soft_", "hard_", "mid_", "q1_", "q3_")
 
@@ -216,8 +220,9 @@ TABLE_PREFIXES = ("soft_", "hard_", "mid_", "q1_", "q3_")
 def block_weights(f: np.ndarray, has_valve: bool, mid: int) -> list[np.ndarray]:
     """Weights of the table blocks in the interpolated curve at settings ``f`` (any shape), in the order of the
     linear parameters: soft, hard (``f H + (1 - f) S``, [39]), and with ``mid`` the interior tables of
-    :data:`INNER_F` (voltage-indexed family, piecewise linear in f through the tables' settings, end segments
-    extended); one curve without a valve."""
+    :data:`INNER_F` (voltage-indexed family through the tables' settings, :func:`models.effects.setting_weights`:
+    piecewise linear in f for three tables; for five, a cubic B-spline in f whose control curves they are); one curve
+    without a valve."""
     if has_valve and mid == 1:
         ws, wh = np.maximum(1.0 - 2.0 * f, 0.0), np.maximum(2.0 * f - 1.0, 0.0)
         return [ws, wh, 1.0 - ws - wh]
@@ -429,7 +434,8 @@ class FitResult:
         return self.inner_tables(M).get(0.5)
 
     def inner_tables(self, M: np.ndarray) -> dict:
-        """The interior tables [N] of the voltage-indexed family by their setting f (:data:`INNER_F`)."""
+        """The interior tables [N] of the voltage-indexed family by their setting f (:data:`INNER_F`; five tables:
+        the B-spline's control curves under those labels)."""
         if not self.mid:
             return {}
         ns = N_SIDE
@@ -597,16 +603,22 @@ class Model:
         del ns
 
     def _setting_curvature_rows(self) -> list[np.ndarray]:
-        """Penalty rows of the five-table family: each interior table's second difference across the setting
-        (``T(f) - (T(f - 0.25) + T(f + 0.25)) / 2`` at every knot [N], weight ``F_SMOOTH_WEIGHT``), so that table
-        segments the data leave open follow the neighbouring settings instead of drifting."""
+        """Penalty rows of the five-table family: each interior control curve's second divided difference across
+        the setting, on the settings the B-spline gives its control curves (:func:`models.effects.spline_abscissae`,
+        0, 1/6, 1/2, 5/6, 1): ``T_j - (a T_{j-1} + b T_{j+1})`` with ``a, b`` the linear interpolation weights there,
+        at every knot [N], weight ``F_SMOOTH_WEIGHT``. It is zero for a family linear in f, and it keeps table
+        segments the data leave open following the neighbouring settings instead of drifting."""
+        from models.effects import FIVE_SETTINGS, spline_abscissae
+
         Mt = self.M[:, 1:]
         nb = Mt.shape[1]
         block = {x: b for b, x in enumerate((0.0, 1.0) + INNER_F[3])}  # parameter blocks: soft, hard, mid, q1, q3
+        g = spline_abscissae(FIVE_SETTINGS)
         out = []
-        for x in (0.25, 0.5, 0.75):
+        for j in (1, 2, 3):
+            a = (g[j + 1] - g[j]) / (g[j + 1] - g[j - 1])
             R = np.zeros((len(Mt), 1 + 5 * nb))
-            for y, c in ((x, 1.0), (x - 0.25, -0.5), (x + 0.25, -0.5)):
+            for y, c in ((FIVE_SETTINGS[j], 1.0), (FIVE_SETTINGS[j - 1], -a), (FIVE_SETTINGS[j + 1], a - 1.0)):
                 b = block[y]
                 R[:, 1 + b * nb:1 + (b + 1) * nb] += c * Mt
             out.append(math.sqrt(F_SMOOTH_WEIGHT) * R)

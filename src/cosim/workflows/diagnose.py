@@ -235,7 +235,8 @@ MID_GAIN = 0.05
 
 #: the voltage-indexed families tried after the soft/hard pair, by their interior tables (``Model.mid``)
 FAMILIES = {1: "voltage-indexed family: soft, mid (f = 0.5), hard tables, piecewise linear in f",
-            3: "voltage-indexed family of five tables (f = 0, 0.25, 0.5, 0.75, 1), piecewise linear in f"}
+            3: "voltage-indexed family of five tables, the control curves of a cubic B-spline in f (through soft at f = 0 "
+               "and hard at f = 1)"}
 
 
 def _family_model(prep: Prepared, model: Model, mid: int) -> Model:
