@@ -81,7 +81,8 @@ Modes (:data:`MODES`):
     its edges), ``W2`` on the command, ``W3`` on the complementary sensitivity above 60 Hz
     (robustness to the slower App. D cells). The continuous design is cached in
     :mod:`models.hinf_design` (``scripts/synth_hinf.py`` regenerates and checks it) and
-    discretised (Tustin) at the first sample period, so the FMU needs numpy only.
+    discretised (Tustin, in plain Python floats: the same bits in every host) at the first sample
+    period.
 """
 from __future__ import annotations
 
@@ -519,6 +520,31 @@ class EkfSmc(ModeController):
         return self.u
 
 
+def _flat(x) -> list:
+    """A nested list (or a number) as a flat list of its numbers, row by row."""
+    if isinstance(x, (list, tuple)):
+        return [y for e in x for y in _flat(e)]
+    return [x]
+
+
+def _inverse(a: list) -> list:
+    """Inverse of the square matrix ``a`` (lists of floats) by Gauss-Jordan elimination with partial pivoting."""
+    n = len(a)
+    m = [list(row) + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(a)]
+    for c in range(n):
+        r = max(range(c, n), key=lambda i: abs(m[i][c]))
+        if m[r][c] == 0.0:
+            raise ZeroDivisionError("singular matrix in the H-infinity discretisation")
+        m[c], m[r] = m[r], m[c]
+        piv = m[c][c]
+        m[c] = [x / piv for x in m[c]]
+        for i in range(n):
+            if i != c and m[i][c] != 0.0:
+                f = m[i][c]
+                m[i] = [x - f * y for x, y in zip(m[i], m[c])]
+    return [row[n:] for row in m]
+
+
 class Hinf(ModeController):
     """Feedforward [53] plus the cached H-infinity controller, discretised (Tustin) at the first sample."""
 
@@ -531,22 +557,25 @@ class Hinf(ModeController):
         self.x = [0.0] * len(self.Ac)
 
     def _discretise(self, h: float) -> None:
-        import numpy as np
-
-        A = np.array(self.Ac, float)
-        B = np.array(self.Bc, float).reshape(-1, 1)
-        C = np.array(self.Cc, float).reshape(1, -1)
-        D = float(np.array(self.Dc, float).reshape(()))
-        n = A.shape[0]
-        I = np.eye(n)
-        M = np.linalg.inv(I - 0.5 * h * A)
-        Ad = M @ (I + 0.5 * h * A)
-        Bd = M @ B * h
-        Cd = C @ M
-        Dd = D + float((C @ M @ B)[0, 0]) * 0.5 * h
+        """Tustin at step ``h`` [s]: ``M = (I - h/2 A)^-1``, ``Ad = M (I + h/2 A)``, ``Bd = h M B``, ``Cd = C M``,
+        ``Dd = D + h/2 C M B``. In plain Python floats (Gauss-Jordan, partial pivoting), not numpy: the design
+        has a pole near 6e11 rad/s and ``I - h/2 A`` a condition number near 5e10, so the BLAS kernel's rounding
+        (OpenBLAS picks one per CPU, or per ``OPENBLAS_CORETYPE``) moved ``u`` by up to 2e-5 V between two
+        hosts of the same FMU on one machine; IEEE arithmetic in a fixed order gives every host the same bits."""
+        n = len(self.Ac)
+        A = [[float(x) for x in row] for row in self.Ac]
+        B = [float(x) for x in _flat(self.Bc)]
+        C = [float(x) for x in _flat(self.Cc)]
+        D = float(_flat(self.Dc)[0])
+        g = 0.5 * h
+        M = _inverse([[(1.0 if i == j else 0.0) - g * A[i][j] for j in range(n)] for i in range(n)])
+        P = [[(1.0 if i == j else 0.0) + g * A[i][j] for j in range(n)] for i in range(n)]
+        MB = [sum(M[i][k] * B[k] for k in range(n)) for i in range(n)]
         # a new step size re-discretises and keeps the state (approximate across the change)
-        self._Ad, self._Bd = Ad.tolist(), Bd[:, 0].tolist()
-        self._Cd, self._Dd = Cd[0].tolist(), Dd
+        self._Ad = [[sum(M[i][k] * P[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
+        self._Bd = [x * h for x in MB]
+        self._Cd = [sum(C[k] * M[k][j] for k in range(n)) for j in range(n)]
+        self._Dd = D + sum(c * x for c, x in zip(C, MB)) * g
         self._h = h
 
     def step(self, v, F, h, v_s=0.0):

@@ -67,9 +67,13 @@ record: {{variables: [controller.u]}}
 """
     r = simulate(parse_scenario_text(text))
     assert len(u_c) == N + 1
-    # The inputs agree to an ulp (the host's time (k+1) h, the Rig's k h + h): 1e-12 V for every mode but the
-    # EKF, which here is fed a constant force it cannot explain and amplifies that ulp (1.6e-10 V measured)
-    np.testing.assert_allclose(u_c, r["controller.u"], rtol=0, atol=1e-8 if mode == "ekf_smc" else 1e-12)
+    # The host computes the Rig's time as the Rig does (k h + h), so the inputs agree to the bit, and so must u: the
+    # FMU is the same Python code in both processes. With the host's time (k + 1) h an ulp apart, the EKF (fed a
+    # constant force it cannot explain) amplified that ulp to 1.6e-10 V; and the H-infinity mode's discretisation,
+    # in numpy then, moved u by up to 1.8e-5 V between this host and ours on a machine whose environment chose
+    # another OpenBLAS kernel (OPENBLAS_CORETYPE; the host runs with PATH and HOME only): its I - h/2 A has a
+    # condition number near 5e10.
+    np.testing.assert_array_equal(u_c, r["controller.u"])
     if mode == "smith":  # F is held constant, so the error cannot be removed: the textbook predictor winds up
         assert np.all(u_c[50:] == 3.0)
     else:

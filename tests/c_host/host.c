@@ -2,7 +2,7 @@
  *
  * Usage: host <unzipped fmu dir> <model identifier> <guid> <vr v> <vr F> <vr u> <F> <A> <w> <h> <steps>
  *             [<vr v_s> <vr mode> <mode> <k_s>]
- * Drives the controller FMU with v(t) = A w cos(w t) (the Rig FMU's sine, seen at the end of
+ * Drives the controller FMU with v(t) = A w cos(w t) (the Rig FMU's sine at its time t = k h + h, seen at the end of
  * each step as in Gauss-Seidel) and a constant F, and prints u after initialisation and after
  * every step, one per line (%.17g), then "fmi <version>". With the four optional arguments it
  * first sets the String parameter mode and also drives v_s = k_s v. Exit 2 if the FMU cannot be
@@ -60,7 +60,7 @@ int main(int argc, char **argv) {
     if (fmi2GetReal(c, &vr_u, 1, &u) > fmi2Warning) return 4;
     printf("%.17g\n", u);
     for (int k = 0; k < steps; k++) {
-        x[0] = A * w * cos(w * ((k + 1) * h));
+        x[0] = A * w * cos(w * (k * h + h));  /* the Rig's time: t_k + h with t_k = k h, to the bit */
         x[2] = ks * x[0];
         if (fmi2SetReal(c, in, n_in, x) > fmi2Warning) return 5;
         if (fmi2DoStep(c, k * h, h, fmi2True) > fmi2Warning) return 5;
