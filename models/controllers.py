@@ -520,13 +520,6 @@ class EkfSmc(ModeController):
         return self.u
 
 
-def _flat(x) -> list:
-    """A nested list (or a number) as a flat list of its numbers, row by row."""
-    if isinstance(x, (list, tuple)):
-        return [y for e in x for y in _flat(e)]
-    return [x]
-
-
 def _inverse(a: list) -> list:
     """Inverse of the square matrix ``a`` (lists of floats) by Gauss-Jordan elimination with partial pivoting."""
     n = len(a)
@@ -564,9 +557,9 @@ class Hinf(ModeController):
         hosts of the same FMU on one machine; IEEE arithmetic in a fixed order gives every host the same bits."""
         n = len(self.Ac)
         A = [[float(x) for x in row] for row in self.Ac]
-        B = [float(x) for x in _flat(self.Bc)]
-        C = [float(x) for x in _flat(self.Cc)]
-        D = float(_flat(self.Dc)[0])
+        B = [float(x) for x in self.Bc]  # models.hinf_design: A (n, n), B (n,), C (n,), D a number
+        C = [float(x) for x in self.Cc]
+        D = float(self.Dc)
         g = 0.5 * h
         M = _inverse([[(1.0 if i == j else 0.0) - g * A[i][j] for j in range(n)] for i in range(n)])
         P = [[(1.0 if i == j else 0.0) + g * A[i][j] for j in range(n)] for i in range(n)]
