@@ -496,6 +496,21 @@ def test_uniform_time_replaces_jitter_and_resamples_irregular_sampling():
     assert "resampled_hz" in d2.meta and np.allclose(np.diff(d2.t), np.diff(d2.t)[0])
 
 
+def test_voltage_range_keeps_a_short_level_and_drops_a_one_sample_spike():
+    """The fitted setting maps the measured voltage range onto 0..1. A level held for 0.5 % of the record (100
+    samples) is real and must be inside the range: a 1st-99th percentile range put the hard end at the record's
+    other level and clipped the setting there (blind r21: 130 N of residual in its last 0.2 s). One- and
+    two-sample spikes at the switches (the Dyke command overshoots so) are not levels and stay outside."""
+    from cosim.workflows.diagnose import voltage_range
+
+    u = np.concatenate([np.full(10000, 0.8), np.full(9900, 1.7), np.full(100, 2.9)])
+    assert np.percentile(u, 99) == pytest.approx(1.7)  # the quantile range would cut the 2.9 V level off
+    u[10000] = 3.4  # one sample over at the switch up
+    u[19900:19902] = 3.6  # two samples over at the next one
+    u[5000] = 0.1  # a one-sample dip
+    assert voltage_range(u) == (0.8, 2.9)
+
+
 def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     """A record of the generator's series compliance (an oil column spring in series with the true curve, exact;
     random excitation, 500 Hz, 1 % noise; a seed not used while the weight was chosen). The series spring beats a
@@ -719,3 +734,6 @@ def test_a_fade_that_runs_to_a_bound_is_fitted_again_beside_richer_tables(tmp_pa
     assert any(r.get("family_retry") for r in rep["rounds"])
     tau = rep["steps"][0]["parameters"]["tau_th"]["value"]
     assert 0.5 < tau / spec["eff"]["thermal_fade"]["tau"] < 2.0, (tau, spec["eff"]["thermal_fade"]["tau"])
+    # its last 0.2 s hold 2.99 V, above the 99th percentile (2.82 V): with that range as the setting's, the
+    # hard end was clipped there and the record ended at 1.9x the noise; the measured range reaches the level
+    assert rep.final_nrmse <= 1.5 * spec["noise_nrmse"], (rep.final_nrmse, spec["noise_nrmse"])

@@ -22,7 +22,8 @@ few nonlinear parameters (variable projection)::
     ``min(0.04 m/s, 0.3 * p95(|v|))``.
 
   ``f(t)`` is the valve's response to the scaled voltage ``(u - u_lo)/(u_hi - u_lo)``
-  (clipped to [0, 1]), first order with time constant ``tau`` (fitted), same sampling
+  (clipped to [0, 1]; ``u_lo``, ``u_hi`` the measured range, every level held for three samples or more,
+  :func:`cosim.workflows.diagnose.voltage_range`), first order with time constant ``tau`` (fitted), same sampling
   as the FMU driven by a rig (:func:`models.effects.valve_setting`), with the voltage
   delayed by half a sample: a switch first seen at sample ``k`` happened between
   ``k - 1`` and ``k``, at ``k - 1/2`` on average. A ``valve_dead_time`` counts beyond it.

@@ -202,13 +202,31 @@ def prepare(path, fs: float | None = None, duration: float | None = None) -> Pre
         data = _cut(data, slice(0, MAX_SAMPLES), {**data.meta, "analysed_samples": MAX_SAMPLES,
                                                    "record_samples": n_raw})
     check_data(data)
-    u_lo, u_hi = float(np.percentile(data.u, 1)), float(np.percentile(data.u, 99))
+    u_lo, u_hi = voltage_range(data.u)
     has_valve = u_hi - u_lo > 0.05
     if not has_valve:
         u_hi = u_lo + 1.0
     data = uniform_time(data)
     rec = Record(data.t - data.t[0], data.q, data.v, data.u, data.F)
     return Prepared(data, rec, u_lo, u_hi, has_valve)
+
+
+#: width [samples] of the running median whose extremes give the voltage range (:func:`voltage_range`)
+U_RANGE_MEDIAN = 5
+
+
+def voltage_range(u: np.ndarray) -> tuple[float, float]:
+    """The measured voltage range ``(u_lo, u_hi)`` [V] that the fitted setting maps to 0 and 1.
+
+    The extremes of a running median of :data:`U_RANGE_MEDIAN` samples: a level held for three samples
+    or more is inside the range, while a one- or two-sample spike is not (the Dyke record's command
+    overshoots by 0.09 V for one sample at each switch). Quantiles would cut off a real level: blind r21
+    holds 2.99 V for its last 0.2 s (1 % of the record), so its 99th percentile, 2.82 V, clipped the
+    setting there and left 130 N of residual in that held-out span. ``u`` shape (n,)."""
+    from scipy.ndimage import median_filter
+
+    m = median_filter(np.asarray(u, float), size=min(U_RANGE_MEDIAN, len(u)), mode="nearest")
+    return float(m.min()), float(m.max())
 
 
 def uniform_time(data: RigData) -> RigData:
