@@ -205,3 +205,35 @@ def test_libcosim_runs_the_calibrated_five_table_damper(fmu_dir, tmp_path):
     np.testing.assert_allclose(ours["damper.F"][1:], F[:n - 1], rtol=0, atol=1e-6 * np.abs(F).max())
     three = simulate(_replay(tmp_path, prep.rec, model.u_valve, {**params, "mid_curve": 1}, "three"))
     assert np.abs(three["damper.F"] - ours["damper.F"]).max() > 1000 * RTOL * np.abs(ours["damper.F"]).max()
+
+
+def test_libcosim_runs_the_calibrated_damper_with_a_strong_fade(fmu_dir, tmp_path):
+    """The calibrated damper with a strong thermal fade (cooling time 0.5 s, so the oil's fade reaches its
+    level within the 1.5 s replay), replayed on the Rig in libcosim from our SSP export: the force matches our
+    Jacobi run to RTOL of its peak; the fade takes more than a quarter off the force's RMS over the last 0.5 s
+    against the same FMU with ``k_fade`` = 0, so the compared run is one where the heat state drives the
+    force (a host that lost the state, or the power it integrates, would fail by far more than RTOL)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rigphysics import Spec, generate
+
+    from cosim.workflows.baseline import FitResult, Model
+    from cosim.workflows.diagnose import fmu_parameters, prepare
+
+    tr = generate(Spec(damper="table", effects=(), excitation="random", fs=1000.0, noise=0.01, seed=16,
+                       duration=2.0), tmp_path / "rec")
+    prep = prepare(tr.path)
+    model = Model(prep.rec, prep.u_lo, prep.u_hi)
+    nl = {"tau": 0.0055, "k_fade": 8e-3, "tau_th": 0.5}
+    p, F, f, names = model.solve_linear(("thermal_fade",), nl)
+    lin = {nm: float(x) for nm, x in zip(names, p) if not nm.startswith(("soft_", "hard_", "mid_"))}
+    fit = FitResult(("thermal_fade",), nl, lin, F, f, p, 0.0, 0.0, [], len(p), True, model.mid)
+    params = fmu_parameters(prep, model, fit)
+    assert params["k_fade"] == pytest.approx(8e-3) and params["tau_th"] == pytest.approx(0.5)
+    ours = _assert_libcosim_matches(tmp_path, _replay(tmp_path, prep.rec, model.u_valve, params, "fade"))
+    cold = simulate(_replay(tmp_path, prep.rec, model.u_valve, {**params, "k_fade": 0.0}, "cold"))
+    last = slice(-500, None)
+    rms = lambda x: float(np.sqrt(np.mean(np.asarray(x)[last] ** 2)))  # noqa: E731
+    assert rms(ours["damper.F"]) < 0.75 * rms(cold["damper.F"]), (rms(ours["damper.F"]), rms(cold["damper.F"]))
