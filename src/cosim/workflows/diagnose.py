@@ -329,7 +329,7 @@ def retry_family(prep: Prepared, model: Model, base: FitResult, selection: tuple
     1.0x; blind r16 (a compliance) and r18 (a loop and a fade) ended at 5.7x and 4.3x, rerun at 1.15x and
     1.10x with the right effects. A static curve too poor for the record
     makes an effect's fit run away: a 20 % exponential thermal fade (blind r21) fitted beside soft/hard tables ran
-    tau_th to its 500 s bound (held-out 0.112), beside five tables it took 22 s (true 19.5 s, held-out 0.037); the
+    tau_th to its 500 s bound (held-out 0.106), beside five tables it took 19.8 s (true 19.5 s, held-out 0.013); the
     baseline could not show the richer family's gain, which the fade hid (1.6 %). Not run when the selection ended
     within ``NO_EFFECT_FACTOR`` x the noise floor: there a bound is the answer (a dead time of zero), not a runaway,
     and the rerun cost the 2 M-row benchmark 2 x 400 s for nothing. The new selection is kept when it
