@@ -29,8 +29,10 @@ $(FMUS) &: $(STAMP) $(FMU_SRC)
 run: fmus
 	$(BIN)/cosim run $(DEFAULT_SCENARIO) --out results/default --plots
 
+# two workers (pytest-xdist) with one BLAS thread each: two threads per worker on 2 cores made the suite
+# slower than one process (OpenBLAS threads spin)
 test: fmus
-	$(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 
 bench: fmus
 	$(BIN)/python bench/run.py --out bench/results.json

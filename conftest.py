@@ -5,11 +5,11 @@ Drop a YAML into ``scenarios/`` and ``make test`` runs it and checks every bound
 Also: pytest leaves through ``os._exit`` with its own exit status once everything is
 reported, because pythonfmu binaries loaded in the process were seen to corrupt the
 heap during interpreter finalisation (rarely), which would turn a green run into an
-abort. Nothing is lost: the summary has been printed and files are closed by then.
+abort. Nothing is lost: the summary has been printed and files are closed by then, and the
+temporary folders (fmpy's extraction folders, imported SSP archives) are removed first.
 """
 from __future__ import annotations
 
-import os
 import sys
 
 import pytest
@@ -71,6 +71,6 @@ def pytest_sessionfinish(session, exitstatus):
 def pytest_unconfigure(config):
     code = getattr(config, "_cosim_exitstatus", None)
     if code is not None and "fmpy" in sys.modules:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+        from cosim.engine.fmu import leave  # removes the temporary folders, which os._exit would leave behind
+
+        leave(code)

@@ -300,8 +300,9 @@ def main(argv=None) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(merged, indent=2))
     print(json.dumps({k: v for k, v in res.items() if k != "results"}, indent=2))
-    sys.stdout.flush()
-    os._exit(0 if res["wrong_exit_code"] == res["tracebacks"] == res["lost"] == 0 else 1)
+    from cosim.engine.fmu import leave
+
+    leave(0 if res["wrong_exit_code"] == res["tracebacks"] == res["lost"] == 0 else 1)
 
 
 if __name__ == "__main__":

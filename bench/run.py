@@ -618,10 +618,9 @@ def main(argv=None) -> int:
     merged.update(res)
     Path(a.out).write_text(json.dumps(merged, indent=2, default=str))
     print(json.dumps(res, indent=2, default=str))
-    sys.stdout.flush()
-    import os
+    from cosim.engine.fmu import leave
 
-    os._exit(0)  # see cosim.cli.main: no interpreter finalisation with pythonfmu binaries loaded
+    leave(0)  # removes the temporary folders, then os._exit: see cosim.engine.fmu.leave
 
 
 def _scenario_sections(sections: set, repeats: int) -> dict:

@@ -100,10 +100,9 @@ def main(argv=None) -> int:
                     f"#: per key: objective at the optimum and at the Ziegler-Nichols start\n"
                     f"INFO: dict = {{\n{ibody}\n}}\n")
     print(f"written {path}")
-    import os
+    from cosim.engine.fmu import leave
 
-    sys.stdout.flush()
-    os._exit(0)  # no interpreter finalisation with pythonfmu binaries loaded (see cosim.cli)
+    leave(0)  # removes the temporary folders, then os._exit: see cosim.engine.fmu.leave
 
 
 OBJECTIVE = ("RMS_comp(F - F_d) [51], lags 0-20 ms, stochastic road seed 2 at 60 km/h, first span seconds "

@@ -186,3 +186,18 @@ def test_export_is_valid_against_the_ssp_schemas(fmu_dir, tmp_path):
         assert ssvs
         for n in ssvs:
             assert ssv_schema.validate(etree.fromstring(z.read(n))), (n, ssv_schema.error_log)
+
+
+def test_the_test_session_leaves_no_temporary_folders(fmu_dir, tmp_path):
+    """The test session ends with os._exit (root conftest), which skips atexit: each run of the suite left some
+    250 of fmpy's extraction folders and one folder per imported SSP archive in $TMPDIR. A session that
+    imports an SSP and runs it (test_export_then_import_reproduces_the_yaml_run) must leave nothing."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp), "MPLCONFIGDIR": str(tmp_path / "mpl")}
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--basetemp",
+                        str(tmp_path / "base"), "tests/test_ssp.py", "-k", "export_then_import"],
+                       capture_output=True, text=True, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "1 passed" in p.stdout
+    assert list(tmp.iterdir()) == []

@@ -571,17 +571,13 @@ def main(argv=None) -> int:
 
 
 def _leave(code: int):
-    """Remove the FMUs' extraction folders, then leave without interpreter finalisation.
+    """Remove the temporary folders, then leave without interpreter finalisation
+    (:func:`cosim.engine.fmu.leave`, which says why). Every command that loaded an FMU (run,
+    sweep --serial, diagnose, identify, report) left fmpy's extraction folders in $TMPDIR
+    before it went through there."""
+    from .engine.fmu import leave
 
-    pythonfmu binaries loaded in this process were seen to corrupt the heap during
-    finalisation (rarely), turning a finished run into an abort, so the process ends with
-    ``os._exit``. That skips ``atexit``, where the extraction folders (fmpy extracts each
-    FMU into a temporary folder) would otherwise go: every command that loaded an FMU
-    (run, sweep --serial, diagnose, identify, report) left them in the temporary folder."""
-    fmu = sys.modules.get(f"{__package__}.engine.fmu")
-    if fmu is not None:
-        fmu.forget_extracted()
-    os._exit(code)
+    leave(code)
 
 
 if __name__ == "__main__":

@@ -194,7 +194,45 @@ def forget_extracted(folder: Path | None = None) -> None:
         shutil.rmtree(_EXTRACTED.pop(key), ignore_errors=True)
 
 
-atexit.register(forget_extracted)
+#: other temporary folders of this process (an imported SSP archive's), removed with the extraction folders
+_TEMPORARY: list[str] = []
+
+
+def remove_at_exit(folder: Path) -> None:
+    """Have ``folder`` removed by :func:`remove_temporary_folders` (at interpreter exit, or by :func:`leave`)."""
+    _TEMPORARY.append(str(folder))
+
+
+def remove_temporary_folders() -> None:
+    """Remove every extraction folder (:func:`forget_extracted`) and every folder given to :func:`remove_at_exit`."""
+    import shutil
+
+    forget_extracted()
+    while _TEMPORARY:
+        shutil.rmtree(_TEMPORARY.pop(), ignore_errors=True)
+
+
+atexit.register(remove_temporary_folders)
+
+
+def leave(code: int):
+    """Remove this process's temporary folders, then end it with ``os._exit(code)``.
+
+    pythonfmu binaries loaded in a process were seen to corrupt the heap during interpreter
+    finalisation (rarely), turning a finished run into an abort, so our entry points (the
+    CLI, the test session, the benchmarks) end with ``os._exit``. That skips ``atexit``,
+    where the temporary folders would go, so every process that leaves that way must leave
+    through here: the test session left some 250 of fmpy's extraction folders and one
+    folder per imported SSP archive in $TMPDIR at each run."""
+    import sys
+
+    remove_temporary_folders()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            pass
+    os._exit(code)
 
 
 class LogSink:

@@ -30,7 +30,6 @@ missing ``SystemStructure.ssd`` or one without ``<ssd:System>`` stop the import 
 """
 from __future__ import annotations
 
-import atexit
 import contextlib
 import re
 import shutil
@@ -248,8 +247,10 @@ def import_ssp(path: Path, step: float | None = None, stop: float | None = None,
     except (OSError, zipfile.BadZipFile) as exc:
         raise ScenarioError([Problem(f"not an SSP archive: {exc}", fname)]) from None
     if tmp_dir is None:
+        from .fmu import remove_at_exit
+
         tmp = Path(tempfile.mkdtemp(prefix="cosim_ssp_"))
-        atexit.register(shutil.rmtree, tmp, True)
+        remove_at_exit(tmp)
     else:
         tmp = Path(tmp_dir)
         tmp.mkdir(parents=True, exist_ok=True)
