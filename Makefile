@@ -30,7 +30,7 @@ run: fmus
 	$(BIN)/cosim run $(DEFAULT_SCENARIO) --out results/default --plots
 
 # two workers (pytest-xdist) with one BLAS thread each: two threads per worker on 2 cores made the suite
-# slower than one process (OpenBLAS threads spin)
+# slower than one process (OpenBLAS threads spin); the CLI sets the same default (cosim.cli)
 test: fmus
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 

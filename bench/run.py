@@ -354,7 +354,7 @@ import time
 c0 = time.process_time()
 w = run.floor_loop(__import__('pathlib').Path({fmu!r}), {shapes!r}, {n}, {h})
 print(json.dumps([w, time.process_time() - c0]))
-import os; os._exit(0)
+from cosim.engine.fmu import leave; leave(0)  # removes the FMU's extraction folder
 """
 
 

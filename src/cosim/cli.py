@@ -565,19 +565,21 @@ def main(argv=None) -> int:
         code = 130
     except BrokenPipeError:  # output piped into head & co.: stop quietly
         _leave(0)
-    sys.stdout.flush()
-    sys.stderr.flush()
     _leave(code)
 
 
 def _leave(code: int):
-    """Remove the temporary folders, then leave without interpreter finalisation
-    (:func:`cosim.engine.fmu.leave`, which says why). Every command that loaded an FMU (run,
-    sweep --serial, diagnose, identify, report) left fmpy's extraction folders in $TMPDIR
-    before it went through there."""
-    from .engine.fmu import leave
-
-    leave(code)
+    """Leave without interpreter finalisation (:func:`cosim.engine.fmu.leave` says why), removing the
+    temporary folders first. A command that loaded no FMU has none, and does not import fmpy for it."""
+    fmu = sys.modules.get(f"{__package__}.engine.fmu")
+    if fmu is not None:
+        fmu.leave(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":

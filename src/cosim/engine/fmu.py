@@ -222,8 +222,8 @@ def leave(code: int):
     finalisation (rarely), turning a finished run into an abort, so our entry points (the
     CLI, the test session, the benchmarks) end with ``os._exit``. That skips ``atexit``,
     where the temporary folders would go, so every process that leaves that way must leave
-    through here: the test session left some 250 of fmpy's extraction folders and one
-    folder per imported SSP archive in $TMPDIR at each run."""
+    through here: a run of the test suite left about 55 of fmpy's extraction folders and 10
+    imported SSP archives' folders in $TMPDIR."""
     import sys
 
     remove_temporary_folders()
