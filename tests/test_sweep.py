@@ -136,3 +136,23 @@ def test_external_scheduler_and_worker_processes(sweep_file, tmp_path, serial_ta
                     p.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     p.kill()
+
+
+def test_embedded_cluster_workers_extract_under_a_folder_the_sweep_removes(fmu_dir):
+    """A worker that ends without its atexit (stopped with an interrupted sweep) cannot remove its FMUs'
+    extraction folders; they sit under the sweep's own folder, which closing the client removes."""
+    import os
+
+    from cosim.engine.fmu import extracted_dir
+    from cosim.workflows.sweep import close_client, get_client
+
+    c = get_client(n_workers=1)
+    root = Path(c.cluster.cosim_extract_root)
+    try:
+        folder = Path(c.submit(extracted_dir, fmu_dir / "Road.fmu", pure=False).result())
+        worker_pid = c.submit(os.getpid, pure=False).result()
+    finally:
+        close_client(c)
+    assert worker_pid != os.getpid()
+    assert folder.parent == root, folder
+    assert not root.exists() and not folder.exists()

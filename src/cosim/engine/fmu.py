@@ -177,8 +177,24 @@ def extracted_dir(path: Path) -> str:
     deleted binary failed every later instantiation of that FMU."""
     key = (str(path), Path(path).stat().st_mtime)
     if key not in _EXTRACTED or not Path(_EXTRACTED[key]).is_dir():
-        _EXTRACTED[key] = extract(str(path))
+        _EXTRACTED[key] = extract(str(path), _extraction_folder())
     return _EXTRACTED[key]
+
+
+#: environment variable naming a folder to extract into (instead of $TMPDIR); a sweep's embedded
+#: cluster sets it for its worker processes (:func:`cosim.workflows.sweep.get_client`)
+EXTRACT_ROOT_ENV = "COSIM_EXTRACT_ROOT"
+
+
+def _extraction_folder() -> str | None:
+    """A new folder under ``$COSIM_EXTRACT_ROOT`` if that is a folder, else None (fmpy's own in $TMPDIR).
+
+    A process that ends without ``atexit`` (a dask worker stopped by its nanny, a kill) cannot remove
+    its extraction folders; under a root its parent owns, the parent removes them."""
+    import tempfile
+
+    root = os.environ.get(EXTRACT_ROOT_ENV)
+    return tempfile.mkdtemp(dir=root) if root and Path(root).is_dir() else None
 
 
 def forget_extracted(folder: Path | None = None) -> None:

@@ -361,6 +361,11 @@ def close_client(client) -> None:
     client.close()
     if cluster is not None:
         cluster.close()
+        root = getattr(cluster, "cosim_extract_root", None)
+        if root:  # the workers' extraction folders, also of workers that ended without atexit
+            import shutil
+
+            shutil.rmtree(root, ignore_errors=True)
 
 
 def get_client(scheduler: str | None = None, n_workers: int | None = None):
@@ -373,9 +378,20 @@ def get_client(scheduler: str | None = None, n_workers: int | None = None):
     # Worker processes inherit an ignored SIGINT: Ctrl-C reaches the whole process group, and
     # this process alone handles it (stops, writes the table, shuts the cluster down). A Ctrl-C
     # while the cluster starts (a few seconds) is ignored too.
-    with _sigint_ignored():
+    #
+    # The workers extract their FMUs under a folder this process owns and removes (close_client, or at
+    # exit): a worker interrupted with the sweep can end without its atexit, and each such worker left
+    # its FMUs' extraction folders in $TMPDIR (four, from one worker of an interrupted two-worker sweep).
+    import tempfile
+
+    from ..engine.fmu import EXTRACT_ROOT_ENV, remove_at_exit
+
+    root = tempfile.mkdtemp(prefix="cosim_sweep_")
+    remove_at_exit(Path(root))
+    with _sigint_ignored():  # the nannies set the root in every worker they start (restarts too)
         cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               dashboard_address=None, silence_logs=40, env={EXTRACT_ROOT_ENV: root})
+    cluster.cosim_extract_root = root
     return Client(cluster)
 
 
