@@ -196,6 +196,15 @@ COMPLIANCE_HEAT_PASSES = 20
 #: tables' own slope, and with the light weight the fixed point settles on tables with flat segments (no lag)
 #: next to spikes (long lags) that fit the force as well as the true curve does
 COMPLIANCE_SMOOTH_WEIGHT = 1.0
+#: the lighter weight the workflow tries once more on a final model with a series compliance that is left above
+#: 1.15x the noise floor (:func:`cosim.workflows.diagnose.revisit_smoothing`). The weight of 1 spreads a
+#: blow-off knee over several knots: its penalty grows as the square of the slope change at one knot, and an
+#: orifice's knee changes the slope twentyfold (82 000 -> 3 300 N s/m on fresh s1036's hard rebound curve, at
+#: 0.061 m/s). On that record (0.5 % noise, compliance + fade, final 2.14x the noise) a refit of its final model
+#: from its own parameters gave held-out nrmse 0.0169 at 1, 0.0073 at 0.1 and 0.0099 at 0.01; with the knots
+#: moved onto the true knees, 0.1 and 0.01 fell into the spiky fixed point (0.031, 0.062). So 0.1 is tried only
+#: as a revisit, kept when it lowers the held-out nrmse by 5 % with every effect physical.
+COMPLIANCE_REVISIT_WEIGHT = 0.1
 #: start points of a new k_oil on its (log) range
 COMPLIANCE_GRID = 11
 #: refine each compliance fit by least squares through the slope (:mod:`cosim.workflows.compliance`)
@@ -498,6 +507,9 @@ class Model:
         #: for the static tables' (set by the workflow to a fit it already has: the accepted compliance, or a
         #: constant lag, whose tables are already lagged)
         self.c_start = None
+        #: slope-smoothness weight while a series compliance is in the model (:data:`COMPLIANCE_SMOOTH_WEIGHT`;
+        #: the workflow's last revisit may lower it to :data:`COMPLIANCE_REVISIT_WEIGHT`)
+        self.compliance_smooth = COMPLIANCE_SMOOTH_WEIGHT
         self.u_valve = np.asarray(rec.u, float)
         self.switch_idx = self.clean_switches(rec.u, u_lo, u_hi) if has_valve else None
         if self.switch_idx is not None:
@@ -735,7 +747,7 @@ class Model:
             # steps: the plain iteration oscillates), so that the fitted force is the one the FMU produces;
             # started from the last fixed point of these effects (the optimiser's next point is close by)
             passes = COMPLIANCE_PASSES
-        smooth = math.sqrt(COMPLIANCE_SMOOTH_WEIGHT / SMOOTH_WEIGHT) if compliance else 1.0
+        smooth = math.sqrt(self.compliance_smooth / SMOOTH_WEIGHT) if compliance else 1.0
         for i in range(passes):
             A = None  # the last pass's columns go before the next are built (a 60 000-sample fit: 30-70 MB)
             A, names, f = columns(rec, self.knots, self.M, self.lo_hi, effects, nl, F_prev, WM=self.WM,

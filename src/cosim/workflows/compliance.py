@@ -200,7 +200,7 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, names
     as :meth:`Model.compliance_columns` returns them for ``p0`` (``F_prev`` None without a fade)."""
     from scipy.optimize import least_squares
 
-    from .baseline import COMPLIANCE_SMOOTH_WEIGHT, SMOOTH_WEIGHT, columns, n_table_params
+    from .baseline import SMOOTH_WEIGHT, columns, n_table_params
 
     rec, n = model.rec, model.n_fit
     nl = dict(nl)
@@ -210,7 +210,7 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, names
     lo, hi = model._bounds(names)
     m = len(names)
     pen = np.zeros((len(model.penalty), m))
-    pen[:, :model.penalty.shape[1]] = np.sqrt(COMPLIANCE_SMOOTH_WEIGHT / SMOOTH_WEIGHT) * model.penalty
+    pen[:, :model.penalty.shape[1]] = np.sqrt(model.compliance_smooth / SMOOTH_WEIGHT) * model.penalty
     std = model.std
     cache = {}
     warm = [None]  # the last slope: the next point's secant iteration starts from it

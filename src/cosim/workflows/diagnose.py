@@ -41,7 +41,8 @@ calibrated FMU.
    by sub-sample shifts); with the effects chosen, the voltage-indexed families (three
    tables, then five) are tried once more (:func:`revisit_family`); when the selection ended unexplained or on
    a candidate at its search bound it is run again on the richer families (:func:`retry_family`); and when the
-   final is above 1.15x the floor, the knots are placed again on the final tables (:func:`revisit_knots`).
+   final is above 1.15x the floor, the knots are placed again on the final tables (:func:`revisit_knots`) and
+   a final series compliance is refitted with lighter table smoothing (:func:`revisit_smoothing`).
 6. **Add it to the model**: ``damper_calibrated.fmu`` is our damper FMU with the fitted
    tables and the accepted effects as start values; ``final.nrmse`` comes from
    re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
@@ -381,6 +382,34 @@ def revisit_knots(model: Model, fit: FitResult, family: dict) -> FitResult:
         family["knots_final_nrmse_held"] = [fit.nrmse_held, f2.nrmse_held]
         return f2
     model.set_knots(k0, vc0)
+    return fit
+
+
+def revisit_smoothing(model: Model, fit: FitResult, family: dict) -> FitResult:
+    """Run, after :func:`revisit_knots`, when the final model has a series compliance (``oil_compliance``) and its
+    held-out nrmse is above ``NO_EFFECT_FACTOR`` x the noise floor. The compliance's tables are fitted under a
+    heavy slope-smoothness weight (:data:`cosim.workflows.baseline.COMPLIANCE_SMOOTH_WEIGHT`), which keeps its
+    fixed point off spiky tables but spreads a sharp blow-off knee over several knots; refit once with
+    :data:`cosim.workflows.baseline.COMPLIANCE_REVISIT_WEIGHT`, from the final parameters. The named effects do
+    not change. Kept when the held-out nrmse falls by at least ``MID_GAIN`` with every effect physical (the
+    model keeps the lighter weight); otherwise the weight and the fit are restored. Records the outcome in
+    ``family["compliance_smoothing"]``; returns the fit."""
+    from .baseline import COMPLIANCE_REVISIT_WEIGHT
+
+    w0 = model.compliance_smooth
+    model.compliance_smooth = COMPLIANCE_REVISIT_WEIGHT
+    try:
+        f2 = model.fit(fit.effects, dict(fit.nonlinear), max_nfev=15)
+    except (ValueError, np.linalg.LinAlgError):
+        f2 = None
+    kept = bool(f2 is not None and f2.nrmse_held < (1.0 - MID_GAIN) * fit.nrmse_held and all(
+        _physical(f2, e, model.std) is None for e in f2.effects))
+    family["compliance_smoothing"] = {"weight_before": w0, "weight_tried": COMPLIANCE_REVISIT_WEIGHT,
+                                      "nrmse_held": [fit.nrmse_held, None if f2 is None else f2.nrmse_held],
+                                      "kept": kept}
+    if kept:
+        return f2
+    model.compliance_smooth = w0
     return fit
 
 
@@ -827,6 +856,8 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
     model, final_fit = revisit_family(prep, model, final_fit, family)
     if final_fit.effects and final_fit.nrmse_held > NO_EFFECT_FACTOR * floor:  # something left to explain
         final_fit = revisit_knots(model, final_fit, family)
+        if "oil_compliance" in final_fit.effects:
+            final_fit = revisit_smoothing(model, final_fit, family)
     params = fmu_parameters(prep, model, final_fit)
     fmu = write_calibrated_fmu(params, out)
     write_parameters_yaml(params, out / "damper_calibrated.yaml")
