@@ -529,11 +529,72 @@ def test_series_compliance_fit_keeps_the_tables_smooth(tmp_path, monkeypatch):
     const = _fit_candidate((model, base, "oil_compressibility"))
     monkeypatch.setattr(B, "POLISH", False)  # the fixed point alone
     comp = _fit_candidate((model, base, "oil_compliance"))
-    monkeypatch.setattr(B, "COMPLIANCE_SMOOTH_WEIGHT", B.SMOOTH_WEIGHT)
+    model.compliance_smooth = B.SMOOTH_WEIGHT
     light = _fit_candidate((model, base, "oil_compliance"))
+    model.compliance_smooth = B.COMPLIANCE_SMOOTH_WEIGHT
     assert max(comp.nrmse_held, light.nrmse_held) < 0.5 * const.nrmse_held, (comp.nrmse_held, const.nrmse_held,
                                                                            light.nrmse_held)
     assert 0.5 < comp.nonlinear["k_oil"] / tr.params["k_s"] < 2.0, (comp.nonlinear["k_oil"], tr.params["k_s"])
+
+
+def test_lighter_smoothing_resolves_a_blow_off_knee_under_a_series_compliance(tmp_path):
+    """The heavy table smoothing of a series-compliance fit spreads the hard curve's blow-off knee (its slope
+    falls from 2 F_b / v_b, about 70 000 N s/m, to c_bo, 3 000-6 000 N s/m, at v_b = 0.06-0.08 m/s) over
+    several knots. A generator record (soft compliance, random, 1 kHz, 0.5 % noise, a seed outside the scored
+    sets): :func:`revisit_smoothing` refits it with the lighter weight and keeps it. Measured at e00d904:
+    held-out 0.0136 -> 0.0079 (noise 0.0050), the hard table's error against the generator's true curve on the
+    knots between 0.02 and 0.15 m/s 53 -> 28 N rms (179 -> 52 N at most). Asserted: the workflow's own 5 % gate,
+    and the knee's error down by a third, the physical claim behind the revisit."""
+    import rigphysics as rp
+    from cosim.workflows import baseline as B
+    from cosim.workflows.diagnose import _fit_candidate, revisit_smoothing
+
+    spec = Spec(damper="table", effects=("oil_compressibility",), excitation="random", fs=1000.0, noise=0.005,
+                seed=88, duration=10.0)
+    tr = generate(spec, tmp_path)
+    prep = prepare(tr.path)
+    model, base, _ = fit_baseline(prep)
+    heavy = _fit_candidate((model, base, "oil_compliance"))
+    family = {}
+    light = revisit_smoothing(model, heavy, family)
+    assert family["compliance_smoothing"]["kept"], family
+    assert model.compliance_smooth == B.COMPLIANCE_REVISIT_WEIGHT
+    assert light.nrmse_held < 0.95 * heavy.nrmse_held, (heavy.nrmse_held, light.nrmse_held)
+    assert light.effects == heavy.effects
+    # the generator's true hard curve, drawn as generate() draws it (excitation first, then the damper)
+    rng = np.random.default_rng(1000 + spec.seed)
+    rp._excitation(spec, rng, max(20000.0, 4 * spec.fs))
+    reb, com = rp._table_damper(rng)
+    kn = model.knots
+    true_hard = rp._static(reb, com, kn, np.ones_like(kn))
+    knee = (np.abs(kn) > 0.02) & (np.abs(kn) < 0.15)
+    err = {nm: float(np.sqrt(np.mean((ft.tables(model.M)[1] - true_hard)[knee] ** 2)))
+           for nm, ft in (("heavy", heavy), ("light", light))}
+    assert err["light"] < (2 / 3) * err["heavy"], err
+
+
+def test_revisit_smoothing_restores_the_weight_when_the_refit_does_not_gain():
+    """A refit that does not lower the held-out nrmse by 5 % is dropped, and the model's weight goes back."""
+    from types import SimpleNamespace
+
+    from cosim.workflows import baseline as B
+    from cosim.workflows.diagnose import revisit_smoothing
+
+    class Stub:
+        compliance_smooth = B.COMPLIANCE_SMOOTH_WEIGHT
+        std = 1.0
+        seen = []
+
+        def fit(self, effects, start, max_nfev):
+            self.seen.append(self.compliance_smooth)
+            return SimpleNamespace(nrmse_held=0.97 * fit.nrmse_held, effects=effects)
+
+    fit = SimpleNamespace(effects=("oil_compliance",), nonlinear={"k_oil": 1e6}, nrmse_held=0.02)
+    model, family = Stub(), {}
+    assert revisit_smoothing(model, fit, family) is fit
+    assert model.seen == [B.COMPLIANCE_REVISIT_WEIGHT] and model.compliance_smooth == B.COMPLIANCE_SMOOTH_WEIGHT
+    assert family["compliance_smoothing"]["kept"] is False
+    assert family["compliance_smoothing"]["nrmse_held"] == [0.02, pytest.approx(0.0194)]
 
 
 def test_a_candidate_is_credited_only_with_its_own_term(tmp_path, monkeypatch):
