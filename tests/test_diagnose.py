@@ -597,6 +597,38 @@ def test_revisit_smoothing_restores_the_weight_when_the_refit_does_not_gain():
     assert family["compliance_smoothing"]["nrmse_held"] == [0.02, pytest.approx(0.0194)]
 
 
+def test_an_overflowing_trial_point_costs_the_fit_nothing_and_prints_no_warning(monkeypatch):
+    """The optimiser may try parameters whose force overflows (``cosim diagnose`` on fresh s1036 printed fifteen
+    numpy RuntimeWarnings, overflow in the fade factor's exp and what followed, to the user's screen). Such a
+    point costs 1e3 per sample and the fit goes on; numpy's warning is not the user's business. Here every trial
+    point's force overflows (the optimiser's calls, ``exact=False``), the final solve at the returned point does
+    not: the fit must end finite, where it started, with no warning raised."""
+    import warnings
+
+    from cosim.workflows.baseline import Record
+
+    t = np.arange(0, 4.0, 1e-3)
+    v = 0.2 * np.sin(2 * np.pi * 1.5 * t)
+    q = np.cumsum(v) * 1e-3
+    u = np.where((t % 1.0) < 0.5, 0.5, 3.0)
+    f = np.clip((u - 0.5) / 2.5, 0, 1)
+    F = (1000.0 + 3000.0 * f) * v + np.random.default_rng(3).normal(0, 5.0, len(t))
+    model = Model(Record(t, q, v, u, F), 0.5, 3.0)
+    real = Model.solve_linear
+
+    def overflowing(self, effects, nl, exact=True):
+        p, Fm, ff, names = real(self, effects, nl, exact)
+        if not exact:
+            Fm = Fm * np.exp(np.full(len(Fm), 1e4))  # inf, with numpy's overflow warning
+        return p, Fm, ff, names
+
+    monkeypatch.setattr(Model, "solve_linear", overflowing)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = model.fit((), {"tau": 0.004})
+    assert fit.nonlinear["tau"] == pytest.approx(0.004, rel=1e-6) and np.isfinite(fit.nrmse_fit)
+
+
 def test_a_candidate_is_credited_only_with_its_own_term(tmp_path, monkeypatch):
     """A candidate is fitted with the accepted effects' parameters free, so it can take the gain of a better
     pass over them. Here the accepted compliance is the fixed point alone (which stops short, see below); a

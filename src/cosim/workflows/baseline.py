@@ -925,8 +925,11 @@ class Model:
             x0[new[0]] = self._grid_start(effects, x0, new[0], names[new[0]], xl, xh, to_nl)
 
         def resid(x):
+            # the optimiser's trial points may overflow (a fade factor exp(-theta) at a trial k_fade): such a
+            # point costs 1e3 per sample below, and numpy's warnings about it would only reach the user's screen
             try:
-                _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 return np.full(n, 1e3)
             r = (F[:n] - Fm) / self.std
@@ -959,8 +962,9 @@ class Model:
             x = x0.copy()
             x[i] = xi
             try:
-                _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
-                cost = float(np.sum((F[:n] - Fm) ** 2))
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a non-finite cost is skipped
+                    _, F, _, _ = self.solve_linear(effects, to_nl(x), exact=False)
+                    cost = float(np.sum((F[:n] - Fm) ** 2))
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 continue
             if np.isfinite(cost) and (best is None or cost < best[0]):

@@ -250,7 +250,9 @@ def polish(model, effects: tuple, nl: dict, p0: np.ndarray, f: np.ndarray, names
     x0 = np.clip(np.concatenate([p0, [np.log(nl[nm]) for nm in extra]]), xl, xh)
     r0 = resid(x0)
     try:
-        sol = least_squares(resid, x0, jac=jac, bounds=(xl, xh), x_scale="jac", max_nfev=nfev, method="trf")
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # trial points may overflow; the
+            # result is kept only when its cost is below the start's (a non-finite cost never is)
+            sol = least_squares(resid, x0, jac=jac, bounds=(xl, xh), x_scale="jac", max_nfev=nfev, method="trf")
         x = sol.x if 2.0 * sol.cost < float(r0 @ r0) else x0
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):
         x = x0
