@@ -97,13 +97,14 @@ class Bench:
         d.mkdir()
         return d
 
-    def add(self, group: str, name: str, expected: int, code: int, err: str, lost: bool) -> None:
+    def add(self, group: str, name: str, expected: int, code: int, err: str, lost: bool, stale: bool = False) -> None:
         lines = [ln.replace(str(self.tmp), "<tmp>") for ln in err.strip().splitlines()
                  if ln.strip() and "corrupted" not in ln and "free()" not in ln]  # no machine paths in the file
         self.rows.append({"group": group, "case": name, "expected": expected, "exit": code,
-                          "traceback": "Traceback" in err, "lost": bool(lost),
+                          "traceback": "Traceback" in err, "lost": bool(lost), "stale": bool(stale),
                           "heap_messages": err.count("corrupted"), "message": lines[-1][:300] if lines else ""})
-        print(f"{'ok ' if code == expected and 'Traceback' not in err and not lost else 'BAD'} {code:4d} "
+        bad = code != expected or "Traceback" in err or lost or stale
+        print(f"{'BAD' if bad else 'ok '} {code:4d} "
               f"(want {expected:3d}) {group:8s} {name}: {lines[-1][:120] if lines else ''}", flush=True)
 
     # ------------------------------------------------------------------ faults
@@ -140,7 +141,7 @@ class Bench:
         d = self.dir()
         scen = d / "metric.yaml"
         scen.write_text(BASE.replace("stop: 8,", "stop: 0.5,").replace(
-            "metrics:\n", "metrics:\n  ecov_flat: {kind: ecov, signal: damper.F, reference: vehicle.q, t_to: 0.0}\n", 1))
+            "metrics:\n", "metrics:\n  ecov_flat: {kind: ecov, signal: damper.F, reference: vehicle.q}\n", 1))
         r = run(["run", scen, "--out", d / "out", "--quiet"])
         lost = not ((d / "out" / "results.csv").is_file() and csv_rows(d / "out" / "results.csv") == 501)
         self.add("fault", "metric fails after the run (ECOV of a zero reference)", 3, r.returncode, r.stderr, lost)
@@ -178,6 +179,126 @@ class Bench:
             r = run(["sweep", small, "--out", out, "--serial", "--quiet"])
             self.add("fault", f"malformed case.json ({name}), resume", 0, r.returncode, r.stderr,
                      (out / "table.csv").read_text() != good)
+
+    # ------------------------------------------------------------------ results-folder integrity
+    def load(self, folder: Path) -> tuple[int, dict, str]:
+        """Read ``folder`` back in a fresh process: (0 and what it holds) or (2 and the refusal)."""
+        code = ("import json, sys, cosim\n"
+                "try:\n    r = cosim.read_results(sys.argv[1])\n"
+                "except Exception as e:\n    print(type(e).__name__, e, file=sys.stderr); sys.exit(2)\n"
+                "print(json.dumps({'rows': len(r.time), 'stop': r.metadata.get('stop'), 'status': r.metadata.get('status'),"
+                " 'scale': r.metadata.get('components', {}).get('damper', {}).get('parameters', {}).get('scale'),"
+                " 't_last': float(r.time[-1]) if len(r.time) else None}))\n")
+        p = subprocess.run([sys.executable, "-c", code, str(folder)], cwd=ROOT, capture_output=True, text=True,
+                           timeout=300)
+        try:
+            return p.returncode, json.loads(p.stdout) if p.returncode == 0 else {}, p.stderr
+        except ValueError:
+            return p.returncode, {}, p.stderr
+
+    def folders(self):
+        """A folder that loads must be the last complete run written into it; anything else is refused."""
+        hump = "scenarios/hump_passive.yaml"
+        fmts = ("csv", "parquet", "mat")
+        for a in fmts:  # a rerun in another format, another stop and another parameter
+            for b in fmts:
+                d = self.dir() / "o"
+                run(["run", hump, "--out", d, "-q", "--stop", "0.3", "--format", a])
+                r = run(["run", hump, "--out", d, "-q", "--stop", "0.6", "--format", b, "--set", "damper.scale=2"])
+                code, got, err = self.load(d)
+                stale = code == 0 and (got.get("rows") != 601 or got.get("stop") != 0.6 or got.get("scale") != 2.0)
+                self.add("folder", f"rerun {a} -> {b}, read back", 0, code, r.stderr + err, code != 0, stale)
+        base = self.dir() / "base"
+        run(["run", hump, "--out", base, "-q", "--stop", "1.3", "--format", "csv,parquet,mat", "--plots"])
+        other = self.dir() / "other"
+        run(["run", hump, "--out", other, "-q", "--stop", "1.3", "--set", "damper.scale=2", "--format", "csv,parquet,mat"])
+
+        def tamper(name, edit):
+            d = self.dir() / "o"
+            shutil.copytree(base, d)
+            edit(d)
+            code, got, err = self.load(d)
+            self.add("folder", f"{name}: read_results refuses", 2, code, err, False, code == 0)
+            r = run(["plot", d, "force_velocity"])
+            self.add("folder", f"{name}: cosim plot refuses", 2, r.returncode, r.stderr, False, r.returncode == 0)
+            r = run(["run", hump, "--out", self.dir() / "p", "-q", "--stop", "0.1", "--plots", "--reference", d])
+            self.add("folder", f"{name}: --reference refuses", 2, r.returncode, r.stderr, False, r.returncode == 0)
+
+        def cut(n, frac=0.5):
+            def f(d):
+                b = (d / n).read_bytes()
+                (d / n).write_bytes(b[: int(len(b) * frac)])
+            return f
+
+        for n in ("results.csv", "results.parquet", "results.mat", "summary.json"):
+            tamper(f"{n} truncated to half", cut(n))
+        tamper("results.csv cut at a row boundary", lambda d: (d / "results.csv").write_text(
+            "\n".join((d / "results.csv").read_text().splitlines()[:500]) + "\n"))
+        tamper("summary.json from another run", lambda d: shutil.copy(other / "summary.json", d / "summary.json"))
+        tamper("results.parquet from another run", lambda d: shutil.copy(other / "results.parquet", d / "results.parquet"))
+        tamper("manifest and summary from another run", lambda d: [shutil.copy(other / n, d / n)
+                                                                  for n in ("summary.json", "manifest.json")])
+        tamper("manifest deleted", lambda d: (d / "manifest.json").unlink())
+        tamper("manifest truncated", cut("manifest.json"))
+        tamper("results.csv deleted (parquet and mat left)", lambda d: (d / "results.csv").unlink())
+        tamper("a metric edited in summary.json", lambda d: (d / "summary.json").write_text(
+            (d / "summary.json").read_text().replace('"value": ', '"value": 1', 1)))
+        tamper("manifest says running", lambda d: (d / "manifest.json").write_text(
+            (d / "manifest.json").read_text().replace('"status": "ok"', '"status": "running"', 1)))
+        tamper("a stray results.csv in a parquet-only folder", lambda d: [(d / "results.csv").unlink(),
+                                                                          shutil.copy(other / "results.csv", d)])
+        # a run killed (SIGKILL) after it began: the earlier finished run must not stay loadable as if current
+        d = self.dir() / "o"
+        run(["run", hump, "--out", d, "-q", "--stop", "0.3"])
+        p = subprocess.Popen(COSIM + ["run", hump, "--out", str(d), "-q", "--stop", "600"], cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60 and '"running"' not in ((d / "manifest.json").read_text()
+                                                                 if (d / "manifest.json").is_file() else ""):
+            time.sleep(0.05)
+        time.sleep(0.5)
+        p.kill()
+        p.wait()
+        code, got, err = self.load(d)
+        self.add("folder", "rerun killed (SIGKILL) while running: folder refused as unfinished", 2, code, err, False,
+                 code == 0)
+        # two runs into one folder at once: one is refused, the folder holds the other, complete
+        d = self.dir() / "o"
+        procs = [subprocess.Popen(COSIM + ["run", hump, "--out", str(d), "-q", "--stop", "1", "--set",
+                                           f"damper.scale={s}"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True) for s in (1.0, 2.0)]
+        outs = [(q.wait(), q.stderr.read()) for q in procs]
+        code, got, err = self.load(d)
+        codes = sorted(c for c, _ in outs)
+        winner = [1.0, 2.0][[c for c, _ in outs].index(min(codes))] if codes[0] in (0, 1) else None
+        stale = code == 0 and (got.get("rows") != 1001 or (codes[1] == 2 and got.get("scale") != winner))
+        self.add("folder", "two runs into one folder at once: the folder holds one complete run", 0, code,
+                 "".join(e for _, e in outs) + err, code != 0, stale)
+        # plots of an earlier run do not stay beside a new run's data
+        d = self.dir() / "o"
+        run(["run", hump, "--out", d, "-q", "--stop", "1.3", "--plots"])
+        r = run(["run", hump, "--out", d, "-q", "--stop", "0.4"])
+        self.add("folder", "rerun without --plots: the earlier plots are gone", r.returncode if r.returncode in (0, 1)
+                 else r.returncode, r.returncode, r.stderr, False, bool(list(d.glob("*.png"))))
+        # SIGTERM while the results are written: the write completes, exit 143, the folder loads
+        for n in range(3):
+            d = self.dir() / "o"
+            p = subprocess.Popen(COSIM + ["run", hump, "--out", str(d), "-q", "--stop", str(8 * (n + 1)), "--set",
+                                          "experiment.step=0.0005", "--precision", "17"], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            sent = False
+            while p.poll() is None:
+                if any(d.glob(".results.csv.*.tmp")):
+                    p.send_signal(signal.SIGTERM)
+                    sent = True
+                    break
+                time.sleep(0.0005)
+            err = p.communicate()[1]
+            if sent:
+                code, got, err2 = self.load(d)
+                self.add("signal", "SIGTERM while writing results.csv: finished result kept", 143, p.returncode,
+                         err + err2, code != 0 or got.get("status") != "ok")
+                break
 
     # ------------------------------------------------------------------ bad input (exit 2, nothing started)
     def bad_run(self, name: str, text: str | bytes | None = None, args=None, group="input"):
@@ -265,19 +386,24 @@ class Bench:
         self.bad_run("SSP that is not a zip", args=["run", not_zip, "--out", lambda d: d / "out"], group="ssp")
 
 
+FAMILIES = ("bad_inputs", "folders", "metric", "disk", "case_json", "signals")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim reliability benchmark")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
+    ap.add_argument("--only", help="comma-separated families to run (default all): " + ",".join(FAMILIES))
     a = ap.parse_args(argv)
+    only = [f.strip() for f in a.only.split(",")] if a.only else list(FAMILIES)
+    unknown = [f for f in only if f not in FAMILIES]
+    if unknown:
+        ap.error(f"--only: unknown families {unknown}; choose from {', '.join(FAMILIES)}")
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="cosim_reliability_"))
     try:
         b = Bench(tmp)
-        b.bad_inputs()
-        b.metric()
-        b.disk()
-        b.case_json()
-        b.signals()
+        for fam in only:
+            getattr(b, fam)()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     rows = b.rows
@@ -286,6 +412,7 @@ def main(argv=None) -> int:
         "wrong_exit_code": sum(r["exit"] != r["expected"] for r in rows),
         "tracebacks": sum(r["traceback"] for r in rows),
         "lost": sum(r["lost"] for r in rows),
+        "stale_or_mixed_loaded": sum(r.get("stale", False) for r in rows),
         "heap_messages": sum(r["heap_messages"] for r in rows),
         "wall_s": time.perf_counter() - t0,
         "command": "python bench/reliability.py",
@@ -302,7 +429,7 @@ def main(argv=None) -> int:
     print(json.dumps({k: v for k, v in res.items() if k != "results"}, indent=2))
     from cosim.engine.fmu import leave
 
-    leave(0 if res["wrong_exit_code"] == res["tracebacks"] == res["lost"] == 0 else 1)
+    leave(0 if res["wrong_exit_code"] == res["tracebacks"] == res["lost"] == res["stale_or_mixed_loaded"] == 0 else 1)
 
 
 if __name__ == "__main__":

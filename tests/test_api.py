@@ -53,9 +53,9 @@ def test_run_applies_set_and_stop_and_carries_units(short):
 def test_results_round_trip_exactly(short, tmp_path, fname):
     r, out = short
     d = tmp_path / "one"
-    d.mkdir()
-    (d / fname).write_bytes((out / fname).read_bytes())
-    (d / "summary.json").write_bytes((out / "summary.json").read_bytes())
+    r.write(d, format=fname.split(".")[1], precision=17)  # that format alone, with its manifest
+    assert sorted(p.name for p in d.iterdir() if not p.name.startswith(".")) == sorted([fname, "manifest.json",
+                                                                                       "summary.json"])
     back = cosim.read_results(d)
     assert back.units == r.units and list(back.data) == list(r.data)
     np.testing.assert_array_equal(back.time, r.time)

@@ -109,7 +109,8 @@ class Result:
         from .engine.output import DEFAULT_PRECISION, write_run
 
         formats = [format] if isinstance(format, str) else list(format)
-        paths = write_run(self.run, Path(folder), formats, precision or DEFAULT_PRECISION, self.checks)
+        paths = write_run(self.run, Path(folder), formats, DEFAULT_PRECISION if precision is None else precision,
+                          self.checks)
         self.folder = Path(folder)
         return paths
 
@@ -125,8 +126,12 @@ class Result:
             import tempfile
 
             out = self.folder or Path(tempfile.mkdtemp(prefix="cosim-plots-"))
+        from .engine.runfolder import add_plots
+
         Path(out).mkdir(parents=True, exist_ok=True)
-        return run_plots(self.run, Path(out), kinds or None, reference=reference.run if reference else None)
+        paths = run_plots(self.run, Path(out), kinds or None, reference=reference.run if reference else None)
+        add_plots(Path(out), paths)  # a run folder lists its plots (a later run into it removes them)
+        return paths
 
 
 def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
@@ -183,23 +188,43 @@ def run(scenario, set: dict | None = None, stop: float | None = None, step: floa
     """
     from .engine.expectations import check_expectations
     from .engine.master import simulate
+    from .engine.output import DEFAULT_PRECISION, check_formats
 
+    if out is not None:  # every argument checked before t=0: a bad format must not cost the run
+        formats = check_formats(format, DEFAULT_PRECISION if precision is None else precision)
     sets = dict(set or {})
     for key, val in (("experiment.stop", stop), ("experiment.step", step), ("experiment.algorithm", algorithm)):
         if val is not None:
             sets[key] = val
     sc = load_scenario(scenario, set=sets or None)
-    run_ = simulate(sc, progress=progress)
-    res = Result(run_, sc, checks=check_expectations(sc, run_))
-    if out is not None:
-        res.write(out, format=format, precision=precision)
+    if out is None:
+        run_ = simulate(sc, progress=progress)
+        return Result(run_, sc, checks=check_expectations(sc, run_))
+    from .engine.runfolder import RunFolder
+
+    with RunFolder.begin(Path(out), option="out=", scenario=sc.name) as folder:  # locked while running
+        try:
+            run_ = simulate(sc, progress=progress)
+        except BaseException as exc:  # a failed or interrupted run's partial result is kept, then raised
+            part = getattr(exc, "result", None)
+            if part is not None:
+                folder.write(part, formats, DEFAULT_PRECISION if precision is None else precision)
+            raise
+        res = Result(run_, sc, Path(out), checks=check_expectations(sc, run_))
+        folder.write(run_, formats, DEFAULT_PRECISION if precision is None else precision, res.checks)
         if plots:
             res.plot(out=out)
     return res
 
 
 def read_results(folder) -> Result:
-    """Reload a run written by ``cosim run`` or :meth:`Result.write` (Parquet, MAT or CSV + summary.json)."""
+    """Reload a run written by ``cosim run`` or :meth:`Result.write` (Parquet, MAT or CSV + summary.json).
+
+    The folder must prove it holds one complete run (:func:`cosim.engine.runfolder.verify`): its
+    ``manifest.json`` lists every file's size and SHA-256, the run id and the row count; an unfinished,
+    truncated, edited or mixed folder raises :class:`~cosim.engine.runfolder.ResultsError` naming the file.
+    A failed or interrupted run's partial results load, with ``metadata["status"]`` saying so.
+    """
     from .engine.expectations import Check
     from .engine.output import read_run
 

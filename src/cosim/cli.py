@@ -79,6 +79,7 @@ def _run(args) -> int:
     if args.precision is not None and not 1 <= args.precision <= 17:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     sets = _overrides(args)
+    _input_file(args.scenario, "scenario", folders_ok=True)
     if str(args.scenario).endswith(".ssp"):
         from .engine.ssp import open_ssp
 
@@ -97,46 +98,85 @@ def _run(args) -> int:
     return _run_scenario(args, load_scenario(args.scenario, set=sets or None, origin=origin), formats)
 
 
+def _input_file(path, what: str, folders_ok: bool = False) -> Path:
+    """``path`` as an input file: it exists and is a regular file (a FIFO or a device such as /dev/zero would
+    block or never end; a folder is not a file). A usage error (exit 2) naming it otherwise."""
+    import stat
+
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise UsageError(f"{p}: no such {what} file") from None
+    except OSError as exc:
+        raise UsageError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        if folders_ok:
+            return p
+        raise UsageError(f"{p}: is a folder, not a {what} file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) or \
+            stat.S_ISBLK(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file"
+        raise UsageError(f"{p}: is {kind}, not a {what} file (cosim reads {what}s from regular files only)")
+    return p
+
+
 def _run_scenario(args, scenario, formats) -> int:
     from .engine import interrupt
     from .api import Result
     from .engine.expectations import check_expectations
     from .engine.master import simulate
-    from .engine.output import DEFAULT_PRECISION, write_run
-    from .engine.results import prepare_out_dir
+    from .engine.output import DEFAULT_PRECISION
+    from .engine.runfolder import RunFolder, default_folder
 
     precision = args.precision or DEFAULT_PRECISION
     reference = _reference(args)  # read before t=0: a bad --reference folder costs no run
     for w in scenario.warnings:
         print(f"cosim: warning: {w}", file=sys.stderr)
-    out = prepare_out_dir(Path(args.out or Path("results") / scenario.name))
-    try:
-        result = simulate(scenario, progress=_verbosity(args) >= 0)
-    except (SimulationError, MetricError, Interrupted) as exc:
-        if getattr(exc, "result", None) is not None:
-            _keep(exc.result, out, formats, precision, "results" if isinstance(exc, MetricError) else "partial results")
-        raise
-    checks = check_expectations(scenario, result)
-    paths = write_run(result, out, formats, precision, checks)
-    try:
-        plots = Result(result, scenario, out).plot(out=out, reference=reference) if args.plots else []
-    except OSError as exc:
-        raise OutputError(f"plots in {out}: {exc.strerror or exc} (results and summary.json are written)") from None
+    out = Path(args.out) if args.out else default_folder(scenario.name, scenario.file)
+    with RunFolder.begin(out, scenario=scenario.name) as folder:  # locked; an earlier run's files replaced
+        _say_replaced(args, folder)
+        try:
+            result = simulate(scenario, progress=_verbosity(args) >= 0)
+        except (SimulationError, MetricError, Interrupted) as exc:
+            if getattr(exc, "result", None) is not None:
+                _keep(exc.result, folder, formats, precision,
+                      "results" if isinstance(exc, MetricError) else "partial results")
+            raise
+        checks = check_expectations(scenario, result)
+        paths = folder.write(result, formats, precision, checks)
+        try:
+            plots = Result(result, scenario, out).plot(out=out, reference=reference) if args.plots else []
+        except OSError as exc:
+            raise OutputError(f"plots in {out}: {exc.strerror or exc} (results and summary.json are written)") from None
     _report_run(args, scenario, result, checks, paths, plots)
     interrupt.check()  # a signal that came as the run completed: everything is written, still say so
     return 1 if any(not c.ok for c in checks) else 0
 
 
+def _say_replaced(args, folder) -> None:
+    old = folder.replaced
+    if old and old.get("run_id") and _verbosity(args) >= 0:
+        what = f"run {str(old['run_id'])[:12]}" + (f" of {old['scenario']}" if old.get("scenario") else "") + \
+            (f", {old['status']}" if old.get("status") else "")
+        print(f"cosim: note: {folder.path} held {what}: its files are replaced", file=sys.stderr)
+
+
 def _reference(args):
-    """The ``--reference`` results folder, read; a folder it cannot read is a usage error naming the option."""
+    """The ``--reference`` results folder, read and proven complete; a folder it cannot read, or a run that
+    did not finish ok, is a usage error naming the option."""
     if not getattr(args, "reference", None):
         return None
     from .api import read_results
 
     try:
-        return read_results(args.reference)
+        ref = read_results(args.reference)
     except (CosimError, OSError, ValueError) as exc:
         raise UsageError(f"--reference {args.reference}: {exc}") from None
+    if ref.metadata.get("status") != "ok":
+        raise UsageError(f"--reference {args.reference}: run {str(ref.metadata.get('run_id'))[:12]} ended "
+                         f"{ref.metadata.get('status')!r} ({ref.metadata.get('error')}); a reference must be a complete run")
+    return ref
 
 
 def _report_run(args, scenario, result, checks, paths, plots) -> None:
@@ -172,17 +212,16 @@ def _plot(args) -> int:
     return 0
 
 
-def _keep(result, out: Path, formats, precision, what: str) -> None:
-    """Write the (partial) result of a run that stopped; a write error is reported, not raised."""
-    from .engine.output import write_run
-
+def _keep(result, folder, formats, precision, what: str) -> None:
+    """Write the (partial) result of a run that stopped into its locked ``folder``; a write error is
+    reported, not raised."""
     try:
-        write_run(result, out, formats, precision)
+        folder.write(result, formats, precision)
     except OutputError as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         return
     t = f" (up to t={result.time[-1]:.6g} s)" if len(result.time) else ""
-    print(f"{what}{t} written to {out}", file=sys.stderr)
+    print(f"{what}{t} written to {folder.path}", file=sys.stderr)
 
 
 def _export_ssp(args) -> int:
@@ -291,6 +330,9 @@ def _info(args) -> int:
     if de is not None:
         print(f"default experiment: start {de.startTime}, stop {de.stopTime}, step {de.stepSize}")
     rows = _info_rows(md)
+    if not rows:
+        print("no variables (the model description declares none)")
+        return 0
     w = max(len(r[0]) for r in rows)
     print(f"{'variable':<{w}}  {'causality':<10} {'type':<8} {'unit':<7} description; start")
     for name, caus, typ, unit, start, desc in rows:

@@ -167,18 +167,31 @@ def read_fmu(path: Path) -> FMUInfo:
 
 
 _EXTRACTED: dict[tuple, str] = {}
+_EXTRACT_LOCK = __import__("threading").Lock()
 
 
 def extracted_dir(path: Path) -> str:
-    """Extract an FMU once per process (cached by path and mtime).
+    """Extract an FMU once per process (cached by path and mtime; one thread at a time).
 
     Extracted again if its folder has gone: a long sweep or scoring run outlives the
     temporary folders a cleaner (tmpfiles, a user) removes, and a cached path to a
-    deleted binary failed every later instantiation of that FMU."""
+    deleted binary failed every later instantiation of that FMU. Two threads asking at
+    once get the same folder (before, each extracted its own and one was never removed);
+    an extraction that fails (a corrupt member, a full disk) removes its folder and raises
+    :class:`~cosim.errors.FMUError` naming the FMU."""
+    import shutil
+    import tempfile
+
     key = (str(path), Path(path).stat().st_mtime)
-    if key not in _EXTRACTED or not Path(_EXTRACTED[key]).is_dir():
-        _EXTRACTED[key] = extract(str(path), _extraction_folder())
-    return _EXTRACTED[key]
+    with _EXTRACT_LOCK:
+        if key not in _EXTRACTED or not Path(_EXTRACTED[key]).is_dir():
+            folder = _extraction_folder() or tempfile.mkdtemp(prefix="fmpy-")
+            try:
+                _EXTRACTED[key] = extract(str(path), folder)
+            except Exception as exc:
+                shutil.rmtree(folder, ignore_errors=True)
+                raise FMUError(f"FMU {path}: cannot extract: {type(exc).__name__}: {exc}") from None
+        return _EXTRACTED[key]
 
 
 #: environment variable naming a folder to extract into (instead of $TMPDIR); a sweep's embedded

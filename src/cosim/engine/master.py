@@ -106,6 +106,11 @@ class Master:
         self.sink = LogSink.shared()
         self.sink.clear(scenario.components)
         self.order = list(scenario.experiment.order)
+        from .identity import scenario_identity
+        from .runfolder import new_run_id, now
+
+        self.run_id, self.started = new_run_id(), now()
+        self.identity = scenario_identity(scenario)  # what this run is: effective document + FMU hashes
 
     # ------------------------------------------------------------------ set-up
     def _instantiate(self):
@@ -350,7 +355,10 @@ class Master:
             comps[name] = {"fmu": str(c.fmu_path), "guid": md.guid, "model": md.modelName,
                            "generation_tool": md.generationTool, "version": md.version,
                            "parameters": {p.var.name: p.value for p in c.params}}
+        from .runfolder import now
+
         return {
+            "run_id": self.run_id, "started": self.started, "finished": now(), "identity": self.identity,
             "scenario": s.name, "file": str(s.file) if s.file else None, "description": s.description,
             "algorithm": e.algorithm, "order": list(e.order),
             "step_multiples": {n: int(e.step_multiples.get(n, 1)) for n in e.order}, "start": e.start, "stop": e.stop, "step": e.step,

@@ -24,18 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CosimError, OutputError
 from .results import RunResult, atomic_write
+from .runfolder import ResultsError  # noqa: F401  (re-exported: cosim.engine.output.ResultsError)
 
 FORMATS = ("csv", "parquet", "mat")
 DEFAULT_PRECISION = 8
 _HEADER = re.compile(r"^(.*) \[(.*)\]$")
-
-
-class ResultsError(CosimError, ValueError):
-    """A results folder or file that cannot be read (names the file and what is missing)."""
-
-    exit_code = 2
 
 
 def write_csv(result: RunResult, path: Path, precision: int = DEFAULT_PRECISION) -> Path:
@@ -83,21 +77,15 @@ def write_mat(result: RunResult, path: Path) -> Path:
     return atomic_write(path, lambda fh: savemat(fh, mat, do_compression=False, oned_as="column"), mode="wb")
 
 
-def write_run(result: RunResult, folder: Path, formats=("csv",), precision: int = DEFAULT_PRECISION,
-              checks=None) -> list[Path]:
-    """Write ``result`` into ``folder`` in each of ``formats``, then ``summary.json``; returns the paths.
+def write_files(result: RunResult, folder: Path, formats=("csv",), precision: int = DEFAULT_PRECISION,
+                checks=None) -> list[Path]:
+    """The data files in each of ``formats``, then ``summary.json``, into an existing ``folder``; the paths.
 
-    Every file is written all or nothing (:func:`cosim.engine.results.atomic_write`); a folder
-    or file that cannot be written raises :class:`~cosim.errors.OutputError` naming it.
+    Every file is written all or nothing (:func:`cosim.engine.results.atomic_write`). No manifest:
+    use :func:`write_run` (or :class:`cosim.engine.runfolder.RunFolder`), which adds it.
     """
+    check_formats(formats, precision)
     folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{folder}: cannot create the results folder ({exc.strerror or exc})") from None
-    bad = [f for f in formats if f not in FORMATS]
-    if bad:
-        raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {', '.join(bad)}")
     paths = []
     for f in formats:
         if f == "csv":
@@ -108,6 +96,33 @@ def write_run(result: RunResult, folder: Path, formats=("csv",), precision: int 
             paths.append(write_mat(result, folder / "results.mat"))
     paths.append(write_summary(result, folder / "summary.json", checks))
     return paths
+
+
+def check_formats(formats, precision=DEFAULT_PRECISION) -> list[str]:
+    """``formats`` as a list, refused (``ValueError`` naming the option) unless each is csv, parquet or mat."""
+    formats = [formats] if isinstance(formats, str) else list(formats)
+    bad = [str(f) for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {', '.join(bad) or 'none'}")
+    if isinstance(precision, bool) or not isinstance(precision, (int, np.integer)) or not 1 <= int(precision) <= 17:
+        raise ValueError(f"precision: must be 1..17 significant digits, got {precision!r}")
+    return formats
+
+
+def write_run(result: RunResult, folder: Path, formats=("csv",), precision: int = DEFAULT_PRECISION,
+              checks=None, option: str = "") -> list[Path]:
+    """Write ``result`` into ``folder`` as one run: data files, ``summary.json``, then ``manifest.json``.
+
+    The folder is locked while written and an earlier run's files in it are replaced
+    (:class:`cosim.engine.runfolder.RunFolder`). A folder or file that cannot be written raises
+    :class:`~cosim.errors.OutputError` naming it.
+    """
+    from .runfolder import RunFolder
+
+    formats = check_formats(formats, precision)
+    with RunFolder.begin(folder, option=option, run_id=result.metadata.get("run_id"),
+                         identity=result.metadata.get("identity"), scenario=result.metadata.get("scenario")) as rf:
+        return rf.write(result, formats, precision, checks)
 
 
 def summary(result: RunResult, checks=None) -> dict:
@@ -121,7 +136,10 @@ def summary(result: RunResult, checks=None) -> dict:
 
 
 def write_summary(result: RunResult, path: Path, checks=None) -> Path:
-    text = json.dumps(summary(result, checks), indent=2, default=str)
+    """``summary.json``: strict JSON (a non-finite number is ``null``; JSON has no NaN)."""
+    from .runfolder import strict_json
+
+    text = strict_json(summary(result, checks), indent=2)
     return atomic_write(Path(path), lambda fh: fh.write(text))
 
 
@@ -162,28 +180,37 @@ def _read_mat(path: Path) -> tuple[np.ndarray, dict, dict]:
 
 
 def read_run(folder: str | Path) -> tuple[RunResult, dict]:
-    """Read a run folder (Parquet, else MAT, else CSV, plus ``summary.json``); returns ``(result, summary)``.
+    """Read a run folder, proven complete and unmixed first; returns ``(result, summary)``.
 
-    Raises :class:`ResultsError` naming the folder when no results file is there.
+    :func:`cosim.engine.runfolder.verify` checks the manifest (status, every file's size and
+    SHA-256, no result file of another run beside it); the results file read is the one the
+    manifest lists (Parquet, else MAT, else CSV), its row count and the summary's run id are
+    checked against the manifest. Raises :class:`ResultsError` naming the folder and file.
     """
+    from .runfolder import SUMMARY, verify
+
     folder = Path(folder)
-    readers = (("results.parquet", _read_parquet), ("results.mat", _read_mat), ("results.csv", _read_csv))
-    for fname, reader in readers:
-        if (folder / fname).is_file():
-            try:
-                time, data, units = reader(folder / fname)
-            except Exception as exc:
-                raise ResultsError(f"{folder / fname}: cannot read results ({type(exc).__name__}: {exc})") from None
-            break
-    else:
-        raise ResultsError(f"{folder}: no results.parquet, results.mat or results.csv (not a cosim run folder?)")
-    summ = {}
-    if (folder / "summary.json").is_file():
-        try:
-            summ = json.loads((folder / "summary.json").read_text())
-        except ValueError as exc:
-            raise ResultsError(f"{folder / 'summary.json'}: malformed JSON ({exc})") from None
-    metrics = {k: (v["value"] if isinstance(v, dict) else v) for k, v in summ.get("metrics", {}).items()}
+    manifest, path = verify(folder)
+    reader = {"results.parquet": _read_parquet, "results.mat": _read_mat, "results.csv": _read_csv}[path.name]
+    try:
+        time, data, units = reader(path)
+    except Exception as exc:
+        raise ResultsError(f"{path}: cannot read results ({type(exc).__name__}: {exc})") from None
+    try:
+        summ = json.loads((folder / SUMMARY).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ResultsError(f"{folder / SUMMARY}: malformed JSON ({exc})") from None
+    if not isinstance(summ, dict) or not isinstance(summ.get("metadata", {}), dict) \
+            or not isinstance(summ.get("metrics", {}), dict):
+        raise ResultsError(f"{folder / SUMMARY}: not a cosim summary (metadata and metrics must be mappings)")
+    rid = manifest["run_id"]
+    if summ.get("metadata", {}).get("run_id") != rid:
+        raise ResultsError(f"{folder / SUMMARY}: from run {str(summ.get('metadata', {}).get('run_id'))[:12]}, "
+                           f"the folder's manifest is run {rid[:12]}: the folder mixes two runs")
+    if manifest.get("rows") is not None and len(time) != manifest["rows"]:
+        raise ResultsError(f"{path}: {len(time)} rows, run {rid[:12]} wrote {manifest['rows']}")
+    metrics = {k: (v.get("value") if isinstance(v, dict) else v) for k, v in summ.get("metrics", {}).items()}
+    metrics = {k: (float("nan") if v is None else v) for k, v in metrics.items()}
     md = dict(summ.get("metadata", {}))
     md.setdefault("metric_units", {k: v.get("unit", "1") for k, v in summ.get("metrics", {}).items()
                                    if isinstance(v, dict)})

@@ -43,16 +43,26 @@ def prepare_out_dir(path: Path, option: str = "--out") -> Path:
     Raises :class:`~cosim.errors.OutputError` with exit code 2 (invalid input) if
     ``path`` names a file or cannot be created or written (read-only, no permission).
     """
+    import stat
+
+    from .runfolder import shown
+
     out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{option} {out}: exists and is not a folder", exit_code=2)
+    label = f"{option} {shown(out)}"
+    try:
+        if not stat.S_ISDIR(out.stat().st_mode):
+            raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:  # a name too long, a loop of links, a component that is a file
+        raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".cosim-write-test-{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise OutputError(f"{option} {out}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
+        raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
     return out
 
 
