@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 FMU_DIR := build/fmus
 FMUS    := $(FMU_DIR)/Road.fmu $(FMU_DIR)/QuarterTruck.fmu $(FMU_DIR)/ControllableDamper.fmu \
            $(FMU_DIR)/PassiveDamper.fmu $(FMU_DIR)/Controller.fmu $(FMU_DIR)/WhiteboxDamper.fmu $(FMU_DIR)/Rig.fmu
-FMU_SRC := $(wildcard fmus/*.py) $(wildcard models/*.py) $(wildcard fmus/loader/*.c)
+FMU_SRC := $(wildcard fmus/*.py) $(wildcard models/*.py) $(wildcard models/data/*) $(wildcard fmus/loader/*.c)
 DEFAULT_SCENARIO := scenarios/stochastic_first_order.yaml
 
 .PHONY: all env fmus run test bench report clean

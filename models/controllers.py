@@ -59,8 +59,8 @@ Modes (:data:`MODES`):
     where the cell is faster than nominal the optimised gain is kept (it was optimised
     against tracking noise, not limited by the valve). We also tried the pure time
     scaling ``K_i alpha``, ``K_d alpha`` (the exact answer for a time-scaled valve): it made
-    the hump worse (RMS_comp 904 N against the PID's 360 N on the App. D valve, 0.1 ms
-    loop, first 3 s) because the integral, which carries the setting across each
+    the hump worse (RMS_comp 904 N against the PID's 360 N on the invented App. D table
+    used until 2026-12-21, 0.1 ms loop, first 3 s; not re-measured on the study's table) because the integral, which carries the setting across each
     reversal, becomes ten times slower exactly where the valve is slowest. ``zone`` = ``alpha``.
 ``ekf_smc`` (§6.7 feedback linearisation with sliding mode, [43] EKF)
     An extended Kalman filter (:class:`SettingEKF`) estimates the augmented state

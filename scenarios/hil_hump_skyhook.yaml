@@ -1,5 +1,5 @@
 # The §4.7 hardware-in-the-loop setup (cosim report hil): skyhook on the quarter truck over the hump, the damper
-# with the App. D valve (our reconstruction of the measured valve) standing in for the hardware, every component
+# with the App. D valve (the study's measured table, models/data/appendix_d.csv) standing in for the hardware, every component
 # at 1 kHz (the HIL loop rate). The skyhook needs the chassis velocity: vehicle.v_s -> controller.v_s.
 name: hil_hump_skyhook
 description: Skyhook (c_sky 17.5 kN s/m) on the App. D valve damper, one traffic hump at 20 km/h reached at t=0.5 s, 1 kHz.

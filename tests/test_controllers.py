@@ -181,7 +181,8 @@ def test_gain_scheduled_lowers_k_p_on_slow_cells():
     c.switch = "SH"
     tau, zeta, td = schedule("SH", 0.052)
     alpha = (2 * zeta * tau + td) / c.T_ref
-    assert c.alpha(0.052) == pytest.approx(alpha, rel=1e-12) and alpha > 5  # the slow low-velocity cell
+    assert c.alpha(0.052) == pytest.approx(alpha, rel=1e-12) and alpha > 1.9  # S->H compression 0.052 m/s (App. D):
+    # 2 zeta tau + t_d = 16 ms, twice nominal's 8.2 ms
     c.switch = "HM"
     assert c.alpha(1.0) < 1.0  # a fast cell: the optimised gain is kept
 

@@ -15,7 +15,7 @@ Run lengths (:data:`STOP`) cover the first obstacle (brick, hump) and 10 s of th
 stochastic road; ``quick`` shortens them for the test suite.
 
 **The §4.7 hardware-in-the-loop table.** Our stand-in for the hardware is the damper with
-the App. D valve (our reconstruction, the valve as measured). As in the study's HIL test,
+the App. D valve (the study's measured table, `models/data/appendix_d.csv`). As in the study's HIL test,
 a skyhook controller (c_sky 17.5 and 35 kN s/m, the demand total at the wheel) drives
 that damper on the quarter truck over the hump and the step-up road, at 1 kHz (the HIL
 loop rate, every component every 1 ms); the recorded stroke, stroke velocity and voltage
@@ -447,7 +447,7 @@ def hil_markdown(hil: dict, raw: dict) -> str:
            f"(cases won, ours: {v['cases_won']}). The study's conclusion (first order best overall) is "
            f"**{'reproduced' if v['reproduced'] else 'not reproduced'}**.",
            "",
-           "Our 'hardware' is a model (the App. D valve, our reconstruction of the table), so our numbers carry no "
+           "Our 'hardware' is a model (the App. D valve built from the study's table), so our numbers carry no "
            "measurement noise, friction, hysteresis or rig compliance: they are the part of the study's error that "
            "the valve dynamics alone explain, which is why they are smaller than the study's. The replay of the "
            "recorded inputs through the App. D damper reproduces the 'measured' force to "
