@@ -1,12 +1,14 @@
 """Expectations: a scenario's ``expect:`` bounds checked against a run's metrics, as typed records."""
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 
 @dataclass(frozen=True)
 class Check:
-    """One ``expect:`` bound checked: ``min <= value <= max`` (a missing side is unbounded).
+    """One ``expect:`` bound checked: ``min <= value <= max`` (a missing side is unbounded; the bounds are
+    finite, validation refuses NaN and inf ones, and a value that is not finite fails).
 
     ``line`` is the bound's line in the scenario file (or None); ``unit`` the metric's.
     """
@@ -41,7 +43,8 @@ def check_expectations(scenario, metrics: dict) -> list[Check]:
     out = []
     for name, b in scenario.expect.items():
         v = float(values[name])
-        ok = (b.min is None or v >= b.min) and (b.max is None or v <= b.max)
+        # a NaN or inf metric meets no bound (inf would pass a lone min)
+        ok = math.isfinite(v) and (b.min is None or v >= b.min) and (b.max is None or v <= b.max)
         m = scenario.metrics.get(name)
         out.append(Check(name, v, b.min, b.max, bool(ok), b.line, getattr(m, "unit", "1"), b.reason))
     return out

@@ -15,19 +15,31 @@ accelerations).
   the overlap length at the optimal lag. Here ``x`` is the realised signal and
   ``y`` the reference, so a realised force that lags the desired one by ``tau`` has
   ``RMS_comp = 0``.
-* ``ecov_comp`` [52]: ``sqrt(J_min / int x^2 dt)`` over the same overlap.
+* ``ecov_comp`` [52]: ``sqrt(J_min / int x^2 dt)`` over the same overlap; 0 when ``J_min = 0`` (the
+  signals identical at the best lag, also both zero), an error when only ``x`` is zero.
 * ``max_abs``, ``mean``: ``max |x|`` and ``mean(x)``.
 * ``comfort_wk``: ISO 2631-1 Wk frequency-weighted RMS acceleration ``a_w`` [m/s^2]
   (:func:`comfort_wk`).
 
-Each metric's unit is :func:`metric_unit` of its kind and signal unit.
+Each metric's unit is :func:`metric_unit` of its kind and signal unit. A scenario metric's window
+``[t_from, t_to]`` selects the samples within :data:`WINDOW_TOL` of it (:func:`window_mask`);
+validation counts them before t=0 (:func:`window_samples`) and refuses fewer than
+:data:`MIN_WINDOW_SAMPLES`, and :func:`evaluate` refuses such a window and a value that is not
+finite, so that no metric reads NaN or inf.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+#: slack [s] on a metric window's ends (``t_from``, ``t_to``): a sample time within it of an end is inside
+WINDOW_TOL = 1e-12
+#: fewest recorded samples a metric is evaluated on (a single sample has no duration: RMS, mean and VDV of it
+#: would describe nothing of the run)
+MIN_WINDOW_SAMPLES = 2
 
 
 def rms(x: np.ndarray) -> float:
@@ -106,23 +118,87 @@ KINDS: dict[str, Kind] = {
     "ecov": Kind(lambda x, y, dt, o: ecov(y, x), True, "ECOV [49] of signal against reference"),
     "rms_comp": Kind(lambda x, y, dt, o: lag_compensated(x, y, dt, o["max_lag"], o["lag_step"]).rms_comp, True,
                      "time-lag compensated RMS error [50]-[51]"),
-    "ecov_comp": Kind(lambda x, y, dt, o: lag_compensated(x, y, dt, o["max_lag"], o["lag_step"]).ecov_comp, True,
-                      "time-lag compensated ECOV [52]"),
+    "ecov_comp": Kind(lambda x, y, dt, o: _ecov_comp(x, y, dt, o), True, "time-lag compensated ECOV [52]"),
 }
 
 
-def evaluate(metric, result) -> float:
-    """Value of a scenario :class:`~cosim.engine.scenario.Metric` on a :class:`~cosim.engine.results.RunResult`."""
-    t = result.time
+def _ecov_comp(x, y, dt, o) -> float:
+    """ECOV_comp of the metric kind: 0 when the signals are identical at the best lag (no error energy, e.g.
+    both at rest over a short run), an error when only the signal is zero (lag_compensated's NaN)."""
+    r = lag_compensated(x, y, dt, o["max_lag"], o["lag_step"])
+    if np.isfinite(r.ecov_comp):
+        return r.ecov_comp
+    if r.rms_comp == 0.0:
+        return 0.0
+    raise ValueError(f"ecov_comp: the signal is identically zero over the overlap at the best lag ({r.lag:g} s) "
+                     "while the reference is not")
+
+
+def window_mask(t: np.ndarray, t_from: float | None, t_to: float | None) -> np.ndarray:
+    """The samples of times ``t`` [s] inside the window ``[t_from, t_to]`` (a missing end: unbounded), within
+    :data:`WINDOW_TOL` of its ends."""
     sel = np.ones(len(t), bool)
-    if metric.options.get("t_from") is not None:
-        sel &= t >= metric.options["t_from"] - 1e-12
-    if metric.options.get("t_to") is not None:
-        sel &= t <= metric.options["t_to"] + 1e-12
+    if t_from is not None:
+        sel &= t >= t_from - WINDOW_TOL
+    if t_to is not None:
+        sel &= t <= t_to + WINDOW_TOL
+    return sel
+
+
+def window_samples(start: float, step: float, every: int, n_steps: int, t_from: float | None,
+                   t_to: float | None) -> int:
+    """How many of a run's recorded samples lie in the window ``[t_from, t_to]`` (as :func:`window_mask` selects).
+
+    The master records macro steps ``i = 0, every, 2 every, ... <= n_steps`` at times ``start + i * step``;
+    this counts them without building the time vector (a run may record 10^8 rows), exactly: the ends are
+    found from the quotient and then moved with the same floating-point times the master writes.
+    """
+    n_rec = n_steps // every + 1
+    dt = step * every
+
+    def time(j: int) -> float:
+        return start + (j * every) * step
+
+    def index(x: float) -> int:  # a sample index near time x, clamped to 0 .. n_rec - 1
+        q = (x - start) / dt
+        if not q > 0:  # also NaN
+            return 0
+        return n_rec - 1 if q >= n_rec else min(n_rec - 1, int(q))
+
+    lo, hi = 0, n_rec - 1
+    if t_from is not None:
+        lo = max(0, index(t_from - WINDOW_TOL) - 1)
+        while lo < n_rec and time(lo) < t_from - WINDOW_TOL:
+            lo += 1
+    if t_to is not None:
+        hi = min(n_rec - 1, index(t_to + WINDOW_TOL) + 1)
+        while hi >= 0 and time(hi) > t_to + WINDOW_TOL:
+            hi -= 1
+    return max(0, hi - lo + 1)
+
+
+def evaluate(metric, result) -> float:
+    """Value of a scenario :class:`~cosim.engine.scenario.Metric` on a :class:`~cosim.engine.results.RunResult`.
+
+    Raises ValueError when the window ``[t_from, t_to]`` holds fewer than :data:`MIN_WINDOW_SAMPLES`
+    recorded samples (validation refuses such a window before t=0; a result read back may still have
+    fewer rows) and when the value is not finite (an overflow, e.g. the fourth power of VDV), so that no
+    metric reads NaN or inf.
+    """
+    t = result.time
+    sel = window_mask(t, metric.options.get("t_from"), metric.options.get("t_to"))
+    n = int(np.count_nonzero(sel))
+    if n < MIN_WINDOW_SAMPLES:
+        raise ValueError(f"the window holds {n} recorded sample{'s' if n != 1 else ''}, a metric needs at least "
+                         f"{MIN_WINDOW_SAMPLES}")
     x = result[metric.signal][sel]
     y = result[metric.reference][sel] if metric.reference else None
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
-    return float(KINDS[metric.kind].fn(x, y, dt, metric.options))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, once
+        v = float(KINDS[metric.kind].fn(x, y, dt, metric.options))
+    if not math.isfinite(v):
+        raise ValueError(f"the value is not finite ({v}): the signal's values overflow the kind's arithmetic")
+    return v
 
 
 # ---------------------------------------------------------------- spectra and averaging

@@ -26,11 +26,19 @@ parameters ``name[1..n]``. Values are SI otherwise.
 the FMUs. Every problem found is collected and raised at once as
 :class:`~cosim.errors.ScenarioError`, each located by file:line and
 component.variable.
+
+Every number is checked before t=0 (``docs/numbers.md``): Real values finite after unit
+conversion and inside the FMU's declared range; Integers inside the FMI Integer type
+(:data:`FMI_INTEGER_MIN` .. :data:`FMI_INTEGER_MAX`, no wrap); connection gains and offsets and
+``expect:`` bounds finite; at most :data:`MAX_STEPS` steps and :data:`MAX_RECORDED_VALUES`
+recorded values; a record interval inside the run; metric windows ordered, inside the run and
+holding at least two recorded samples.
 """
 from __future__ import annotations
 
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union
@@ -41,6 +49,22 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from ..errors import FMUError, Problem, ScenarioError
 from .fmu import FMUInfo, VarInfo, locate_fmu, read_fmu
 from .units import UnitSyntaxError, convert_string, unit_factor
+
+# --------------------------------------------------------------------------- limits
+
+#: the FMI 2.0 Integer range (``fmi2Integer`` is a 32-bit signed C int): an Integer or Enumeration value
+#: outside it would wrap when set (4294967297 arrives as 1), so it is refused
+FMI_INTEGER_MIN, FMI_INTEGER_MAX = -2**31, 2**31 - 1
+#: most macro steps a run may take: ``(stop - start) / step`` must not exceed the largest FMI Integer
+#: (about 2.1e9; at 1 ms that is 24 days of simulated time)
+MAX_STEPS = FMI_INTEGER_MAX
+#: most values a run may record, rows x (recorded variables + time), 8 bytes each: 1 GiB of float64
+#: (the master holds the record about three times over while it assembles the result)
+MAX_RECORDED_VALUES = 2**27
+#: the step must be at least this many times the floating-point resolution of the run's times, so that
+#: ``start + k * step`` are distinct and evenly spaced to 6 digits
+MIN_STEP_ULPS = 1e6
+
 
 # --------------------------------------------------------------------------- schema
 
@@ -300,6 +324,8 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
         mark = getattr(exc, "problem_mark", None)
         raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
                                      mark.line + 1 if mark else None)]) from None
+    except ValueError as exc:  # a scalar the constructors cannot convert (a bad timestamp, a huge integer)
+        raise ScenarioError([Problem(f"malformed YAML value: {exc}", fname)]) from None
     return data, lines
 
 
@@ -315,6 +341,11 @@ def _syntax_problem(exc: yaml.YAMLError, text: str, fname: str, what: str) -> Pr
     else:
         msg = f"malformed YAML: {getattr(exc, 'problem', None) or exc}"
     return Problem(msg, fname, line)
+
+
+#: an integer literal longer than this is refused while reading (Python refuses to convert more than 4300
+#: digits; far beyond the FMI Integer range and the 64-bit float range, 309 digits, anyway)
+_MAX_INT_DIGITS = 400
 
 
 class _NodeCheck:
@@ -354,6 +385,9 @@ class _NodeCheck:
         elif isinstance(n, yaml.SequenceNode):
             children = n.value
         else:
+            if n.tag == "tag:yaml.org,2002:int" and len(n.value) > _MAX_INT_DIGITS and first:
+                self.problems.append(Problem(f"integer of {len(n.value)} digits: beyond any FMI Integer or Real",
+                                             fname, n.start_mark.line + 1))
             return
         stack.add(id(n))
         for c in children:
@@ -478,7 +512,7 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ValueError(f"--set expects component.parameter=value, got {text!r}")
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError):  # ValueError: a scalar YAML cannot convert (a huge integer, a bad date)
         value = raw
     return key.strip(), value
 
@@ -735,6 +769,11 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
             continue
         src_ref, dst_ref, gain, offset, conv = refs
         attempted.add(dst_ref.strip())
+        nonfinite = [(n, v) for n, v in (("gain", gain), ("offset", offset)) if not math.isfinite(v)]
+        for n, v in nonfinite:  # NaN or inf would reach the input and fail the run at t=0 in another variable
+            ctx.add(f"{n} of {src_ref} -> {dst_ref} must be a finite number, got {v}", *loc, n, where=dst_ref)
+        if nonfinite:
+            continue
         s = _port(ctx, comps, src_ref, loc, "output")
         d = _port(ctx, comps, dst_ref, loc, "input")
         if s is None or d is None:
@@ -753,6 +792,10 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
             a = gain * ug * s.scale
             b = gain * (ug * s.shift + uo) + offset
             gain, offset = a / d.scale, (b - d.shift) / d.scale
+            if not (math.isfinite(gain) and math.isfinite(offset)):
+                ctx.add(f"gain/offset of {s.name} -> {d.name} overflow with the unit conversion [{s.our_unit}] -> "
+                        f"[{d.our_unit}]: combined gain {gain}, offset {offset}", *loc, where=d.name)
+                continue
         elif (gain, offset) != (1.0, 0.0):
             ctx.add(f"gain/offset need Real variables, {d.name} is {d.var.type}", *loc, where=d.name)
             continue
@@ -821,9 +864,9 @@ def _check_experiment(ctx: _Ctx, comps) -> Experiment:
     elif not e.stop > e.start:
         ctx.add(f"stop must be > start, got start={e.start}, stop={e.stop}", "experiment", "stop",
                 where="experiment.stop")
-    else:
+    elif (n := _step_count(ctx, e)) is not None:
         ratio = (e.stop - e.start) / e.step
-        n_steps = int(round(ratio))
+        n_steps = n
         if not math.isclose(ratio, n_steps, rel_tol=1e-9, abs_tol=1e-9) or n_steps < 1:
             ctx.add(f"step {e.step} s does not divide the interval [{e.start}, {e.stop}] s into whole steps "
                     f"({ratio:.6g} steps)", "experiment", "step", where="experiment.step")
@@ -854,6 +897,33 @@ def _check_experiment(ctx: _Ctx, comps) -> Experiment:
     return Experiment(e.start, e.stop, e.step, n_steps, e.algorithm, order, multiples)
 
 
+def _blame(ctx: _Ctx, paths: list[tuple], default: tuple | None = None) -> tuple:
+    """The document path to locate a problem that several fields make together: the first of ``paths`` that
+    an override set (``--stop 1e300`` is named, not the file's step), else ``default`` (else the first)."""
+    return next((p for p in paths if p in ctx.marks), default or paths[0])
+
+
+def _step_count(ctx: _Ctx, e: ExperimentSpec) -> int | None:
+    """The rounded number of steps of finite ``start < stop`` and ``step > 0``, or None with the problem recorded:
+    more than :data:`MAX_STEPS` steps, or a step below the time resolution at the run's times."""
+    span = e.stop - e.start
+    ratio = span / e.step
+    f = _blame(ctx, [("experiment", "step"), ("experiment", "stop"), ("experiment", "start")])[1]
+    if not math.isfinite(span) or not math.isfinite(ratio) or ratio >= MAX_STEPS + 0.5:
+        ctx.add(f"{f} {getattr(e, f)} s: the interval [{e.start}, {e.stop}] s at step {e.step} s is {ratio:.3g} steps, "
+                f"more than the {MAX_STEPS} a run may take (at this step, stop - start <= {MAX_STEPS * e.step:.3g} s)",
+                "experiment", f, where=f"experiment.{f}")
+        return None
+    tmax = max(abs(e.start), abs(e.stop))
+    if e.step < MIN_STEP_ULPS * math.ulp(tmax):
+        ctx.add(f"step {e.step} s is too fine for times near {tmax:g} s (their resolution is {math.ulp(tmax):.3g} s): "
+                f"the step must be at least {MIN_STEP_ULPS * math.ulp(tmax):.3g} s for distinct, evenly spaced times",
+                *_blame(ctx, [("experiment", "step"), ("experiment", "start"), ("experiment", "stop")]),
+                where="experiment.step")
+        return None
+    return int(round(ratio))
+
+
 def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port], int]:
     """Recorded variables are Real outputs or locals; the interval is a whole number of steps."""
     spec = ctx.spec
@@ -873,8 +943,13 @@ def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port],
             continue
         if p.name not in [r.name for r in rec]:
             rec.append(p)
+    n_problems = len(ctx.problems)
     if spec.record.interval is not None and not (math.isfinite(spec.record.interval) and spec.record.interval > 0):
         ctx.add(f"record interval must be a finite time > 0 s, got {spec.record.interval}", "record", "interval",
+                where="record.interval")
+    elif spec.record.interval is not None and exp.n_steps and spec.record.interval > exp.stop - exp.start:
+        ctx.add(f"record interval {spec.record.interval} s is longer than the run ({exp.stop - exp.start:g} s, "
+                f"from {exp.start} to {exp.stop} s): only the start would be recorded", "record", "interval",
                 where="record.interval")
     elif spec.record.interval is not None and exp.n_steps:
         r = spec.record.interval / exp.step
@@ -883,6 +958,18 @@ def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port],
             ctx.add(f"record interval {spec.record.interval} s must be a whole multiple of the step {exp.step} s",
                     "record", "interval", where="record.interval")
             record_every = 1
+    if exp.n_steps and rec and len(ctx.problems) == n_problems:  # the size of a record whose interval is valid
+        rows = exp.n_steps // record_every + 1
+        values = rows * (len(rec) + 1)
+        if values > MAX_RECORDED_VALUES:
+            ctx.add(f"recording {len(rec)} variables every {exp.step * record_every:g} s for {exp.stop - exp.start:g} s "
+                    f"is {rows} rows, {values} values ({values * 8 / 2**30:.3g} GiB), more than the "
+                    f"{MAX_RECORDED_VALUES} ({MAX_RECORDED_VALUES * 8 / 2**30:g} GiB) a run may record: record fewer "
+                    "variables or a longer record.interval",
+                    *_blame(ctx, [("record", "interval"), ("record", "variables"), ("experiment", "stop"),
+                                  ("experiment", "step"), ("experiment", "start")],
+                            ("record", "interval") if spec.record.interval is not None else ("record",)),
+                    where="record")
     return rec, record_every
 
 
@@ -923,7 +1010,59 @@ def _check_metric(ctx: _Ctx, mname: str, m: MetricSpec, rec_names: set, exp: Exp
         ctx.add(f"max_lag {m.max_lag} s must be shorter than the run ({exp.stop - exp.start} s)", *loc, "max_lag",
                 where=where)
         ok = False
+    if ok and exp.n_steps:
+        ok = _check_window(ctx, m, loc, where, exp, record_every)
+    if ok and m.kind == "comfort_wk" and exp.n_steps and not 1.0 / dt_rec > 200.0:
+        ctx.add(f"comfort_wk (ISO 2631-1 Wk) needs samples faster than 200 Hz, i.e. a record interval below 5 ms; "
+                f"got {dt_rec:g} s", *loc, "kind", where=where)
+        ok = False
     return ok
+
+
+def _check_window(ctx: _Ctx, m: MetricSpec, loc: tuple, where: str, exp: Experiment, record_every: int) -> bool:
+    """The window ``[t_from, t_to]`` is ordered, lies inside the run ``[start, stop]`` (within
+    :data:`~cosim.engine.metrics.WINDOW_TOL`) and holds at least two recorded samples (and, for the
+    lag-compensated kinds, more samples than the largest lag). A window reaching past the run would be
+    cut silently, its metric then describing less than it says."""
+    from .metrics import MIN_WINDOW_SAMPLES, WINDOW_TOL, window_samples
+
+    t_from, t_to = m.t_from, m.t_to
+    if t_from is None and t_to is None:
+        return True
+    if t_from is not None and t_to is not None and t_from > t_to:
+        ctx.add(f"t_from {t_from} s is after t_to {t_to} s: the window is empty", *loc, "t_from",
+                where=f"{where}.t_from")
+        return False
+    if t_from is not None and t_from > exp.stop:
+        ctx.add(f"t_from {t_from} s is after the run's stop ({exp.stop} s): the window is empty", *loc, "t_from",
+                where=f"{where}.t_from")
+        return False
+    if t_to is not None and t_to < exp.start:
+        ctx.add(f"t_to {t_to} s is before the run's start ({exp.start} s): the window is empty", *loc, "t_to",
+                where=f"{where}.t_to")
+        return False
+    outside = [(f, v, rel, end, t) for f, v, rel, end, t in
+               (("t_from", t_from, "before", "start", exp.start), ("t_to", t_to, "after", "stop", exp.stop))
+               if v is not None and (v < t - WINDOW_TOL if f == "t_from" else v > t + WINDOW_TOL)]
+    for f, v, rel, end, t in outside:
+        ctx.add(f"{f} {v} s is {rel} the run's {end} ({t} s): a window must lie inside the run "
+                f"[{exp.start}, {exp.stop}] s", *loc, f, where=f"{where}.{f}")
+    if outside:
+        return False
+    n = window_samples(exp.start, exp.step, record_every, exp.n_steps, t_from, t_to)
+    dt_rec = exp.step * record_every
+    lo = exp.start if t_from is None else t_from
+    hi = exp.stop if t_to is None else t_to
+    if n < MIN_WINDOW_SAMPLES:
+        ctx.add(f"the window [{lo:g}, {hi:g}] s holds {n} recorded sample{'s' if n != 1 else ''} (one every "
+                f"{dt_rec:g} s from {exp.start:g} s); a metric needs at least {MIN_WINDOW_SAMPLES}", *loc,
+                "t_from" if m.t_from is not None else "t_to", where=where)
+        return False
+    if m.kind.endswith("_comp") and int(math.floor(m.max_lag / dt_rec + 1e-9)) >= n:
+        ctx.add(f"max_lag {m.max_lag} s must be shorter than the window [{lo:g}, {hi:g}] s ({n} samples, one every "
+                f"{dt_rec:g} s)", *loc, "max_lag", where=where)
+        return False
+    return True
 
 
 def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: int,
@@ -965,6 +1104,10 @@ def _check_expect(ctx: _Ctx) -> dict[str, Bound]:
             ctx.add(f"expectation on undefined metric {mname!r}", "expect", mname, where=where)
         elif b.min is None and b.max is None:
             ctx.add("an expectation needs min and/or max", "expect", mname, where=where)
+        elif bad := [(n, v) for n, v in (("min", b.min), ("max", b.max)) if v is not None and not math.isfinite(v)]:
+            for n, v in bad:
+                ctx.add(f"{n} must be a finite number, got {v} (leave {n} out for no {'lower' if n == 'min' else 'upper'} "
+                        "bound)", "expect", mname, n, where=f"{where}.{n}")
         elif b.min is not None and b.max is not None and b.min > b.max:
             ctx.add(f"min {b.min} > max {b.max}", "expect", mname, where=where)
         else:
@@ -1031,18 +1174,28 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
         if isinstance(value, bool):
             raise ValueError(f"{pname} is Real, got boolean {value}")
         if isinstance(value, (int, float)):
-            return [ParamValue(vi, float(value))]
+            try:
+                v = float(value)
+            except OverflowError:  # an integer literal beyond the float range
+                raise ValueError(f"{pname} = an integer of about 1e{int(value.bit_length() * math.log10(2))} is too "
+                                 f"large for a Real (64-bit float, at most {sys.float_info.max:.6g})") from None
+            return [ParamValue(vi, _finite(vi, pname, v, value))]
         if isinstance(value, str):
             try:
-                return [ParamValue(vi, convert_string(value, vi.unit))]
+                v = convert_string(value, vi.unit)
             except UnitSyntaxError:
                 raise ValueError(f"{pname} is Real [{vi.unit or '1'}], cannot read {value!r} as a number with unit") from None
             except ValueError:
                 raise ValueError(f"mismatched units: {pname} is in {vi.unit or '1'}, got {value!r}") from None
+            return [ParamValue(vi, _finite(vi, pname, v, value))]
         raise ValueError(f"{pname} is Real, got {type(value).__name__} {value!r}")
     if t in ("Integer", "Enumeration"):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{pname} is Integer, got {value!r}")
+            raise ValueError(f"{pname} is Integer, got {_show(value)}")
+        if not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
+            wrapped = (value - FMI_INTEGER_MIN) % 2**32 + FMI_INTEGER_MIN
+            raise ValueError(f"{pname} = {value} is outside the FMI {t} range [{FMI_INTEGER_MIN}, {FMI_INTEGER_MAX}] "
+                             f"(32-bit signed); the FMU would receive {wrapped}")
         return [ParamValue(vi, int(value))]
     if t == "Boolean":
         if not isinstance(value, bool):
@@ -1053,6 +1206,25 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
             raise ValueError(f"{pname} is String, got {type(value).__name__} {value!r}")
         return [ParamValue(vi, str(value))]
     raise ValueError(f"{pname}: unsupported type {t}")
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut in the middle when longer than ``limit`` characters (a 5000-digit ``--set`` value)."""
+    r = repr(value)
+    return r if len(r) <= limit else f"{r[:limit // 2]}...{r[-10:]} ({len(r)} characters)"
+
+
+def _finite(vi: VarInfo, pname: str, v: float, given: Any) -> float:
+    """``v`` (``given`` converted to the variable's unit) if finite, else ValueError: FMI Real values are
+    finite, and a unit conversion may overflow (``"1e400 km/h"``, ``"1e308 km"`` in m)."""
+    if math.isfinite(v):
+        return v
+    if math.isnan(v):
+        raise ValueError(f"{pname} is NaN")
+    if isinstance(given, str) and given.strip().lower().lstrip("+-") not in ("inf", "infinity"):
+        raise ValueError(f"{pname} = {_show(given)} is {v} {vi.unit or '1'} after unit conversion: a Real value must be "
+                         f"finite (magnitude at most {sys.float_info.max:.6g})")
+    raise ValueError(f"{pname} = {v}: a Real value must be finite")
 
 
 def _feedthrough_graph(comps: dict[str, Component], conns: list[Connection]) -> dict[str, list[str]]:
