@@ -87,3 +87,25 @@ def test_a_failed_extraction_leaves_no_folder(tmp_path, monkeypatch):
     with pytest.raises(FMUError, match=r"Bad.fmu: cannot extract: BadZipFile"):
         fmu_mod.extracted_dir(bad)
     assert list(root.iterdir()) == []
+
+
+def test_ssp_runs_from_any_case_a_folder_or_its_ssd_and_names_the_archive(fmu_dir, tmp_path):
+    """``X.SSP`` was read as YAML, a folder said 'Is a directory', and summary.json named the FMUs by their
+    deleted temporary paths."""
+    import json
+
+    ssp = tmp_path / "H.SSP"
+    r = cli("export-ssp", ROOT / "scenarios" / "hump_passive.yaml", "-o", ssp)
+    assert r.returncode == 0, r.stderr
+    r = cli("run", ssp, "-q", "--stop", "0.2", "--out", tmp_path / "a")
+    assert r.returncode in (0, 1), r.stderr
+    md = json.loads((tmp_path / "a" / "summary.json").read_text())["metadata"]
+    assert md["file"] == str(ssp) and md["components"]["road"]["fmu"] == f"{ssp}!/resources/Road.fmu"
+    assert len(md["components"]["road"]["fmu_sha256"]) == 64
+    unz = tmp_path / "unz"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(unz)
+    for src in (unz, unz / "SystemStructure.ssd"):
+        r = cli("run", src, "-q", "--stop", "0.2", "--out", tmp_path / "b")
+        assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
+    assert sorted(p.name for p in unz.iterdir()) == ["SystemStructure.ssd", "resources"]  # left as it was

@@ -137,7 +137,7 @@ class Result:
 def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
     """A validated :class:`~cosim.engine.scenario.Scenario` from a YAML path, an SSP archive or Python objects.
 
-    ``scenario`` may be a path (``.yaml``, ``.ssp``), a mapping of the YAML schema
+    ``scenario`` may be a path (``.yaml``, ``.ssp``, an unzipped SSP folder or its ``.ssd``), a mapping of the YAML schema
     (components, connections, experiment, ...), or a Scenario (``set`` then re-validates
     its document with the new values). ``set``: ``{"component.parameter": value,
     "experiment.stop": value}``; problems in it are located as ``origin``.
@@ -149,9 +149,10 @@ def load_scenario(scenario, set: dict | None = None, origin: str = "set="):
         return scenario.with_overrides(set, origin=origin) if set else scenario
     if isinstance(scenario, dict):
         return _load(scenario, overrides=set, origin=origin)
+    from .engine.ssp import import_ssp, is_ssp_source
+
     path = Path(scenario)
-    if path.suffix == ".ssp":
-        from .engine.ssp import import_ssp
+    if is_ssp_source(path):  # an .ssp archive, an unzipped SSP folder or its .ssd
 
         exp = dict(set or {})
         sc = import_ssp(path, step=exp.pop("experiment.step", None), stop=exp.pop("experiment.stop", None),

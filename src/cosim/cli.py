@@ -80,7 +80,9 @@ def _run(args) -> int:
         raise UsageError(f"--precision: must be 1..17 significant digits, got {args.precision}")
     sets = _overrides(args)
     _input_file(args.scenario, "scenario", folders_ok=True)
-    if str(args.scenario).endswith(".ssp"):
+    from .engine.ssp import is_ssp_source
+
+    if is_ssp_source(args.scenario):  # an .ssp archive, an unzipped SSP folder or its .ssd (any case)
         from .engine.ssp import open_ssp
 
         with open_ssp(Path(args.scenario), step=args.step, stop=args.stop,
@@ -235,7 +237,13 @@ def _export_ssp(args) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         sets[k] = v
-    path = export_ssp(load_scenario(args.scenario, overrides=sets or None, origin="--set"), Path(args.output))
+    scenario = load_scenario(args.scenario, overrides=sets or None, origin="--set")
+    path = export_ssp(scenario, Path(args.output), single_rate=args.single_rate)
+    if args.single_rate:
+        from .engine.ssp import single_rate_changes
+
+        for line in single_rate_changes(scenario):
+            print(f"cosim: note: single-rate export: {line}", file=sys.stderr)
     print(f"ssp        {path}")
     return 0
 
@@ -536,8 +544,10 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("scenario")
     ex.add_argument("-o", "--output", required=True)
     ex.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE",
-                    help="override a parameter or experiment field before export, as run --set (e.g. "
-                         "'experiment.step_multiples={}' for a multi-rate scenario, which SSP 1.0 cannot hold)")
+                    help="override a parameter or experiment field before export, as run --set")
+    ex.add_argument("--single-rate", action="store_true",
+                    help="export a multi-rate scenario with every component at the base step (SSP 1.0 has one "
+                         "step); the changes are printed")
     cmd("list", "list the shipped scenarios and sweeps with one-line descriptions", _list)
     i = cmd("info", "show an FMU's variables (arrays on one line)", _info)
     i.add_argument("fmu", help="FMU file or name of a built FMU")

@@ -352,14 +352,18 @@ class Master:
         comps = {}
         for name, c in s.components.items():
             md = c.info.md
-            comps[name] = {"fmu": str(c.fmu_path), "guid": md.guid, "model": md.modelName,
+            member = (getattr(s, "origin", None) or {}).get("fmus", {}).get(name)
+            # an FMU extracted from an SSP archive is named inside the archive, not by its temporary path
+            comps[name] = {"fmu": f"{s.origin['ssp']}!/{member}" if member else str(c.fmu_path),
+                           "fmu_sha256": self.identity["fmus"].get(name), "guid": md.guid, "model": md.modelName,
                            "generation_tool": md.generationTool, "version": md.version,
                            "parameters": {p.var.name: p.value for p in c.params}}
         from .runfolder import now
 
         return {
             "run_id": self.run_id, "started": self.started, "finished": now(), "identity": self.identity,
-            "scenario": s.name, "file": str(s.file) if s.file else None, "description": s.description,
+            "scenario": s.name, "description": s.description,
+            "file": str(s.file) if s.file else (getattr(s, "origin", None) or {}).get("ssp"),
             "algorithm": e.algorithm, "order": list(e.order),
             "step_multiples": {n: int(e.step_multiples.get(n, 1)) for n in e.order}, "start": e.start, "stop": e.stop, "step": e.step,
             "n_steps": e.n_steps, "steps_done": last_step, "record_interval": e.step * s.record_every,
