@@ -27,7 +27,7 @@ connections:
   - vehicle.q -> damper.q
 experiment: {start: 0.0, stop: 2.5, step: 0.001, algorithm: gauss-seidel}
 record:
-  variables: [controller.F_d, damper.F, vehicle.v, vehicle.v_s, vehicle.a_d, controller.u, controller.sat, damper.valve_t_d]
+  variables: [controller.F_d, damper.F, vehicle.v, vehicle.v_s, vehicle.a_d, controller.u, controller.sat, damper.valve_t_d, vehicle.F_tire]
 metrics:
   rms_a_d: {kind: rms, signal: vehicle.a_d}
   aw_a_d: {kind: comfort_wk, signal: vehicle.a_d}

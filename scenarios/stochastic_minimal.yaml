@@ -28,7 +28,7 @@ connections:
   - vehicle.q -> damper.q
 experiment: {start: 0.0, stop: 60, step: 0.0001, algorithm: gauss-seidel, step_multiples: {road: 10}}
 record:
-  variables: [controller.F_d, damper.F, vehicle.v, vehicle.q, vehicle.a_d, damper.f, controller.u]
+  variables: [controller.F_d, damper.F, vehicle.v, vehicle.q, vehicle.a_d, damper.f, controller.u, vehicle.F_tire]
   interval: 0.001
 metrics:
   rms_F_d: {kind: rms, signal: controller.F_d}

@@ -22,7 +22,7 @@ connections:
   - {from: vehicle.q, to: damper.q, offset: 0.2}
 experiment: {start: 0.0, stop: 60, step: 0.001, algorithm: gauss-seidel}
 record:
-  variables: [damper.F, damper.T_gas, vehicle.v, vehicle.q, vehicle.a_d]
+  variables: [damper.F, damper.T_gas, vehicle.v, vehicle.q, vehicle.a_d, vehicle.F_tire]
   interval: 0.001
 metrics:
   rms_F: {kind: rms, signal: damper.F}

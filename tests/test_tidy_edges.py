@@ -109,3 +109,21 @@ def test_ssp_runs_from_any_case_a_folder_or_its_ssd_and_names_the_archive(fmu_di
         r = cli("run", src, "-q", "--stop", "0.2", "--out", tmp_path / "b")
         assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
     assert sorted(p.name for p in unz.iterdir()) == ["SystemStructure.ssd", "resources"]  # left as it was
+
+
+def test_an_fmu_that_is_a_zip_bomb_is_refused_before_extraction(tmp_path, monkeypatch):
+    """64 MiB of zeros in a 64 kB FMU (ratio about 1000:1, over the 200:1 limit): nothing is written."""
+    from cosim.engine import fmu as fmu_mod
+    from cosim.errors import FMUError
+
+    root = tmp_path / "root"
+    root.mkdir()
+    monkeypatch.setenv(fmu_mod.EXTRACT_ROOT_ENV, str(root))
+    bomb = tmp_path / "Bomb.fmu"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("resources/zeros.bin", b"\0" * (64 << 20))
+    assert bomb.stat().st_size < 200_000
+    with pytest.raises(FMUError, match=r"Bomb.fmu: member 'resources/zeros.bin' .*ratio"):
+        fmu_mod.extracted_dir(bomb)
+    assert list(root.iterdir()) == []

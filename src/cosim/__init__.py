@@ -26,6 +26,7 @@ _LAZY = {
     "SweepResult": "workflows.sweep", "Case": "workflows.sweep",
     "CosimError": "errors", "ScenarioError": "errors", "SimulationError": "errors", "FMUError": "errors",
     "MetricError": "errors", "diagnose": "workflows.diagnose", "DiagnoseResult": "workflows.diagnose",
+    "compare": "comparison", "Comparison": "comparison",
 }
 __all__ = sorted(_LAZY) + ["__version__"]
 

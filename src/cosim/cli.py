@@ -226,6 +226,18 @@ def _keep(result, folder, formats, precision, what: str) -> None:
     print(f"{what}{t} written to {folder.path}", file=sys.stderr)
 
 
+def _compare(args) -> int:
+    from .comparison import compare
+
+    cmp = compare(args.runs, out=Path(args.out) if args.out else None, labels=args.label or None,
+                  plots=not args.no_plots)
+    print(f"reference  {cmp.labels[0]} (deltas are each run minus it)")
+    print(cmp.table_text())
+    for p in cmp.paths:
+        print(f"{'plot' if p.suffix == '.png' else 'table':<10} {p}")
+    return 0
+
+
 def _export_ssp(args) -> int:
     from .engine.scenario import load_scenario, parse_override
     from .engine.ssp import export_ssp
@@ -548,6 +560,11 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--single-rate", action="store_true",
                     help="export a multi-rate scenario with every component at the base step (SSP 1.0 has one "
                          "step); the changes are printed")
+    cp = cmd("compare", "compare results folders: metric deltas with units, overlaid plots", _compare)
+    cp.add_argument("runs", nargs="+", metavar="RUN", help="results folders; the first is the reference")
+    cp.add_argument("--out", help="folder for compare.csv, compare.json and the plots (default: print only)")
+    cp.add_argument("--label", action="append", help="a label per run, in order (default: folder names)")
+    cp.add_argument("--no-plots", action="store_true", help="write the tables only")
     cmd("list", "list the shipped scenarios and sweeps with one-line descriptions", _list)
     i = cmd("info", "show an FMU's variables (arrays on one line)", _info)
     i.add_argument("fmu", help="FMU file or name of a built FMU")

@@ -185,6 +185,12 @@ def extracted_dir(path: Path) -> str:
     key = (str(path), Path(path).stat().st_mtime)
     with _EXTRACT_LOCK:
         if key not in _EXTRACTED or not Path(_EXTRACTED[key]).is_dir():
+            from .ssp import MAX_BYTES, MAX_RATIO, _zip_limit_problems
+
+            # a zip bomb is refused from its headers before anything is written (the limits of an SSP import)
+            bomb = _zip_limit_problems(Path(path), str(path), "fmu", MAX_BYTES, MAX_RATIO)
+            if bomb:
+                raise FMUError(str(bomb[0]))
             folder = _extraction_folder() or tempfile.mkdtemp(prefix="fmpy-")
             try:
                 _EXTRACTED[key] = extract(str(path), folder)
