@@ -26,7 +26,7 @@ _LAZY = {
     "SweepResult": "workflows.sweep", "Case": "workflows.sweep",
     "CosimError": "errors", "ScenarioError": "errors", "SimulationError": "errors", "FMUError": "errors",
     "MetricError": "errors", "diagnose": "workflows.diagnose", "DiagnoseResult": "workflows.diagnose",
-    "compare": "comparison", "Comparison": "comparison",
+    "compare": "comparison", "Comparison": "comparison", "DiagnoseError": "workflows.diagnose",
 }
 __all__ = sorted(_LAZY) + ["__version__"]
 

@@ -488,12 +488,15 @@ def _sweep(args) -> int:
 
 
 def _diagnose(args) -> int:
-    from .workflows.diagnose import diagnose
+    from .workflows.diagnose import check_options, diagnose
     from .engine.results import prepare_out_dir
 
+    check_options(args.fs, args.min_gain, args.max_effects, args.duration)  # exit 2 before the folder is made
+    _input_file(args.data, "rig record")
     prepare_out_dir(Path(args.out))
     say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
-    rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, progress=say)
+    rep = diagnose(args.data, args.out, fs=args.fs, min_gain=args.min_gain, max_effects=args.max_effects,
+                   duration=args.duration, progress=say)
     b, f = rep["baseline"]["nrmse"], rep["final"]["nrmse"]
     print(f"baseline   nrmse {b:.4f} (held-out {rep['baseline']['nrmse_held']:.4f})")
     for s in rep["steps"]:
@@ -588,6 +591,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="records sampled above 1.5x this rate [Hz] keep every k-th sample (default 1000)")
     dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.05,
                     help="relative held-out improvement needed to accept an effect (default 0.05)")
+    dg.add_argument("--max-effects", dest="max_effects", type=int, default=3,
+                    help="catalogue effects added at most (default 3; 0: the baseline only)")
+    dg.add_argument("--duration", type=float, default=None,
+                    help="analyse only the first DURATION seconds of the record [s] (default: all of it, at most "
+                         "60 000 samples after decimation)")
     rep = cmd("report", "study: all study scenarios; controllers: every controller mode and the HIL table; "
                         "hil: the §4.7 HIL table only. Writes report.md, report.json and figures", _report)
     rep.add_argument("what", choices=["study", "controllers", "hil"])

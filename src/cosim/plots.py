@@ -8,15 +8,29 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .engine.results import RunResult  # noqa: E402
+from .engine.results import RunResult, atomic_write  # noqa: E402
+
+
+def save_png(fig, path, **savefig_kw) -> Path:
+    """Write ``fig`` to ``path`` as PNG, all or nothing, and close it (also on an error).
+
+    The image is rendered into a temporary file beside ``path`` (explicit ``format="png"``: the
+    temporary name has no ``.png`` suffix) that replaces ``path`` only when complete
+    (:func:`cosim.engine.results.atomic_write`): a full disk, a rendering error or an interrupt leaves
+    ``path`` as it was (absent, or the previous complete image) and no temporary file. A write error is
+    raised as :class:`~cosim.errors.OutputError` naming ``path``. ``savefig_kw`` go to ``fig.savefig``."""
+    path = Path(path)
+    try:
+        atomic_write(path, lambda fh: fig.savefig(fh, format="png", **savefig_kw), mode="wb")
+    finally:
+        plt.close(fig)
+    return path
 
 
 def _save(fig, path) -> Path:
-    """Lay out, write as PNG and close ``fig``."""
+    """Lay out, write as PNG (all or nothing, :func:`save_png`) and close ``fig``."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_png(fig, path, dpi=110)
 
 
 def _label(result: RunResult, name: str) -> str:

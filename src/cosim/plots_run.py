@@ -2,7 +2,8 @@
 
 ``cosim run X.yaml --plots``, ``cosim plot DIR [kind ...]`` or ``Result.plot(...)``
 call :func:`run_plots`, which draws every kind in :data:`KINDS` that the recorded
-signals allow (a kind whose signals are missing is skipped):
+signals allow (a kind whose signals are missing is skipped; one asked for by name says
+why it cannot be drawn, :func:`run_plots`):
 
 * ``time`` - every recorded signal over time. Records longer than
   :data:`LONG_RECORD` seconds are drawn as a min/max envelope (one band per
@@ -45,7 +46,8 @@ KINDS = ("time", "tracking", "events", "comfort_psd", "force_velocity", "work_lo
 
 
 class PlotError(CosimError, ValueError):
-    """An unknown plot kind (names the kinds there are)."""
+    """An unknown plot kind (names the kinds there are), or kinds asked for by name of which none can be
+    drawn from the run (names each with the reason, :func:`run_plots`)."""
 
     exit_code = 2
 
@@ -60,10 +62,11 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
+    """Lay out ``fig``, write it as PNG all or nothing (:func:`cosim.plots.save_png`) and close it."""
+    from .plots import save_png
+
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    return Path(path)
+    return save_png(fig, path, dpi=110, bbox_inches="tight")
 
 
 # ---------------------------------------------------------------------- signals
@@ -327,22 +330,92 @@ _FUNCS = {"time": plot_time, "tracking": plot_tracking, "events": plot_events, "
           "force_velocity": plot_force_velocity, "work_loop": plot_work_loop}
 
 
+def _recorded(run) -> str:
+    """The recorded variables with their units, for a message (at most 8 named)."""
+    names = [f"{n} [{run.units.get(n) or '1'}]" for n in run.data]
+    return ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "") if names else "nothing"
+
+
+def why_not(run, kind: str, sig: dict | None = None) -> str | None:
+    """Why plot ``kind`` cannot be drawn from ``run`` (a sentence naming what is missing), or None if it can."""
+    sig = _signals(run) if sig is None else sig
+    if len(run.time) < 2:
+        return f"the run recorded {len(run.time)} output time{'s' if len(run.time) != 1 else ''}, a plot needs two"
+    rec = f"recorded: {_recorded(run)}"
+    if kind == "time":
+        return None if run.data else "no variable was recorded"
+    if kind == "tracking":
+        miss = [w for w, k in (("a desired force *.F_d [N]", "F_d"), ("a realised force *.F [N]", "F")) if not sig[k]]
+        return f"needs {' and '.join(miss)} ({rec})" if miss else None
+    if kind == "events":
+        if not (sig["F"] or sig["a_d"]):
+            return f"needs a force *.F [N] or a driver acceleration *.a_d [m/s2] ({rec})"
+        if _events(run):
+            return None
+        roads = [c.get("parameters", {}).get("profile", "stochastic (the Road FMU's default)")
+                 for c in run.metadata.get("components", {}).values()
+                 if c.get("model") == "Road" or "profile" in c.get("parameters", {})]
+        if any(p in ("brick", "hump") for p in roads):
+            return (f"the obstacles (t1, t2) are reached outside the record {float(run.time[0]):g} .. "
+                    f"{float(run.time[-1]):g} s")
+        prof = ", ".join(sorted({str(p) for p in roads})) if roads else None
+        return ("the road has no obstacle to zoom on: events are drawn for the brick and hump profiles"
+                + (f", this run's road profile is {prof}" if prof else ", and this run names no road profile")
+                + " (draw 'time' instead)")
+    if kind == "comfort_psd":
+        if not sig["a_d"]:
+            return f"needs a driver acceleration *.a_d [m/s2] ({rec})"
+        fs = 1.0 / float(run.time[1] - run.time[0])
+        if len(run.time) < 16 or fs <= 200.0:
+            return (f"needs at least 16 output times at more than 200 Hz (the Wk filter reaches 80 Hz), the run "
+                    f"has {len(run.time)} at {fs:g} Hz")
+        return None
+    if kind == "force_velocity":
+        miss = [w for w, k in (("a stroke velocity *.v [m/s]", "v"), ("a force *.F [N]", "F")) if not sig[k]]
+        return f"needs {' and '.join(miss)} ({rec})" if miss else None
+    if kind == "work_loop":
+        miss = [w for w, k in (("a stroke *.q [m]", "q"), ("a force *.F [N]", "F")) if not sig[k]]
+        return f"needs {' and '.join(miss)} ({rec})" if miss else None
+    raise PlotError(f"plot kind: must be one of {', '.join(KINDS)}, got {kind}")
+
+
 def run_plots(run, out: Path, kinds=None, reference=None) -> list[Path]:
     """Draw ``kinds`` (default all of :data:`KINDS`) of a :class:`~cosim.engine.results.RunResult` into ``out``.
 
-    ``reference`` is a passive run's RunResult for the comfort PSD. Kinds whose signals
-    were not recorded are skipped. Raises :class:`PlotError` for an unknown kind.
+    ``reference`` is a passive run's RunResult for the comfort PSD. Returns the paths written;
+    each PNG is written all or nothing (:func:`cosim.plots.save_png`).
+
+    A kind that cannot be drawn from what the run recorded (:func:`why_not`: signals not
+    recorded, a road without obstacles for ``events``, a too coarse output grid for
+    ``comfort_psd``):
+
+    * with the default ``kinds`` (all that apply) it is skipped without a word;
+    * when named in ``kinds`` and at least one named kind is drawn, the others are listed
+      with their reasons in one warning on stderr (``cosim: warning: plot kind events not
+      drawn: ...``) and the drawn ones are returned;
+    * when none of the named kinds can be drawn, :class:`PlotError` (exit code 2) lists each
+      with its reason, and nothing is written.
+
+    Raises :class:`PlotError` for an unknown kind, before anything is drawn.
     """
-    kinds = list(kinds or KINDS)
+    named = bool(kinds)
+    kinds = list(dict.fromkeys(kinds or KINDS))
     bad = [k for k in kinds if k not in _FUNCS]
     if bad:
         raise PlotError(f"plot kind: must be one of {', '.join(KINDS)}, got {', '.join(bad)}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    if len(run.time) < 2:
-        return []
     sig = _signals(run)
+    skipped = {k: r for k in kinds if (r := why_not(run, k, sig)) is not None}
+    if named and len(skipped) == len(kinds):
+        raise PlotError("; ".join(f"plot kind {k} cannot be drawn: {r}" for k, r in skipped.items()))
+    out.mkdir(parents=True, exist_ok=True)
+    if named and skipped:
+        import sys
+
+        print("cosim: warning: " + "; ".join(f"plot kind {k} not drawn: {r}" for k, r in skipped.items()),
+              file=sys.stderr)
     paths: list[Path] = []
     for k in kinds:
-        paths += _FUNCS[k](run, out, sig, reference)
+        if k not in skipped:
+            paths += _FUNCS[k](run, out, sig, reference)
     return paths

@@ -47,10 +47,23 @@ calibrated FMU.
    tables and the accepted effects as start values; ``final.nrmse`` comes from
    re-simulating it through the master on the measured inputs (a ``Rig`` FMU replaying
    them), not from the fitting code.
+
+**Output, all or nothing.** Every file (``damper_calibrated.fmu``, ``damper_calibrated.yaml``, the figures,
+``report.md``, ``report.json``) is first written into a hidden staging folder inside ``out``; the FMU is
+re-simulated and verified there (:func:`verify_resimulation`), and only then is the set moved into ``out``
+(:func:`_commit`), with ``report.json`` last: it is the mark of a complete set, and it names the FMU's GUID
+and how it was verified. An error or a signal (SIGINT, SIGTERM: :mod:`cosim.engine.interrupt`) before that
+leaves ``out`` as it was (a folder this call created is removed again); a signal during the move is held
+until the set is complete, then raised (:class:`~cosim.errors.Interrupted`, exit 130/143).
 """
 from __future__ import annotations
 
 import json
+import math
+import numbers
+import os
+import shutil
+import tempfile
 import time
 import uuid
 import zipfile
@@ -62,8 +75,10 @@ import numpy as np
 
 from .baseline import EFFECT_PARAMS, LINEAR_UNITS, NONLINEAR, FitResult, Model, Record, hat_matrix
 from .data import DataError, RigData, load_rig_data
+from ..engine import interrupt
 from ..engine.fmu import REPO_ROOT
-from ..errors import FMUError
+from ..engine.results import atomic_write, prepare_out_dir
+from ..errors import CosimError, FMUError, Interrupted, OutputError, SimulationError
 from .signatures import T_EVIDENCE, noise_floor, signatures
 
 #: samples analysed at most (after decimation): 60 s at 1 kHz; longer records are cut (the report says so)
@@ -78,6 +93,39 @@ LAGS_WITH_VALVE = ("valve_dead_time", "valve_second_order", "oil_compressibility
 NO_EFFECT_FACTOR = 1.15
 UNEXPLAINED_FACTOR = 1.5
 EXCESS_SHARE = 0.25
+
+
+class DiagnoseError(CosimError, ValueError):
+    """An option of :func:`diagnose` outside its range: names the option, the constraint and the value (exit 2)."""
+
+    exit_code = 2
+
+
+def _real(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def check_options(fs: float | None = None, min_gain: float = 0.05, max_effects: int = 3,
+                  duration: float | None = None) -> None:
+    """Refuse options :func:`diagnose` cannot honour, before any work, with a :class:`DiagnoseError` naming each.
+
+    ``fs`` None or a finite rate > 0 [Hz]; ``min_gain`` a finite fraction in [0, 1) (a relative held-out
+    improvement: at 1 or above, or NaN, no effect could ever be accepted); ``max_effects`` an integer >= 0
+    (0: the baseline only); ``duration`` None (the whole record) or a finite time > 0 [s]."""
+    problems = []
+    if fs is not None and not (_real(fs) and math.isfinite(fs) and fs > 0):
+        problems.append(f"fs (--fs) must be a finite sampling rate > 0 Hz, or None for 1000 Hz; got {fs!r}")
+    if not (_real(min_gain) and math.isfinite(min_gain) and 0 <= min_gain < 1):
+        problems.append(f"min_gain (--min-gain) must be a finite fraction in [0, 1), the relative held-out "
+                        f"improvement an effect must bring (0.05 = 5 %); got {min_gain!r}")
+    if not (isinstance(max_effects, numbers.Integral) and not isinstance(max_effects, bool) and max_effects >= 0):
+        problems.append(f"max_effects (--max-effects) must be an integer >= 0 (0: the baseline only); "
+                        f"got {max_effects!r}")
+    if duration is not None and not (_real(duration) and math.isfinite(duration) and duration > 0):
+        problems.append(f"duration (--duration) must be a finite time > 0 s, or None for the whole record; "
+                        f"got {duration!r}")
+    if problems:
+        raise DiagnoseError("diagnose: " + "; ".join(problems))
 
 
 @dataclass(frozen=True, eq=False)
@@ -687,9 +735,9 @@ def write_parameters_yaml(params: dict, path: Path) -> Path:
 
     clean = {k: (list(map(float, v)) if isinstance(v, (list, tuple)) else
                  float(v) if isinstance(v, float) else v) for k, v in params.items()}
-    path.write_text("# Parameters of our ControllableDamper FMU fitted by cosim diagnose (SI units; use under a "
-                    "component's parameters)\n" + yaml.safe_dump(clean, sort_keys=False, width=100))
-    return path
+    text = ("# Parameters of our ControllableDamper FMU fitted by cosim diagnose (SI units; use under a "
+            "component's parameters)\n" + yaml.safe_dump(clean, sort_keys=False, width=100))
+    return atomic_write(Path(path), lambda fh: fh.write(text))
 
 
 def fmu_parameters(prep: Prepared, model: Model, fit: FitResult) -> dict:
@@ -744,15 +792,17 @@ def base_damper_fmu() -> Path:
     return path
 
 
-def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None) -> Path:
-    """Copy our damper FMU with ``params`` as start values (resources/start_values.json + model description)."""
+def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None, guid: str | None = None) -> Path:
+    """Copy our damper FMU with ``params`` as start values (resources/start_values.json + model description)
+    into ``out/damper_calibrated.fmu``, all or nothing (:func:`cosim.engine.results.atomic_write`). ``guid``:
+    the new FMU's GUID (default a fresh UUID4)."""
     from xml.etree import ElementTree as ET
 
     base_fmu = base_fmu or base_damper_fmu()
     with zipfile.ZipFile(base_fmu) as z:
         items = {i.filename: z.read(i.filename) for i in z.infolist()}
     root = ET.fromstring(items["modelDescription.xml"])
-    root.set("guid", str(uuid.uuid4()))
+    root.set("guid", guid or str(uuid.uuid4()))
     root.set("modelName", "ControllableDamper (calibrated by cosim diagnose)")
     flat = {}
     for k, v in params.items():
@@ -774,11 +824,13 @@ def write_calibrated_fmu(params: dict, out: Path, base_fmu: Path | None = None) 
         raise ValueError(f"calibrated FMU: parameters not in the FMU: {sorted(missing)}")
     items["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     items["resources/start_values.json"] = json.dumps(params, indent=1).encode()
-    path = out / "damper_calibrated.fmu"
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        for k, v in items.items():
-            z.writestr(k, v)
-    return path
+
+    def write(fh):
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as z:
+            for k, v in items.items():
+                z.writestr(k, v)
+
+    return atomic_write(Path(out) / "damper_calibrated.fmu", write, mode="wb")
 
 
 def resimulate(fmu: Path, rec: Record, out: Path, u: np.ndarray | None = None) -> np.ndarray:
@@ -804,6 +856,52 @@ def resimulate(fmu: Path, rec: Record, out: Path, u: np.ndarray | None = None) -
            "record": {"variables": ["damper.F"]}}
     r = simulate(load_scenario(doc))
     return np.asarray(r["damper.F"])
+
+
+def verify_resimulation(F: np.ndarray, rec: Record) -> str:
+    """Check the calibrated FMU's re-simulated force ``F`` [N]: one finite value per sample of ``rec``.
+
+    Returns the sentence the report gives as the FMU's verification; raises
+    :class:`~cosim.errors.SimulationError` (exit 3) naming the sample otherwise."""
+    F = np.asarray(F, dtype=float)
+    n = len(rec.t)
+    if F.shape != (n,):
+        k = min(F.size, n) - 1
+        raise SimulationError(f"the re-simulation of the calibrated FMU gave {F.size} values of damper.F for a "
+                              f"record of {n} samples", "damper", float(rec.t[max(k, 0)]), max(k, 0), "F")
+    bad = np.flatnonzero(~np.isfinite(F))
+    if bad.size:
+        i = int(bad[0])
+        raise SimulationError(f"the calibrated FMU's force is {F[i]} (non-finite) in its re-simulation",
+                              "damper", float(rec.t[i]), i, "F")
+    return (f"re-simulated through the master on the measured inputs (a Rig FMU replaying them): it loaded, ran "
+            f"all {n} samples ({float(rec.t[-1] - rec.t[0]):.6g} s) and gave a finite force at each")
+
+
+#: the files of a diagnose, in the order :func:`_commit` moves them into the output folder (figures go
+#: after the parameters); ``report.json`` last, the mark of a complete set
+_FIRST, _LAST = ("damper_calibrated.yaml",), ("damper_calibrated.fmu", "report.md", "report.json")
+
+
+def _commit(stage: Path, out: Path, figures: list[str]) -> None:
+    """Move the complete set of files from ``stage`` into ``out`` (same file system: each move is a rename).
+
+    The previous ``report.json`` and ``report.md`` are removed first and the new ``report.json`` is moved
+    last, so a folder with a ``report.json`` always holds the complete set that report describes. Run it
+    inside :func:`cosim.engine.interrupt.deferred`. A move that fails removes what was moved and raises
+    :class:`~cosim.errors.OutputError` naming the file."""
+    moved, n = [], "report.json"
+    try:
+        for n in ("report.json", "report.md"):
+            (out / n).unlink(missing_ok=True)
+        for n in (*_FIRST, *figures, *_LAST):
+            os.replace(stage / n, out / n)
+            moved.append(n)
+    except OSError as exc:
+        for m in moved:
+            (out / m).unlink(missing_ok=True)
+        raise OutputError(f"cannot write {out / n}: {exc.strerror or exc} (nothing of this diagnose is left in "
+                          f"{out})") from None
 
 
 def localise(rec: Record, F_model: np.ndarray, std: float, n_fit: int) -> dict:
@@ -838,13 +936,47 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
              resimulate_fmu: bool = True) -> DiagnoseResult:
     """Run the whole workflow (module docstring); write ``report.json``, ``report.md``, plots and the FMU.
 
-    Returns a :class:`DiagnoseResult` (a read-only mapping over the content of ``report.json``)."""
-    from . import plots_diagnose
+    ``fs`` [Hz]: records sampled above 1.5x this rate keep every k-th sample (default 1000 Hz);
+    ``min_gain``: relative held-out improvement an effect must bring, in [0, 1); ``max_effects``: effects
+    added at most (>= 0); ``duration`` [s]: analyse only the record's first ``duration`` seconds. Options
+    outside their range raise :class:`DiagnoseError` before any work (:func:`check_options`).
 
+    The files appear in ``out`` all together, once the calibrated FMU is re-simulated and verified and the
+    report is complete (module docstring, "Output, all or nothing"); an error or a signal before that
+    leaves ``out`` as it was.
+
+    Returns a :class:`DiagnoseResult` (a read-only mapping over the content of ``report.json``)."""
+    check_options(fs, min_gain, max_effects, duration)
     t_start = time.perf_counter()
     out = Path(out)
     base_damper_fmu()  # before any work: the fit's product is this FMU, calibrated
-    out.mkdir(parents=True, exist_ok=True)
+    made = [d for d in (out, *out.parents) if not d.exists()]  # the folders this call creates
+    committed = [False]
+    try:
+        prepare_out_dir(out, option="out")
+        return _diagnose(data_path, out, fs, min_gain, max_effects, duration, progress, resimulate_fmu, t_start,
+                         committed)
+    except BaseException as exc:
+        with interrupt.deferred():
+            if not committed[0]:
+                for d in made:  # innermost first; a folder something else wrote into stays
+                    try:
+                        d.rmdir()
+                    except OSError:
+                        break
+            if isinstance(exc, Interrupted):
+                progress(f"{exc}: " + (f"the complete report and calibrated FMU are in {out}" if committed[0] else
+                                       f"nothing written to {out}"))
+        raise
+
+
+def _diagnose(data_path, out: Path, fs, min_gain, max_effects, duration, progress, resimulate_fmu, t_start,
+              committed: list) -> DiagnoseResult:
+    """:func:`diagnose` once its options are checked and ``out`` exists; sets ``committed[0]`` when the files are
+    in ``out``."""
+    from . import plots_diagnose
+    from ..engine.fmu import forget_extracted
+
     prep = prepare(data_path, fs, duration)
     rec = prep.rec
     progress(f"data: {len(rec.t)} samples at {1 / rec.h:.1f} Hz from {prep.data.source}")
@@ -859,56 +991,79 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         if "oil_compliance" in final_fit.effects:
             final_fit = revisit_smoothing(model, final_fit, family)
     params = fmu_parameters(prep, model, final_fit)
-    fmu = write_calibrated_fmu(params, out)
-    write_parameters_yaml(params, out / "damper_calibrated.yaml")
-    if resimulate_fmu:
-        progress("re-simulating damper_calibrated.fmu through the master")
-        F_final = resimulate(fmu, rec, out, u=model.u_valve)
-        source = "re-simulation of damper_calibrated.fmu"
-    else:
-        F_final, source = final_fit.F, "fitting model (re-simulation switched off)"
-    final_nrmse = model.nrmse(F_final)
-    unexplained = bool(final_nrmse > UNEXPLAINED_FACTOR * floor)
-    loc0 = localise(rec, base.F, model.std, model.n_fit)
-    loc1 = localise(rec, F_final, model.std, model.n_fit)
-    report = {
-        "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
-                 "decimated_by": prep.data.meta.get("decimated_by", 1),
-                 "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
-                 "time_jitter_s": prep.data.meta.get("time_jitter_s"),
-                 "resampled_hz": prep.data.meta.get("resampled_hz"),
-                 "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
-                 "attribution": attribution(prep.data),
-                 "switch_instants": (None if model.switch_idx is None else {
-                     "count": int(len(model.switch_idx)),
-                     "blend_phi": [float(x) for x in model.phi],
-                     "rule": "step voltage: each switch located inside its sample interval from the force; the "
-                             "re-simulation replays u_old + phi (u_new - u_old) at the switch sample"})},
-        "definitions": {
-            "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
-            "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
-                     f"(t < {rec.t[model.n_fit]:.3f} s: {100 * model.fit_fraction:.0f} % of the samples in motion; "
-                     f"samples with the rig at rest do not count in placing the split), held-out = the rest",
-            "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
-            "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
-        "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
-                     "tau_s": base.nonlinear["tau"], "c0_N": base.linear["c0"], "family": family,
-                     "v_table": [float(x) for x in model.knots], "v_convex_zone_m_s": model.v_conv,
-                     "localisation": loc0},
-        "effects_added": [s["name"] for s in steps],
-        "steps": steps,
-        "rounds": rounds,
-        "final": {"nrmse": final_nrmse, "nrmse_fit_model": model.nrmse(final_fit.F), "fmu": str(fmu),
-                  "from": source, "localisation": loc1},
-        "noise_floor_nrmse": floor,
-        "unexplained": unexplained,
-        "min_gain": min_gain,
-        "wall_time_s": time.perf_counter() - t_start,
-    }
-    figs = plots_diagnose.all_plots(rec, model, base.F, F_final, out)
-    report["figures"] = [p.name for p in figs]
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
-    (out / "report.md").write_text(markdown(report))
+    guid = str(uuid.uuid4())
+    with interrupt.deferred():  # the staging folder exists only under its name, removed below
+        stage = Path(tempfile.mkdtemp(prefix=".diagnose-", suffix=".tmp", dir=out))
+    try:
+        interrupt.check()
+        fmu = write_calibrated_fmu(params, stage, guid=guid)
+        write_parameters_yaml(params, stage / "damper_calibrated.yaml")
+        if resimulate_fmu:
+            progress("re-simulating damper_calibrated.fmu through the master")
+            try:
+                F_final = resimulate(fmu, rec, stage, u=model.u_valve)
+            finally:
+                with interrupt.deferred():
+                    forget_extracted(stage)  # its extraction folder goes with the staged FMU
+            verification, verified = verify_resimulation(F_final, rec), True
+            source = "re-simulation of damper_calibrated.fmu"
+        else:
+            F_final, source = final_fit.F, "fitting model (re-simulation switched off)"
+            verification, verified = "not re-simulated (re-simulation switched off): the FMU is unverified", False
+        final_nrmse = model.nrmse(F_final)
+        unexplained = bool(final_nrmse > UNEXPLAINED_FACTOR * floor)
+        loc0 = localise(rec, base.F, model.std, model.n_fit)
+        loc1 = localise(rec, F_final, model.std, model.n_fit)
+        report = {
+            "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
+                     "decimated_by": prep.data.meta.get("decimated_by", 1),
+                     "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
+                     "time_jitter_s": prep.data.meta.get("time_jitter_s"),
+                     "resampled_hz": prep.data.meta.get("resampled_hz"),
+                     "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
+                     "attribution": attribution(prep.data),
+                     "switch_instants": (None if model.switch_idx is None else {
+                         "count": int(len(model.switch_idx)),
+                         "blend_phi": [float(x) for x in model.phi],
+                         "rule": "step voltage: each switch located inside its sample interval from the force; the "
+                                 "re-simulation replays u_old + phi (u_new - u_old) at the switch sample"})},
+            "definitions": {
+                "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
+                "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
+                         f"(t < {rec.t[model.n_fit]:.3f} s: {100 * model.fit_fraction:.0f} % of the samples in motion; "
+                         f"samples with the rig at rest do not count in placing the split), held-out = the rest",
+                "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
+                "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
+            "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
+                         "tau_s": base.nonlinear["tau"], "c0_N": base.linear["c0"], "family": family,
+                         "v_table": [float(x) for x in model.knots], "v_convex_zone_m_s": model.v_conv,
+                         "localisation": loc0},
+            "effects_added": [s["name"] for s in steps],
+            "steps": steps,
+            "rounds": rounds,
+            "final": {"nrmse": final_nrmse, "nrmse_fit_model": model.nrmse(final_fit.F),
+                      "fmu": str(out / "damper_calibrated.fmu"), "fmu_guid": guid, "verified": verified,
+                      "verification": verification, "from": source, "localisation": loc1},
+            "noise_floor_nrmse": floor,
+            "unexplained": unexplained,
+            "min_gain": min_gain,
+            "max_effects": int(max_effects),
+            "duration_s": None if duration is None else float(duration),
+            "wall_time_s": time.perf_counter() - t_start,
+        }
+        figs = plots_diagnose.all_plots(rec, model, base.F, F_final, stage)
+        report["figures"] = [p.name for p in figs]
+        text = json.dumps(report, indent=2, default=_json_default)
+        atomic_write(stage / "report.md", lambda fh: fh.write(markdown(report)))
+        atomic_write(stage / "report.json", lambda fh: fh.write(text))
+        interrupt.check()  # a signal held so far: nothing is moved into out
+        with interrupt.deferred():  # a signal now is held until the set is complete
+            _commit(stage, out, report["figures"])
+            committed[0] = True
+    finally:
+        with interrupt.deferred():
+            shutil.rmtree(stage, ignore_errors=True)
+    interrupt.check()  # a signal during the move: the set is complete, stop with its exit code now
     return DiagnoseResult(report, out, params)
 
 
@@ -992,6 +1147,9 @@ def markdown(rep: dict) -> str:
         if rnd.get("stop"):
             L += ["", f"Stop: {rnd['stop']}."]
     L += ["", "## Result", ""]
+    fin = rep["final"]
+    if "verification" in fin:
+        L += [f"`damper_calibrated.fmu` (GUID {fin['fmu_guid']}): {fin['verification']}.", ""]
     if rep["effects_added"]:
         L.append(f"Added: **{', '.join(rep['effects_added'])}**. Re-simulating the written `damper_calibrated.fmu` "
                  f"through the master gives nrmse **{f:.4f}** (baseline {b:.4f}, {100 * (1 - f / b):.0f} % lower).")

@@ -22,13 +22,12 @@ def all_plots(rec, model, F_base, F_final, out: Path) -> list[Path]:
 
 
 def _save(fig, path: Path) -> Path:
-    """Lay out ``fig``, write it to ``path`` (PNG, 110 dpi) and close it."""
-    import matplotlib.pyplot as plt
+    """Lay out ``fig``, write it to ``path`` (PNG, 110 dpi, all or nothing: :func:`cosim.plots.save_png`) and
+    close it."""
+    from ..plots import save_png
 
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path, dpi=110)
 
 
 def _residual_velocity(rec, n_fit: int, F_base, F_final, path: Path) -> Path:
