@@ -23,7 +23,7 @@ import pytest
 
 from cosim.errors import MetricError, OutputError
 from cosim.engine.results import RunResult
-from cosim.workflows.sweep import case_id, load_sweep, run_sweep
+from cosim.workflows.sweep import case_folders, load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 COSIM = [sys.executable, "-m", "cosim.cli"]
@@ -132,13 +132,13 @@ def test_sweep_stops_on_signal_and_resume_reruns_interrupted_cases(sweep_file, t
     assert "failed" not in status and "interrupted" in status and "ok" in status
     # an interrupted case is never stored as done: no case.json, or a complete one written by its run
     sw = load_sweep(sweep_file)
-    for params in sw.cases:
-        cj = out / "cases" / case_id(params) / "case.json"
+    folders = case_folders(sw, out)
+    for cj in (f / "case.json" for f in folders):
         if cj.is_file():
             assert json.loads(cj.read_text())["status"] == "ok"
     # the resume runs exactly the cases without a result, and keeps the finished rows as they were
     done_before = {r["id"]: r["rms_comp"] for r in rows if r["status"] == "ok"}
-    missing = sum(not (out / "cases" / case_id(c) / "case.json").is_file() for c in sw.cases)
+    missing = sum(not (f / "case.json").is_file() for f in folders)
     res = run_sweep(sw, out, serial=True, progress=False)
     assert [r["status"] for r in res.rows] == ["ok"] * 6
     assert res.ran == missing >= 1
@@ -262,7 +262,7 @@ def test_malformed_case_json_is_run_again_and_the_table_stays_complete(fmu_dir, 
     out = tmp_path / "out"
     run_sweep(sw, out, serial=True, progress=False)
     good = (out / "table.csv").read_text()
-    cj = out / "cases" / case_id(sw.cases[1]) / "case.json"
+    cj = case_folders(sw, out)[1] / "case.json"
     cj.write_bytes(garbage.encode("latin-1"))
     res = run_sweep(sw, out, serial=True, progress=False)
     assert res.ran == 1 and res.skipped == 1

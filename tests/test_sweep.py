@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.workflows.sweep import case_id, latin_hypercube, load_sweep, run_sweep
+from cosim.workflows.sweep import latin_hypercube, load_sweep, run_sweep
 
 SWEEP = """
 name: small
@@ -60,7 +60,7 @@ def test_local_cluster_sweep_complete_with_failure(sweep_file, client, tmp_path,
     assert "damper.valve: valve = 'bogus' is not one of first_order, minimal, nominal, maximal, custom" in res.rows[2]["error"]
     assert len({r["pid"] for r in res.rows if "pid" in r}) >= 1
     for i in (0, 1, 3):
-        assert (tmp_path / "cases" / case_id(sw.cases[i]) / "results.csv").is_file()
+        assert (res.cases[i].folder / "results.csv").is_file()
     # same results as the same scenarios run serially, to the bit (the table holds repr of floats)
     assert (tmp_path / "table.csv").read_text() == serial_table
 
@@ -69,10 +69,10 @@ def test_resume_skips_finished_cases(sweep_file, client, tmp_path):
     sw = load_sweep(sweep_file)
     run_sweep(sw, tmp_path, client=client, progress=False)
     again = run_sweep(sw, tmp_path, client=client, progress=False)
-    assert again.ran == 0 and again.skipped == 4
-    shutil.rmtree(tmp_path / "cases" / case_id(sw.cases[1]))
+    assert (again.ran, again.skipped, again.invalid) == (0, 3, 1)  # the invalid case is checked (not run) again
+    shutil.rmtree(again.cases[1].folder)
     third = run_sweep(sw, tmp_path, client=client, progress=False)
-    assert third.ran == 1 and third.skipped == 3
+    assert (third.ran, third.skipped, third.invalid) == (1, 2, 1)
 
 
 def test_latin_hypercube_is_seeded_and_stratified():

@@ -247,6 +247,7 @@ def sweep(sweep, out=None, serial: bool = False, workers: int | None = None, sch
 
     from .workflows import sweep as sw_mod
 
+    sw_mod.check_engine(serial, workers, scheduler)  # serial=True with workers=..., workers < 1: errors first
     sw = sweep if isinstance(sweep, sw_mod.Sweep) else sw_mod.load_sweep(sweep)
     notes = sw_mod.derived_warnings(sw)
     for w in notes:

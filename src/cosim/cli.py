@@ -8,10 +8,25 @@ Errors are printed as messages, never as Python tracebacks.
 """
 from __future__ import annotations
 
-import argparse
 import os
+import signal
 import sys
-from pathlib import Path
+
+
+def _early_signal(signum, frame):  # pragma: no cover - timing dependent
+    """SIGINT/SIGTERM before :func:`main` installs the real handlers (while the imports run): nothing has
+    started, so leave at once with 130/143 and a one-line message instead of a KeyboardInterrupt traceback."""
+    try:
+        os.write(2, f"cosim: interrupted by {signal.Signals(signum).name} while starting; nothing was run\n".encode())
+    finally:
+        os._exit(128 + signum)
+
+
+for _sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(_sig, _early_signal)
+
+import argparse  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 # The command line runs numpy's BLAS single-threaded unless told otherwise: our arrays
 # are small, FMUs step in this thread, and sweeps use one process per core. Threads
@@ -65,8 +80,8 @@ def _formats(args) -> list[str]:
 
     fmts = [f.strip() for text in (args.format or ["csv"]) for f in text.split(",") if f.strip()]
     bad = [f for f in fmts if f not in FORMATS]
-    if bad:
-        raise UsageError(f"--format: must be one of {', '.join(FORMATS)}, got {', '.join(bad)}")
+    if bad or not fmts:
+        raise UsageError(f"--format: must be one of {', '.join(FORMATS)}, got {', '.join(bad) or 'none'}")
     return list(dict.fromkeys(fmts))
 
 
@@ -207,8 +222,12 @@ def _report_run(args, scenario, result, checks, paths, plots) -> None:
 def _plot(args) -> int:
     from .api import read_results
 
+    from .engine.results import prepare_out_dir
+
     res = read_results(args.folder)
-    paths = res.plot(*(args.kind or []), out=Path(args.out or args.folder), reference=_reference(args))
+    reference = _reference(args)
+    out = prepare_out_dir(Path(args.out)) if args.out else Path(args.folder)  # a file as --out: exit 2
+    paths = res.plot(*(args.kind or []), out=out, reference=reference)
     for p in paths:
         print(f"plot       {p}")
     return 0
@@ -457,16 +476,20 @@ def _sweep(args) -> int:
     from .workflows.sweep import close_client, get_client, load_sweep, run_sweep
 
     from .engine.results import prepare_out_dir
-    from .workflows.sweep import check_cases, derived_warnings
+    from .workflows.sweep import check_cases, check_engine, check_out, derived_warnings
 
     if args.serial and (args.workers is not None or args.scheduler is not None):
         raise UsageError("sweep --serial runs in this process: --workers and --scheduler do not apply")
+    check_engine(workers=args.workers, scheduler=args.scheduler)  # a bad --workers/--scheduler: nothing made
+    _input_file(args.sweep, "sweep")
     sw = load_sweep(args.sweep)
     for w in derived_warnings(sw):
         print(f"cosim: warning: {w}", file=sys.stderr)
     for i, probs in check_cases(sw).items():  # every case checked before a cluster starts
         print(f"cosim: case {i} {sw.cases[i]} is invalid and will not run: {probs[0]}", file=sys.stderr)
-    out = prepare_out_dir(Path(args.out or Path("results") / "sweeps" / sw.name))
+    out = Path(args.out or Path("results") / "sweeps" / sw.name)
+    check_out(sw, out)  # another sweep's folder is refused before a cluster starts
+    out = prepare_out_dir(out)
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:
         res = run_sweep(sw, out, client=client, serial=args.serial, progress=_verbosity(args) >= 0)
@@ -484,6 +507,10 @@ def _sweep(args) -> int:
     print(f"table      {res.table}")
     for p in res.plots:
         print(f"plot       {p}")
+    if res.retry:
+        print(f"cosim: {res.retry} case(s) failed on the environment (disk full, lost worker); run the same "
+              "command again to retry them", file=sys.stderr)
+        return 3
     return 0
 
 
@@ -524,6 +551,41 @@ def _validate(args) -> int:
     print(f"{path.name}: {len(problems)} problem{'s' if len(problems) != 1 else ''} (FMI standard), "
           f"{len(rep.warnings)} warning{'s' if len(rep.warnings) != 1 else ''} (advice)")
     return min(len(problems), 125)
+
+
+def _add_analysis_commands(cmd) -> None:
+    """``diagnose``, ``report`` and ``identify``: the commands that analyse rather than run a scenario."""
+    dg = cmd("diagnose", "discrepancy workflow on measured damper data", _diagnose)
+    dg.add_argument("data", help="native CSV or dataset card YAML")
+    dg.add_argument("--out", required=True)
+    dg.add_argument("--fs", type=float, default=None,
+                    help="records sampled above 1.5x this rate [Hz] keep every k-th sample (default 1000)")
+    dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.05,
+                    help="relative held-out improvement needed to accept an effect (default 0.05)")
+    dg.add_argument("--max-effects", dest="max_effects", type=int, default=3,
+                    help="catalogue effects added at most (default 3; 0: the baseline only)")
+    dg.add_argument("--duration", type=float, default=None,
+                    help="analyse only the first DURATION seconds of the record [s] (default: all of it, at most "
+                         "60 000 samples after decimation)")
+    rep = cmd("report", "study: all study scenarios; controllers: every controller mode and the HIL table; "
+                        "hil: the §4.7 HIL table only. Writes report.md, report.json and figures", _report)
+    rep.add_argument("what", choices=["study", "controllers", "hil"])
+    rep.add_argument("--out", default=None, help="folder (default results/report, results/report_controllers, "
+                                                  "results/report_hil)")
+    rep.add_argument("--quick", action="store_true", help="controllers: 1.5 s runs (a smoke test, not the comparison)")
+    idn = cmd("identify", "identification tests on our damper FMUs or on your rig data", _identify)
+    idn.add_argument("test", choices=list(IDENTIFY_OPTIONS))
+    idn.add_argument("--damper", choices=["whitebox", "controllable", "besinger"],
+                     help="vda (default whitebox), constant-velocity (default controllable)")
+    idn.add_argument("--voltage", type=float, help="held control voltage [V] (vda, constant-velocity; default 3)")
+    idn.add_argument("--valve", choices=["first_order", "minimal", "nominal", "maximal"],
+                     help="valve model (step, tune; default nominal)")
+    idn.add_argument("--velocity", type=float, help="step: constant stroke velocity [m/s] (default -0.26)")
+    idn.add_argument("--u-from", dest="u_from", type=float, help="step: voltage before the step [V] (default 0.5)")
+    idn.add_argument("--u-to", dest="u_to", type=float, help="step: voltage after the step [V] (default 3)")
+    idn.add_argument("--data", help="your rig CSV (time, displacement, velocity, voltage, force in SI, or a dataset "
+                                    "card YAML) instead of a simulated test (vda, step)")
+    idn.add_argument("--out", help="folder for CSV, JSON and plots")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -584,37 +646,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--serial", action="store_true", help="run the cases in this process, no dask")
     va = cmd("validate", "validate an FMU (fmpy + our checks); exit code = number of problems", _validate)
     va.add_argument("fmu")
-    dg = cmd("diagnose", "discrepancy workflow on measured damper data", _diagnose)
-    dg.add_argument("data", help="native CSV or dataset card YAML")
-    dg.add_argument("--out", required=True)
-    dg.add_argument("--fs", type=float, default=None,
-                    help="records sampled above 1.5x this rate [Hz] keep every k-th sample (default 1000)")
-    dg.add_argument("--min-gain", dest="min_gain", type=float, default=0.05,
-                    help="relative held-out improvement needed to accept an effect (default 0.05)")
-    dg.add_argument("--max-effects", dest="max_effects", type=int, default=3,
-                    help="catalogue effects added at most (default 3; 0: the baseline only)")
-    dg.add_argument("--duration", type=float, default=None,
-                    help="analyse only the first DURATION seconds of the record [s] (default: all of it, at most "
-                         "60 000 samples after decimation)")
-    rep = cmd("report", "study: all study scenarios; controllers: every controller mode and the HIL table; "
-                        "hil: the §4.7 HIL table only. Writes report.md, report.json and figures", _report)
-    rep.add_argument("what", choices=["study", "controllers", "hil"])
-    rep.add_argument("--out", default=None, help="folder (default results/report, results/report_controllers, "
-                                                  "results/report_hil)")
-    rep.add_argument("--quick", action="store_true", help="controllers: 1.5 s runs (a smoke test, not the comparison)")
-    idn = cmd("identify", "identification tests on our damper FMUs or on your rig data", _identify)
-    idn.add_argument("test", choices=list(IDENTIFY_OPTIONS))
-    idn.add_argument("--damper", choices=["whitebox", "controllable", "besinger"],
-                     help="vda (default whitebox), constant-velocity (default controllable)")
-    idn.add_argument("--voltage", type=float, help="held control voltage [V] (vda, constant-velocity; default 3)")
-    idn.add_argument("--valve", choices=["first_order", "minimal", "nominal", "maximal"],
-                     help="valve model (step, tune; default nominal)")
-    idn.add_argument("--velocity", type=float, help="step: constant stroke velocity [m/s] (default -0.26)")
-    idn.add_argument("--u-from", dest="u_from", type=float, help="step: voltage before the step [V] (default 0.5)")
-    idn.add_argument("--u-to", dest="u_to", type=float, help="step: voltage after the step [V] (default 3)")
-    idn.add_argument("--data", help="your rig CSV (time, displacement, velocity, voltage, force in SI, or a dataset "
-                                    "card YAML) instead of a simulated test (vda, step)")
-    idn.add_argument("--out", help="folder for CSV, JSON and plots")
+    _add_analysis_commands(cmd)
     return ap
 
 
@@ -627,8 +659,12 @@ def _plot_kinds() -> list[str]:
 def main(argv=None) -> int:
     from .engine import interrupt
 
-    args = build_parser().parse_args(argv)
     interrupt.install()  # SIGINT/SIGTERM: stop at a step boundary, keep partial results, exit 130/143
+    try:
+        args = build_parser().parse_args(argv)
+    except Interrupted as exc:  # while parsing: nothing has started
+        print(f"cosim: {exc}", file=sys.stderr)
+        _leave(exc.exit_code)
     try:
         code = args.fn(args)
     except CosimError as exc:

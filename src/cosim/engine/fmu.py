@@ -191,13 +191,44 @@ def extracted_dir(path: Path) -> str:
             bomb = _zip_limit_problems(Path(path), str(path), "fmu", MAX_BYTES, MAX_RATIO)
             if bomb:
                 raise FMUError(str(bomb[0]))
-            folder = _extraction_folder() or tempfile.mkdtemp(prefix="fmpy-")
+            _sweep_dead_extractions()
+            folder = _extraction_folder() or tempfile.mkdtemp(prefix=f"{_EXTRACT_PREFIX}{os.getpid()}-")
             try:
                 _EXTRACTED[key] = extract(str(path), folder)
             except Exception as exc:
                 shutil.rmtree(folder, ignore_errors=True)
                 raise FMUError(f"FMU {path}: cannot extract: {type(exc).__name__}: {exc}") from None
         return _EXTRACTED[key]
+
+
+#: extraction folders in $TMPDIR are named ``cosim-fmu-<pid>-XXXX``: a process killed where nothing can
+#: clean up (SIGKILL) leaves its folders, and the next cosim process removes those of dead processes
+_EXTRACT_PREFIX = "cosim-fmu-"
+_swept = [False]
+
+
+def _sweep_dead_extractions() -> None:
+    """Remove ``$TMPDIR/cosim-fmu-<pid>-*`` folders whose process is gone (once per process)."""
+    import shutil
+    import tempfile
+
+    if _swept[0]:
+        return
+    _swept[0] = True
+    try:
+        entries = list(Path(tempfile.gettempdir()).glob(f"{_EXTRACT_PREFIX}*-*"))
+    except OSError:
+        return
+    for d in entries:
+        pid = d.name[len(_EXTRACT_PREFIX):].split("-", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid() or not d.is_dir():
+            continue
+        try:
+            os.kill(int(pid), 0)  # alive (or not ours to signal): keep
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
 
 
 #: environment variable naming a folder to extract into (instead of $TMPDIR); a sweep's embedded

@@ -24,10 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import CosimError
 from .results import RunResult, atomic_write
 from .runfolder import ResultsError  # noqa: F401  (re-exported: cosim.engine.output.ResultsError)
 
 FORMATS = ("csv", "parquet", "mat")
+
+
+class FormatError(CosimError, ValueError):
+    """A results format or precision that cannot be written (names the option and the value); exit 2."""
+
+    exit_code = 2
 DEFAULT_PRECISION = 8
 _HEADER = re.compile(r"^(.*) \[(.*)\]$")
 
@@ -103,9 +110,9 @@ def check_formats(formats, precision=DEFAULT_PRECISION) -> list[str]:
     formats = [formats] if isinstance(formats, str) else list(formats)
     bad = [str(f) for f in formats if f not in FORMATS]
     if bad or not formats:
-        raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {', '.join(bad) or 'none'}")
+        raise FormatError(f"format: must be one of {', '.join(FORMATS)}, got {', '.join(bad) or 'none'}")
     if isinstance(precision, bool) or not isinstance(precision, (int, np.integer)) or not 1 <= int(precision) <= 17:
-        raise ValueError(f"precision: must be 1..17 significant digits, got {precision!r}")
+        raise FormatError(f"precision: must be 1..17 significant digits, got {precision!r}")
     return formats
 
 

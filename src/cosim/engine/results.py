@@ -50,12 +50,13 @@ def prepare_out_dir(path: Path, option: str = "--out") -> Path:
     out = Path(path)
     label = f"{option} {shown(out)}"
     try:
-        if not stat.S_ISDIR(out.stat().st_mode):
-            raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+        is_dir = stat.S_ISDIR(out.stat().st_mode)
     except FileNotFoundError:
-        pass
+        is_dir = True  # made below
     except OSError as exc:  # a name too long, a loop of links, a component that is a file
         raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
+    if not is_dir:
+        raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".cosim-write-test-{os.getpid()}"

@@ -147,12 +147,13 @@ class RunFolder:
         out = Path(path)
         label = f"{option} {shown(out)}" if option else shown(out)
         try:
-            if not stat.S_ISDIR(out.stat().st_mode):
-                raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+            is_dir = stat.S_ISDIR(out.stat().st_mode)
         except FileNotFoundError:
-            pass
+            is_dir = True  # made below
         except OSError as exc:  # a name too long, a loop of links, a component that is a file
             raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
+        if not is_dir:
+            raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -175,13 +176,16 @@ class RunFolder:
             raise FolderBusy(f"{label}: another cosim run is writing into this folder now"
                              f"{f' (pid {holder})' if holder else ''}; wait for it or choose another --out",
                              exit_code=2) from None
+        from . import interrupt
+
         try:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, str(os.getpid()).encode(), 0)
-            replaced = cls._clear(out)
-            self = cls(out, run_id or new_run_id(), fd, replaced)
-            self._write_manifest({"status": "running", "pid": os.getpid(), "identity": _short(identity),
-                                  "scenario": scenario})
+            with interrupt.deferred():  # a signal now waits: the folder is either as it was or marked running
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, str(os.getpid()).encode(), 0)
+                replaced = cls._clear(out)
+                self = cls(out, run_id or new_run_id(), fd, replaced)
+                self._write_manifest({"status": "running", "pid": os.getpid(), "identity": _short(identity),
+                                      "scenario": scenario})
         except OSError as exc:
             os.close(fd)
             raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None

@@ -970,6 +970,34 @@ def diagnose(data_path: str | Path, out: str | Path, fs: float | None = None, mi
         raise
 
 
+def _definitions(model) -> dict:
+    """The report's ``definitions`` block (nrmse, the fit/held-out split, the noise floor, "unexplained")."""
+    rec = model.rec
+    return {"nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
+            "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
+                     f"(t < {rec.t[model.n_fit]:.3f} s: {100 * model.fit_fraction:.0f} % of the samples in motion; "
+                     f"samples with the rig at rest do not count in placing the split), held-out = the rest",
+            "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
+            "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"}
+
+
+def _data_section(prep, model) -> dict:
+    """The report's ``data`` block: the record as analysed, its attribution and the switch instants."""
+    rec = prep.rec
+    return {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
+            "decimated_by": prep.data.meta.get("decimated_by", 1),
+            "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
+            "time_jitter_s": prep.data.meta.get("time_jitter_s"),
+            "resampled_hz": prep.data.meta.get("resampled_hz"),
+            "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
+            "attribution": attribution(prep.data),
+            "switch_instants": (None if model.switch_idx is None else {
+                "count": int(len(model.switch_idx)),
+                "blend_phi": [float(x) for x in model.phi],
+                "rule": "step voltage: each switch located inside its sample interval from the force; the "
+                        "re-simulation replays u_old + phi (u_new - u_old) at the switch sample"})}
+
+
 def _diagnose(data_path, out: Path, fs, min_gain, max_effects, duration, progress, resimulate_fmu, t_start,
               committed: list) -> DiagnoseResult:
     """:func:`diagnose` once its options are checked and ``out`` exists; sets ``committed[0]`` when the files are
@@ -1015,25 +1043,8 @@ def _diagnose(data_path, out: Path, fs, min_gain, max_effects, duration, progres
         loc0 = localise(rec, base.F, model.std, model.n_fit)
         loc1 = localise(rec, F_final, model.std, model.n_fit)
         report = {
-            "data": {"source": prep.data.source, "samples": len(rec.t), "fs_hz": 1 / rec.h,
-                     "decimated_by": prep.data.meta.get("decimated_by", 1),
-                     "record_samples": prep.data.meta.get("record_samples", len(rec.t)),
-                     "time_jitter_s": prep.data.meta.get("time_jitter_s"),
-                     "resampled_hz": prep.data.meta.get("resampled_hz"),
-                     "u_lo": prep.u_lo, "u_hi": prep.u_hi, "valve": prep.has_valve,
-                     "attribution": attribution(prep.data),
-                     "switch_instants": (None if model.switch_idx is None else {
-                         "count": int(len(model.switch_idx)),
-                         "blend_phi": [float(x) for x in model.phi],
-                         "rule": "step voltage: each switch located inside its sample interval from the force; the "
-                                 "re-simulation replays u_old + phi (u_new - u_old) at the switch sample"})},
-            "definitions": {
-                "nrmse": "rms(F_model - F_meas) / std(F_meas), std over the whole record",
-                "split": f"fit on the first {100 * model.n_fit / len(rec.t):.0f} % of the record "
-                         f"(t < {rec.t[model.n_fit]:.3f} s: {100 * model.fit_fraction:.0f} % of the samples in motion; "
-                         f"samples with the rig at rest do not count in placing the split), held-out = the rest",
-                "noise_floor": "robust spread of the first difference of the best model's residual / sqrt(2), as nrmse",
-                "unexplained": f"final nrmse > {UNEXPLAINED_FACTOR} x noise floor"},
+            "data": _data_section(prep, model),
+            "definitions": _definitions(model),
             "baseline": {"nrmse": model.nrmse(base.F), "nrmse_fit": base.nrmse_fit, "nrmse_held": base.nrmse_held,
                          "tau_s": base.nonlinear["tau"], "c0_N": base.linear["c0"], "family": family,
                          "v_table": [float(x) for x in model.knots], "v_convex_zone_m_s": model.v_conv,
