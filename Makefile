@@ -9,7 +9,7 @@ FMUS    := $(FMU_DIR)/Road.fmu $(FMU_DIR)/QuarterTruck.fmu $(FMU_DIR)/Controllab
 FMU_SRC := $(wildcard fmus/*.py) $(wildcard models/*.py) $(wildcard models/data/*) $(wildcard fmus/loader/*.c)
 DEFAULT_SCENARIO := scenarios/stochastic_first_order.yaml
 
-.PHONY: all env fmus run test bench report clean
+.PHONY: all env fmus run test bench bench-full report clean
 
 all: run
 
@@ -34,8 +34,15 @@ run: fmus
 test: fmus
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2
 
+# make bench: the quick section (a few minutes: `cosim run` of the default scenario at 1 ms as fresh processes
+# beside the bare FMI floor); make bench-full: every section (hours: the diagnose scoring). Both write
+# $(OUT), results/bench.json by default; `make bench-full OUT=bench/results.json` updates the tracked file.
+OUT ?= results/bench.json
 bench: fmus
-	$(BIN)/python bench/run.py --out bench/results.json
+	$(BIN)/python bench/run.py --only whole_process --out $(OUT)
+
+bench-full: fmus
+	$(BIN)/python bench/run.py --all --out $(OUT)
 
 .PHONY: reliability
 reliability: fmus   # bad inputs and faults through the CLI -> bench/results.json "reliability"

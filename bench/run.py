@@ -1,6 +1,9 @@
 """Benchmark: the 60 s stochastic-road scenario against the bare FMI floor, per-FMU doStep costs.
 
-Usage: ``python bench/run.py [--out bench/results.json]`` (``make bench``).
+Usage: ``python bench/run.py [--only SECTIONS | --all] [--out FILE]``. Without ``--only`` or ``--all`` only the
+quick ``whole_process`` section runs (``make bench``, a few minutes); ``--all`` runs every section (hours:
+``make bench-full``). ``--out`` defaults to ``results/bench.json``; the tracked ``bench/results.json`` is
+written only when named (``make bench-full OUT=bench/results.json``).
 
 Measured in one process, one run:
 
@@ -40,8 +43,8 @@ Measured in one process, one run:
   against the target p99 <= 50 us (5 % of a 1 kHz HIL budget).
 
 ``--only whole_process`` (comma-separated sections: scenario, whole_process, faithful,
-sweep, diagnose, teardown, controllers) runs a subset; the results are merged into the existing JSON file (keys of
-sections not run are kept).
+sweep, diagnose, teardown, controllers) runs a subset (default: whole_process; ``--all``: every section); the
+results are merged into the existing JSON file (keys of sections not run are kept).
 """
 from __future__ import annotations
 
@@ -574,12 +577,20 @@ def plain_slaves_loop(scenario, trivial: bool = False) -> float:
     return time.perf_counter() - t0
 
 
+#: the sections run without --only or --all (a few minutes)
+QUICK = "whole_process"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="cosim benchmark")
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results.json"))
-    ap.add_argument("--only", help="comma-separated sections: scenario, whole_process, faithful (0.1 ms study "
-                                   "loop and ECU case, whole commands), sweep, diagnose, teardown, controllers "
-                                   "(default all); the others keep their figures in --out")
+    ap.add_argument("--out", default=str(ROOT / "results" / "bench.json"),
+                    help="JSON file the sections are merged into (default results/bench.json; the tracked "
+                         "bench/results.json only when named)")
+    pick = ap.add_mutually_exclusive_group()
+    pick.add_argument("--only", help="comma-separated sections: scenario, whole_process, faithful (0.1 ms study "
+                                     "loop and ECU case, whole commands), sweep, diagnose, teardown, controllers "
+                                     f"(default {QUICK}); the others keep their figures in --out")
+    pick.add_argument("--all", action="store_true", help="every section (hours: the diagnose scoring)")
     ap.add_argument("--repeats", type=int, default=5, help="whole-process repeats (default 5)")
     ap.add_argument("--score-from", help="diagnose: take the scored records from this bench/diagnose_score.py "
                     "output (same code) instead of scoring again")
@@ -589,8 +600,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples-from", action="append", default=[],
                     help="diagnose: also report this bench/diagnose_score.py --quick output (repeatable)")
     a = ap.parse_args(argv)
-    sections = set((a.only or "scenario,whole_process,faithful,sweep,diagnose,teardown,controllers").split(","))
     known = {"scenario", "whole_process", "faithful", "sweep", "diagnose", "teardown", "controllers"}
+    sections = known if a.all else set((a.only or QUICK).split(","))
     if sections - known:
         ap.error(f"--only: unknown section(s) {', '.join(sorted(sections - known))}; known: {', '.join(sorted(known))}")
     res = {"machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count(),
