@@ -45,8 +45,8 @@ bench-full: fmus
 	$(BIN)/python bench/run.py --all --out $(OUT)
 
 .PHONY: reliability
-reliability: fmus   # bad inputs and faults through the CLI -> bench/results.json "reliability"
-	$(BIN)/python bench/reliability.py --out bench/results.json
+reliability: fmus   # bad inputs and faults through the CLI -> $(OUT) "reliability" (make reliability OUT=bench/results.json)
+	$(BIN)/python bench/reliability.py --out $(OUT)
 
 report: fmus
 	$(BIN)/cosim report study --out results/report

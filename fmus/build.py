@@ -178,8 +178,15 @@ def documentation_page(name: str, slave_cls) -> str:
         f"<h1>{name}</h1><p>{html.escape(getattr(slave_cls, 'description', ''))}</p><pre>{doc}</pre>"
         f"<p>{CONVENTION}</p><table border='1'><tr><th>variable</th><th>causality</th><th>type</th>"
         f"<th>unit</th><th>start</th><th>description</th></tr>{''.join(rows)}</table>"
-        "<p>Built with pythonfmu by the cosim project. Runs in a Python process with the "
-        "packages of the cosim environment (numpy, scipy).</p></body></html>"
+        "<p>Built with pythonfmu by the cosim project. The model runs in Python: in a Python host in the "
+        f"host's own interpreter, in any other host in the Python it was built with. That Python must be "
+        f"{'.'.join(map(str, slave_cls.PYTHON))} or newer and have numpy"
+        f"{', and ' + slave_cls.NEEDS_NOTE if slave_cls.NEEDS_NOTE else ''}; "
+        "the FMU checks this when it is instantiated and again when initialisation ends, and names a missing "
+        "package through the "
+        "FMI logger. A failure (a bad parameter, a missing package, an exception in a step, an unknown "
+        "value reference) makes that call and every later one return fmi2Error, and the outputs then read "
+        "NaN.</p></body></html>"
     )
 
 
@@ -194,31 +201,50 @@ def python_location() -> list[str]:
 
 
 def loader_binary() -> Path | None:
-    """Compile ``fmus/loader/fmu_loader.c`` once (into build/loader); None when no C compiler is found."""
+    """Compile ``fmus/loader/fmu_loader.c`` once per version of its source (into build/loader); None when no C
+    compiler is found.
+
+    The binary's name carries a hash of the source, and it is compiled to a temporary file that is renamed
+    into place: two builds at once (parallel test sessions) never pack a half-written or an older loader."""
+    import hashlib
     import shutil
     import subprocess
+    import tempfile
 
     import fmpy
 
-    out = ROOT / "build" / "loader" / "fmu_loader.so"
     src = HERE / "loader" / "fmu_loader.c"
-    if out.is_file() and out.stat().st_mtime >= src.stat().st_mtime:
+    digest = hashlib.sha256(src.read_bytes()).hexdigest()[:12]
+    out = ROOT / "build" / "loader" / f"fmu_loader-{digest}.so"
+    if out.is_file():
         return out
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
-        print("build: no C compiler: FMUs keep the plain pythonfmu binary (Python hosts only)", file=sys.stderr)
+        print("build: no C compiler: FMUs keep the plain pythonfmu binary (Python hosts only, and no honest "
+              "FMI status: see docs/fmi-hosts.md)", file=sys.stderr)
         return None
     out.parent.mkdir(parents=True, exist_ok=True)
-    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(out), str(src), f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    "-ldl"], check=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".fmu_loader-", suffix=".so")
+    os.close(fd)
+    try:
+        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", tmp, str(src),
+                        f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-ldl", "-lm"], check=True)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return out
 
 
 def build_script(script: Path, name: str, dest: Path, project_files=(), documentation: bool = True) -> Path:
     """Build the slave class ``name`` of ``script`` into ``dest/name.fmu`` and complete its model description.
 
-    ``cosim_slave.py`` is always packed; ``project_files`` adds more (e.g. ``models/``).
+    ``cosim_slave.py`` is always packed; ``project_files`` adds more (e.g. ``models/``). pythonfmu builds
+    into a temporary folder and the finished FMU replaces ``dest/name.fmu`` in one rename, so a host
+    that opens the file while it is rebuilt reads the old FMU or the new one, never a part of one.
     """
+    import tempfile
+
     from pythonfmu import FmuBuilder
 
     script = Path(script)
@@ -226,8 +252,19 @@ def build_script(script: Path, name: str, dest: Path, project_files=(), document
     for d in (str(HERE), str(ROOT), str(script.parent)):
         if d not in sys.path:
             sys.path.insert(0, d)
-    fmu = Path(FmuBuilder.build_FMU(script, dest=dest / f"{name}.fmu",
-                                   project_files=[HERE / "cosim_slave.py", *project_files]))
+    with tempfile.TemporaryDirectory(dir=dest, prefix=f".{name}-") as tmp:
+        built = Path(FmuBuilder.build_FMU(script, dest=Path(tmp) / f"{name}.fmu",
+                                         project_files=[HERE / "cosim_slave.py", *project_files]))
+        fmu = dest / f"{name}.fmu"
+        _complete(built, name, script, documentation, Path(tmp) / "complete.fmu")
+        os.replace(Path(tmp) / "complete.fmu", fmu)
+    return fmu
+
+
+def _complete(built: Path, name: str, script: Path, documentation: bool, out: Path) -> None:
+    """Write ``built`` (pythonfmu's FMU) to ``out`` with the completed model description, the
+    documentation page and our loader in front of pythonfmu's binary."""
+    fmu = built
     slave_cls = getattr(importlib.import_module(script.stem), name)
     with zipfile.ZipFile(fmu) as z:
         items = {i.filename: z.read(i.filename) for i in z.infolist() if "__pycache__" not in i.filename}
@@ -244,8 +281,7 @@ def build_script(script: Path, name: str, dest: Path, project_files=(), document
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for fn, data in items.items():
             z.writestr(fn, data)
-    fmu.write_bytes(buf.getvalue())
-    return fmu
+    out.write_bytes(buf.getvalue())
 
 
 def build(name: str, dest: Path) -> Path:

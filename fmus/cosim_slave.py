@@ -15,8 +15,20 @@ depends on directly. From that one declaration this base class
   ever leaves a slave method: when one reaches pythonfmu's C++ layer, that layer
   releases the instance's Python objects, and releases them again in
   ``fmi2FreeInstance`` (a double decref that corrupted the host's heap and crashed it
-  later, in garbage collection). Failures in initialisation are logged with status
-  error (the master checks the log after every call) and outputs read as NaN.
+  later, in garbage collection).
+
+Failures. pythonfmu maps a slave method's return to fmi2OK (``do_step`` False:
+fmi2Discard) whatever the slave logged, so the slave reports a failure by logging it
+with status error, once (:meth:`CosimSlave._fail`), and our loader
+(``fmus/loader/fmu_loader.c``) turns that message into the call's status: the call
+returns fmi2Error and so does every later call of the instance (fmi2Fatal if Python
+itself failed), until ``fmi2Reset``. A failure is: a setup that raised (a bad parameter,
+a missing package), an exception in a step, a value reference the FMU lacks or one of
+another type in any get/set call, a String parameter outside its declared choices, an
+Integer parameter outside its range, or a Python without what the configuration
+needs (:meth:`CosimSlave.requirements`, checked at instantiation and again before the
+model is set up). After a failure the outputs read NaN (other variables keep their
+values, for a host that reads them to debug) and ``do_step`` does nothing.
 
 Array parameters (``size > 1``) are exposed as ``name[1]`` ... ``name[n]`` and stored
 as a Python list attribute ``name``.
@@ -25,9 +37,10 @@ from __future__ import annotations
 
 import math
 import operator
+import sys
 from dataclasses import dataclass
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 _CAUS = {
@@ -84,9 +97,19 @@ class CosimSlave(Fmi2Slave):
         self._ready = False
         self._start_time = 0.0
         self._stop_time = None
+        self._failed: str | None = None  # the first failure: from then on every call fails (see the module doc)
+        self._logged: set = set()  # messages already logged (each reason goes to the host's logger once)
+        self._spec_of: dict = {}  # vr -> (FMI name, Var)
+        self._out_vrs: set = set()  # vrs of the outputs (read NaN after a failure)
         for spec in self.VARIABLES:
             self._declare(spec)
-        self._load_start_values(kwargs.get("resources"))
+        try:
+            self._load_start_values(kwargs.get("resources"))
+        except Exception as exc:  # a broken start_values.json: the loader makes fmi2Instantiate return NULL
+            self._fail(f"resources/start_values.json: {type(exc).__name__}: {exc}")
+            return
+        # what the configuration (declared defaults, a calibrated FMU's start values) needs of the host's Python
+        self._check_requirements()
 
     def _load_start_values(self, resources) -> None:
         """Apply ``resources/start_values.json`` (written for calibrated FMUs) over the declared defaults."""
@@ -135,6 +158,9 @@ class CosimSlave(Fmi2Slave):
                 kw["initial"] = initial
             var = cls(full, **kw)
             self.register_variable(var, nested=False)
+            self._spec_of[var.value_reference] = (full, spec)
+            if spec.causality == "output":
+                self._out_vrs.add(var.value_reference)
             if spec.type == "Real":
                 self._rget[var.value_reference] = getter
                 self._rset[var.value_reference] = setter
@@ -172,10 +198,10 @@ class CosimSlave(Fmi2Slave):
         return names
 
     def get_real(self, vrs):
-        if self._in_init:
+        if self._in_init and self._failed is None:
             self._init_outputs()
-            if not self._ready:
-                return [math.nan] * len(vrs)
+        if self._failed is not None or (self._in_init and not self._ready):
+            return self._reals_failed(vrs)
         key = tuple(vrs)
         try:
             f = self._gcache[key]
@@ -185,12 +211,38 @@ class CosimSlave(Fmi2Slave):
             if f is not None:
                 return list(map(float, f(self)))
             g = self._rget
-            return [float(g[vr]()) for vr in vrs]
+            out = []
+            for vr in vrs:
+                if vr not in g:
+                    self._fail(self._bad_vr("fmi2GetReal", vr, "Real"))
+                    return self._reals_failed(vrs)
+                out.append(float(g[vr]()))
+            return out
         except Exception as exc:
-            self._fail(f"get_real: {type(exc).__name__}: {exc}")
-            return [math.nan] * len(vrs)
+            self._fail(f"fmi2GetReal: {type(exc).__name__}: {exc}")
+            return self._reals_failed(vrs)
+
+    def _reals_failed(self, vrs):
+        """Values of ``vrs`` after a failure (or before the model is set up): NaN for outputs and for
+        value references that are not Real, the value for the rest (a host reads them to debug)."""
+        out = []
+        for vr in vrs:
+            g = self._rget.get(vr)
+            if g is None:
+                self._fail(self._bad_vr("fmi2GetReal", vr, "Real"))
+                out.append(math.nan)
+            elif vr in self._out_vrs:
+                out.append(math.nan)
+            else:
+                try:
+                    out.append(float(g()))
+                except Exception:  # noqa: BLE001 - a value that cannot be read after a failure reads NaN
+                    out.append(math.nan)
+        return out
 
     def set_real(self, vrs, values):
+        if self._failed is not None:
+            return
         key = tuple(vrs)
         try:
             names = self._scache[key]
@@ -201,10 +253,127 @@ class CosimSlave(Fmi2Slave):
                 self.__dict__.update(zip(names, values))
                 return
             s = self._rset
+            for vr in vrs:
+                if vr not in s:
+                    self._fail(self._bad_vr("fmi2SetReal", vr, "Real"))
+                    return
             for vr, val in zip(vrs, values):
                 s[vr](val)
         except Exception as exc:
-            self._fail(f"set_real: {type(exc).__name__}: {exc}")
+            self._fail(f"fmi2SetReal: {type(exc).__name__}: {exc}")
+
+    def _bad_vr(self, call: str, vr: int, want: str) -> str:
+        got = self._spec_of.get(vr)
+        if got is None:
+            return f"{call}: no variable has value reference {vr} (this FMU's are 0 to {len(self.vars) - 1})"
+        return f"{call}: value reference {vr} is {got[0]}, a{'n' if got[1].type == 'Integer' else ''} " \
+               f"{got[1].type} variable, not {want}"
+
+    def _typed(self, call: str, vrs, cls, want: str):
+        """The variables of ``vrs``, or None after logging the failure (unknown vr, another type)."""
+        out = []
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None or not isinstance(var, cls):
+                self._fail(self._bad_vr(call, vr, want))
+                return None
+            out.append(var)
+        return out
+
+    def _get_typed(self, call, vrs, cls, want, conv, default):
+        vs = self._typed(call, vrs, cls, want)
+        if vs is None:
+            return [default] * len(vrs)
+        try:
+            return [conv(v.getter()) for v in vs]
+        except Exception as exc:
+            self._fail(f"{call}: {type(exc).__name__}: {exc}")
+            return [default] * len(vrs)
+
+    def _set_typed(self, call, vrs, values, cls, want, check):
+        if self._failed is not None:
+            return
+        vs = self._typed(call, vrs, cls, want)
+        if vs is None:
+            return
+        try:
+            for vr, var, val in zip(vrs, vs, values):
+                problem = check(self._spec_of[vr], val)
+                if problem:
+                    self._fail(problem)
+                    return
+                var.setter(val)
+        except Exception as exc:
+            self._fail(f"{call}: {type(exc).__name__}: {exc}")
+
+    def get_integer(self, vrs):
+        return self._get_typed("fmi2GetInteger", vrs, Integer, "Integer", int, 0)
+
+    def get_boolean(self, vrs):
+        return self._get_typed("fmi2GetBoolean", vrs, Boolean, "Boolean", bool, False)
+
+    def get_string(self, vrs):
+        return self._get_typed("fmi2GetString", vrs, String, "String", str, "")
+
+    def set_integer(self, vrs, values):
+        def check(named, val):
+            full, spec = named
+            lo = -math.inf if spec.min is None else spec.min
+            hi = math.inf if spec.max is None else spec.max
+            if not lo <= val <= hi:
+                rng = f"{int(lo)} .. {int(hi)}" if spec.min is not None and spec.max is not None else \
+                    f">= {int(lo)}" if spec.max is None else f"<= {int(hi)}"
+                return f"{full}: must be {rng}, got {val}"
+            return None
+
+        self._set_typed("fmi2SetInteger", vrs, values, Integer, "Integer", check)
+
+    def set_boolean(self, vrs, values):
+        self._set_typed("fmi2SetBoolean", vrs, values, Boolean, "Boolean", lambda named, val: None)
+
+    def set_string(self, vrs, values):
+        def check(named, val):
+            full, spec = named
+            if spec.choices and val not in spec.choices:
+                return f"{full}: must be one of {', '.join(spec.choices)}, got {val!r}"
+            return None
+
+        self._set_typed("fmi2SetString", vrs, values, String, "String", check)
+
+    # -- what the host's Python must provide ---------------------------------------
+    #: the oldest Python our models run on (pyproject.toml's requires-python)
+    PYTHON = (3, 11)
+    #: what a configuration needs beyond numpy, in words (the FMU's documentation page; docs/fmi-hosts.md)
+    NEEDS_NOTE = ""
+
+    def requirements(self) -> list:
+        """``[(module, what needs it)]``: the modules the current configuration imports beyond the standard
+        library. Every model needs numpy; a slave adds what its parameters switch on (docs/fmi-hosts.md)."""
+        return [("numpy", "every model of this FMU")]
+
+    def _check_requirements(self) -> bool:
+        """Log a failure naming the missing package (or the too old Python) and return False."""
+        import importlib
+
+        here = f"the host's Python ({sys.version.split()[0]} at {sys.prefix})"
+        if sys.version_info[:2] < self.PYTHON:
+            self._fail(f"{here} is older than Python {'.'.join(map(str, self.PYTHON))}, which this FMU needs")
+            return False
+        try:
+            needs = self.requirements()
+        except Exception as exc:  # a parameter of the wrong kind: setup will name it
+            needs = []
+            self._fail(f"requirements: {type(exc).__name__}: {exc}")
+            return False
+        for module, why in needs:
+            try:
+                importlib.import_module(module)
+            except Exception as exc:  # ImportError, or a broken installation that fails while importing
+                pkg = module.split(".")[0]
+                self._fail(f"needs the Python package {pkg} ({module}, for {why}), which {here} cannot import "
+                           f"({type(exc).__name__}: {exc}); install {pkg} into that Python (docs/fmi-hosts.md)")
+                return False
+        return True
 
     # -- FMI life cycle ------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time, tolerance):
@@ -215,6 +384,9 @@ class CosimSlave(Fmi2Slave):
         self._in_init = True
 
     def _init_outputs(self):
+        if self._failed is not None or not self._check_requirements():
+            self._ready = False
+            return
         try:
             self.setup(self._start_time)
             self.outputs()
@@ -228,7 +400,10 @@ class CosimSlave(Fmi2Slave):
         self._init_outputs()
 
     def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            return False
         if not self._ready:
+            self._fail(f"fmi2DoStep at t={current_time:.6g} s before fmi2ExitInitializationMode")
             return False
         try:
             self.step(current_time, step_size)
@@ -238,7 +413,14 @@ class CosimSlave(Fmi2Slave):
         return True
 
     def _fail(self, msg: str) -> None:
-        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+        """Record a failure (the first one stays the instance's reason) and log ``msg`` with status error,
+        once: the loader turns the message into fmi2Error for this call and every later one."""
+        if self._failed is None:
+            self._failed = msg
+        self._ready = False
+        if msg not in self._logged:
+            self._logged.add(msg)
+            self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
 
     # -- to implement ------------------------------------------------------------
     def setup(self, start_time: float) -> None:  # pragma: no cover - abstract

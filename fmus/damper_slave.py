@@ -87,6 +87,14 @@ class ControllableDamper(CosimSlave):
             tuple(0.25 * b + 0.75 * a for a, b in zip(F_HARD, F_SOFT)), size=N_TABLE),
     )
 
+    NEEDS_NOTE = "scipy when mid_curve = 2 (the five-curve family)"
+
+    def requirements(self):
+        needs = super().requirements()
+        if self.damper_model == "table" and int(self.mid_curve) == 2:
+            needs.append(("scipy.interpolate", "mid_curve = 2, the five-curve B-spline family"))
+        return needs
+
     def setup(self, start_time):
         if self.damper_model == "besinger":
             self.model = BesingerDamper(self.c_soft if self.c_soft > 0 else None, self.c_hard if self.c_hard > 0 else None,

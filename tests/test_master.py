@@ -96,7 +96,7 @@ components:
 experiment: {start: 0, stop: 1, step: 0.01}
 record: {variables: [A.y]}
 """
-    with pytest.raises(SimulationError, match=r"run failed at t=0.05 s \(step 5\) in A: fmi2DoStep returned 2 \(discard\): A: at t=0.05 s: RuntimeError: requested failure") as ei:
+    with pytest.raises(SimulationError, match=r"run failed at t=0.05 s \(step 5\) in A: fmi2DoStep returned 3 \(error\): A: at t=0.05 s: RuntimeError: requested failure") as ei:
         simulate(_s(text, testode_fmu))
     r = ei.value.result
     assert len(r.time) == 6 and math.isclose(r.time[-1], 0.05) and not r.ok
@@ -135,7 +135,7 @@ record: {{variables: [A.y]}}
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(sc), "--out", str(tmp_path / "o"), "--quiet"],
                        capture_output=True, text=True)
     assert p.returncode == 3
-    assert "Traceback (most recent" not in p.stderr and "in A: fmi2DoStep returned 2 (discard)" in p.stderr
+    assert "Traceback (most recent" not in p.stderr and "in A: fmi2DoStep returned 3 (error)" in p.stderr
     assert (tmp_path / "o" / "results.csv").read_text().count("\n") == 7  # header + t = 0 .. 0.05
 
 

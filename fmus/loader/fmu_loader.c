@@ -17,9 +17,33 @@
  * overridden with COSIM_LIBPYTHON, COSIM_PYTHONHOME and COSIM_PYTHONPATH. If anything
  * is missing the FMU logs an error through the host's logger and fmi2Instantiate
  * returns NULL, so the host fails cleanly.
+ *
+ * Honest status. pythonfmu returns fmi2OK from every call whose Python method returned,
+ * whatever the slave logged, and fmi2Discard from a step the slave refused; a Python
+ * exception that reaches it gives fmi2Fatal after it has released the instance's Python
+ * objects (which fmi2FreeInstance releases again). Our slaves (fmus/cosim_slave.py) never
+ * raise: they log a failure with status error, once. So this loader wraps each instance:
+ *
+ *   - pythonfmu gets this loader's logger (relay), always with logging on; the relay notes
+ *     the worst status logged during the current call and passes the message on to the
+ *     host's logger (each '%' doubled, so a '%' in it is text): errors and fatals always, the rest when
+ *     the host has logging on for its category (fmi2Instantiate, fmi2SetDebugLogging);
+ *   - a call during which an error was logged returns fmi2Error, a step the slave refused
+ *     returns fmi2Error (never fmi2Discard: our models have no recoverable step failure);
+ *   - after the first fmi2Error every call returns fmi2Error without reaching the model
+ *     (fmi2Get* still fill in values: NaN for the outputs, from the slave), until a
+ *     successful fmi2Reset; the reason was logged once, when it happened;
+ *   - after fmi2Fatal (Python itself failed) no call reaches pythonfmu again: every call
+ *     returns fmi2Fatal, fmi2GetReal gives NaN, fmi2FreeInstance frees only the wrapper
+ *     (pythonfmu's instance is leaked rather than released twice);
+ *   - fmi2Instantiate returns NULL when the slave's constructor logged an error (a Python
+ *     without a package that the configuration needs): an empty fmi2GetReal right after
+ *     instantiation delivers the messages pythonfmu queued in the constructor.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <math.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -127,45 +151,217 @@ int Py_FinalizeEx(void) { return 0; }
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* one instance as the host sees it */
+typedef struct {
+    fmi2Component real;               /* pythonfmu's instance */
+    fmi2CallbackFunctions host;       /* the host's callbacks */
+    fmi2CallbackFunctions mine;       /* given to pythonfmu: relay() as logger, this wrapper as environment */
+    char name[256];
+    fmi2Status worst;                 /* worst status logged during the current call */
+    fmi2Status failed;                /* fmi2OK, or fmi2Error / fmi2Fatal once the instance has failed */
+    int host_logging;                 /* the host's loggingOn */
+    size_t n_categories;              /* the host's categories (0: all) */
+    char **categories;
+} Wrap;
+
+static int wanted(const Wrap *w, fmi2Status status, fmi2String category) {
+    if (status >= fmi2Error) return 1; /* a failure always reaches the host */
+    if (!w->host_logging) return 0;
+    if (w->n_categories == 0) return 1;
+    for (size_t i = 0; i < w->n_categories; i++)
+        if (category && strcmp(category, w->categories[i]) == 0) return 1;
+    return 0;
+}
+
+/* pass ``text`` to the host's logger as a format without arguments, each '%' doubled: a host that formats
+   (C, fmpy's proxy) prints the text, one that does not (a bare ctypes callback) still gets the text */
+static void pass_on(const fmi2CallbackFunctions *cb, fmi2String name, fmi2Status status, fmi2String category,
+                    const char *text) {
+    if (!cb || !cb->logger) { fprintf(stderr, "cosim FMU loader: %s\n", text); return; }
+    size_t n = strlen(text), k = 0;
+    char *esc = (char *)malloc(2 * n + 1);
+    if (!esc) return;
+    for (size_t i = 0; i < n; i++) {
+        esc[k++] = text[i];
+        if (text[i] == '%') esc[k++] = '%';
+    }
+    esc[k] = 0;
+    cb->logger(cb->componentEnvironment, name, status, category, esc);
+    free(esc);
+}
+
+static void forward(Wrap *w, fmi2String name, fmi2Status status, fmi2String category, const char *text) {
+    if (wanted(w, status, category)) pass_on(&w->host, name ? name : w->name, status, category, text);
+}
+
+static void relay(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                  fmi2String message, ...) {
+    Wrap *w = (Wrap *)env;
+    if (!w) return;
+    if (status > w->worst) w->worst = status;
+    /* pythonfmu passes the message as the format and no arguments: it is text */
+    forward(w, name, status, category, message ? message : "");
+}
+
+static void say(Wrap *w, fmi2Status status, const char *fmt, ...) {
+    char buf[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    if (w->worst < status) w->worst = status;
+    forward(w, w->name, status,
+            status == fmi2Fatal ? "logStatusFatal" : status >= fmi2Error ? "logStatusError" : "logAll", buf);
+}
+
+/* the status of a call that reached pythonfmu: the worse of what it returned and what was logged meanwhile */
+static fmi2Status done(Wrap *w, fmi2Status st) {
+    if (w->worst > st) st = w->worst;
+    w->worst = fmi2OK;
+    if (st > fmi2Fatal) st = fmi2Fatal; /* fmi2Pending or garbage: never from our slaves */
+    if (st >= fmi2Error && st > w->failed) w->failed = st;
+    return st;
+}
+
+#define ENTER(c) Wrap *w = (Wrap *)(c); if (!w) return fmi2Error; if (w->failed) return w->failed; w->worst = fmi2OK;
+
+static void free_categories(Wrap *w) {
+    for (size_t i = 0; i < w->n_categories; i++) free(w->categories[i]);
+    free(w->categories);
+    w->categories = NULL;
+    w->n_categories = 0;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
     if (load() != 0) {
-        if (cb && cb->logger) cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError", "%s", err);
-        else fprintf(stderr, "cosim FMU loader: %s\n", err);
+        pass_on(cb, name, fmi2Error, "logStatusError", err);
         return NULL;
     }
-    return p_fmi2Instantiate(name, type, guid, res, cb, visible, logging);
+    Wrap *w = (Wrap *)calloc(1, sizeof *w);
+    if (!w) return NULL;
+    if (cb) w->host = *cb;
+    w->mine = w->host;
+    w->mine.logger = relay;
+    w->mine.componentEnvironment = w;
+    snprintf(w->name, sizeof w->name, "%s", name ? name : "");
+    w->host_logging = logging == fmi2True;
+    w->real = p_fmi2Instantiate(name, type, guid, res, &w->mine, visible, fmi2True);
+    if (!w->real) { free(w); return NULL; } /* pythonfmu has logged why (fatal) */
+    /* messages the slave's constructor logged wait in pythonfmu's queue until the next call into Python */
+    fmi2Real none = 0.0;
+    fmi2Status st = p_fmi2GetReal(w->real, NULL, 0, &none);
+    if (st > w->worst) w->worst = st;
+    if (w->worst >= fmi2Error) {
+        if (w->worst < fmi2Fatal) p_fmi2FreeInstance(w->real);
+        free(w);
+        return NULL;
+    }
+    w->worst = fmi2OK;
+    return w;
 }
 
-/* everything else needs an instance, so the real library is loaded */
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean a, size_t n, const fmi2String b[]) { return p_fmi2SetDebugLogging(c, a, n, b); }
-void fmi2FreeInstance(fmi2Component c) { if (p_fmi2FreeInstance) p_fmi2FreeInstance(c); }
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean a, fmi2Real b, fmi2Real d, fmi2Boolean e, fmi2Real f) { return p_fmi2SetupExperiment(c, a, b, d, e, f); }
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return p_fmi2EnterInitializationMode(c); }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return p_fmi2ExitInitializationMode(c); }
-fmi2Status fmi2Terminate(fmi2Component c) { return p_fmi2Terminate(c); }
-fmi2Status fmi2Reset(fmi2Component c) { return p_fmi2Reset(c); }
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference v[], size_t n, fmi2Real x[]) { return p_fmi2GetReal(c, v, n, x); }
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference v[], size_t n, fmi2Integer x[]) { return p_fmi2GetInteger(c, v, n, x); }
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference v[], size_t n, fmi2Boolean x[]) { return p_fmi2GetBoolean(c, v, n, x); }
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v[], size_t n, fmi2String x[]) { return p_fmi2GetString(c, v, n, x); }
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Real x[]) { return p_fmi2SetReal(c, v, n, x); }
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer x[]) { return p_fmi2SetInteger(c, v, n, x); }
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Boolean x[]) { return p_fmi2SetBoolean(c, v, n, x); }
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2String x[]) { return p_fmi2SetString(c, v, n, x); }
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2GetFMUstate(c, s); }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { return p_fmi2SetFMUstate(c, s); }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) { return p_fmi2FreeFMUstate(c, s); }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) { return p_fmi2SerializedFMUstateSize(c, s, n); }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) { return p_fmi2SerializeFMUstate(c, s, b, n); }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) { return p_fmi2DeSerializeFMUstate(c, b, n, s); }
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference a[], size_t na, const fmi2ValueReference b[], size_t nb, const fmi2Real x[], fmi2Real y[]) { return p_fmi2GetDirectionalDerivative(c, a, na, b, nb, x, y); }
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer o[], const fmi2Real x[]) { return p_fmi2SetRealInputDerivatives(c, v, n, o, x); }
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer o[], fmi2Real x[]) { return p_fmi2GetRealOutputDerivatives(c, v, n, o, x); }
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean b) { return p_fmi2DoStep(c, t, h, b); }
-fmi2Status fmi2CancelStep(fmi2Component c) { return p_fmi2CancelStep(c); }
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { return p_fmi2GetStatus(c, k, v); }
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { return p_fmi2GetRealStatus(c, k, v); }
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) { return p_fmi2GetIntegerStatus(c, k, v); }
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) { return p_fmi2GetBooleanStatus(c, k, v); }
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) { return p_fmi2GetStringStatus(c, k, v); }
+void fmi2FreeInstance(fmi2Component c) {
+    Wrap *w = (Wrap *)c;
+    if (!w) return;
+    if (w->failed < fmi2Fatal && p_fmi2FreeInstance) p_fmi2FreeInstance(w->real);
+    free_categories(w);
+    free(w);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]) {
+    Wrap *w = (Wrap *)c;
+    if (!w) return fmi2Error;
+    /* pythonfmu keeps logging everything to relay(), which filters for the host */
+    free_categories(w);
+    w->host_logging = on == fmi2True;
+    if (n > 0 && cats) {
+        w->categories = (char **)calloc(n, sizeof(char *));
+        if (!w->categories) return fmi2Error;
+        for (size_t i = 0; i < n; i++) w->categories[w->n_categories++] = strdup(cats[i] ? cats[i] : "");
+    }
+    return w->failed ? w->failed : fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean a, fmi2Real b, fmi2Real d, fmi2Boolean e, fmi2Real f) { ENTER(c) return done(w, p_fmi2SetupExperiment(w->real, a, b, d, e, f)); }
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { ENTER(c) return done(w, p_fmi2EnterInitializationMode(w->real)); }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { ENTER(c) return done(w, p_fmi2ExitInitializationMode(w->real)); }
+fmi2Status fmi2Terminate(fmi2Component c) { ENTER(c) return done(w, p_fmi2Terminate(w->real)); }
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Wrap *w = (Wrap *)c;
+    if (!w) return fmi2Error;
+    if (w->failed == fmi2Fatal) return fmi2Fatal;
+    w->worst = fmi2OK;
+    fmi2Status st = p_fmi2Reset(w->real); /* a new Python instance */
+    fmi2Real none = 0.0;
+    if (st < fmi2Error) { fmi2Status q = p_fmi2GetReal(w->real, NULL, 0, &none); if (q > st) st = q; }
+    if (w->worst > st) st = w->worst;
+    w->worst = fmi2OK;
+    w->failed = st >= fmi2Error ? st : fmi2OK;
+    return st > fmi2Fatal ? fmi2Fatal : st;
+}
+
+/* getters after a failure: the slave fills in the values (NaN outputs), the status stays the failure's */
+#define GETTER(fn, T, dead_value)                                                                   \
+    fmi2Status fn(fmi2Component c, const fmi2ValueReference v[], size_t n, T x[]) {                 \
+        Wrap *w = (Wrap *)c;                                                                       \
+        if (!w) return fmi2Error;                                                                  \
+        if (w->failed == fmi2Fatal) { for (size_t i = 0; i < n; i++) x[i] = dead_value; return fmi2Fatal; } \
+        fmi2Status was = w->failed;                                                                \
+        w->worst = fmi2OK;                                                                         \
+        fmi2Status st = done(w, p_##fn(w->real, v, n, x));                                         \
+        return st > was ? st : was;                                                                \
+    }
+GETTER(fmi2GetReal, fmi2Real, NAN)
+GETTER(fmi2GetInteger, fmi2Integer, 0)
+GETTER(fmi2GetBoolean, fmi2Boolean, fmi2False)
+GETTER(fmi2GetString, fmi2String, "")
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Real x[]) { ENTER(c) return done(w, p_fmi2SetReal(w->real, v, n, x)); }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer x[]) { ENTER(c) return done(w, p_fmi2SetInteger(w->real, v, n, x)); }
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Boolean x[]) { ENTER(c) return done(w, p_fmi2SetBoolean(w->real, v, n, x)); }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2String x[]) { ENTER(c) return done(w, p_fmi2SetString(w->real, v, n, x)); }
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { ENTER(c) return done(w, p_fmi2GetFMUstate(w->real, s)); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) { ENTER(c) return done(w, p_fmi2SetFMUstate(w->real, s)); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
+    Wrap *w = (Wrap *)c;
+    if (!w) return fmi2Error;
+    if (w->failed == fmi2Fatal) return fmi2Fatal;
+    w->worst = fmi2OK;
+    return done(w, p_fmi2FreeFMUstate(w->real, s));
+}
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) { ENTER(c) return done(w, p_fmi2SerializedFMUstateSize(w->real, s, n)); }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) { ENTER(c) return done(w, p_fmi2SerializeFMUstate(w->real, s, b, n)); }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) { ENTER(c) return done(w, p_fmi2DeSerializeFMUstate(w->real, b, n, s)); }
+
+/* functions the model description does not offer: pythonfmu refuses them with fmi2Error; a host's call
+   to one is the host's mistake, not a failure of the model, so it does not fail the instance */
+#define UNOFFERED(call)                                                                             \
+    Wrap *w = (Wrap *)c;                                                                           \
+    if (!w) return fmi2Error;                                                                      \
+    if (w->failed == fmi2Fatal) return fmi2Fatal;                                                  \
+    fmi2Status st = call;                                                                          \
+    w->worst = fmi2OK;                                                                             \
+    return st > w->failed ? st : w->failed;
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference a[], size_t na, const fmi2ValueReference b[], size_t nb, const fmi2Real x[], fmi2Real y[]) { UNOFFERED(p_fmi2GetDirectionalDerivative(w->real, a, na, b, nb, x, y)) }
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer o[], const fmi2Real x[]) { UNOFFERED(p_fmi2SetRealInputDerivatives(w->real, v, n, o, x)) }
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference v[], size_t n, const fmi2Integer o[], fmi2Real x[]) { UNOFFERED(p_fmi2GetRealOutputDerivatives(w->real, v, n, o, x)) }
+fmi2Status fmi2CancelStep(fmi2Component c) { UNOFFERED(p_fmi2CancelStep(w->real)) }
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean b) {
+    ENTER(c)
+    fmi2Status st = p_fmi2DoStep(w->real, t, h, b);
+    if (st == fmi2Discard) { /* the slave refused the step; it has logged why, or it failed earlier */
+        if (w->worst < fmi2Error) say(w, fmi2Error, "fmi2DoStep at t=%g s: the model refused the step", t);
+        st = fmi2Error;
+    }
+    return done(w, st);
+}
+
+/* status inquiries: after a failure they answer with the failure's status */
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v) { UNOFFERED(p_fmi2GetStatus(w->real, k, v)) }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) { UNOFFERED(p_fmi2GetRealStatus(w->real, k, v)) }
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v) { UNOFFERED(p_fmi2GetIntegerStatus(w->real, k, v)) }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) { UNOFFERED(p_fmi2GetBooleanStatus(w->real, k, v)) }
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v) { UNOFFERED(p_fmi2GetStringStatus(w->real, k, v)) }

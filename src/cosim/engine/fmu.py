@@ -359,12 +359,16 @@ class LogSink:
 
 def instantiate(info: FMUInfo, instance_name: str, sink: LogSink) -> FMU2Slave:
     """Load and instantiate one co-simulation instance (logging on, into ``sink``)."""
+    before = len(sink.messages.get(instance_name, []))
     try:
         fmu = FMU2Slave(guid=info.guid, unzipDirectory=extracted_dir(info.path),
                         modelIdentifier=info.model_identifier, instanceName=instance_name)
         fmu.instantiate(callbacks=sink.callbacks, loggingOn=True)
-    except Exception as exc:
-        raise FMUError(f"{instance_name}: cannot instantiate FMU {info.path.name}: {exc}") from None
+    except FMUError:
+        raise
+    except Exception as exc:  # fmpy says only "Failed to instantiate model": the FMU's own log says why
+        said = "; ".join(m for m in sink.messages.get(instance_name, [])[before:] if m)
+        raise FMUError(f"{instance_name}: cannot instantiate FMU {info.path.name}: {said or exc}") from None
     return fmu
 
 
