@@ -118,7 +118,7 @@ experiment: {{start: 0, stop: 0.012, step: {H}, step_multiples: {bad}}}
 
 
 def test_ssp_export_refuses_a_multi_rate_scenario(testode_fmu, tmp_path):
-    from cosim.errors import FMUError
+    from cosim.errors import ScenarioError
     from cosim.engine.ssp import export_ssp
 
     text = f"""
@@ -128,5 +128,5 @@ components:
 connections: [A.y -> B.u]
 experiment: {{start: 0, stop: 0.012, step: {H}, step_multiples: {{B: 2}}}}
 """
-    with pytest.raises(FMUError, match=r"step_multiples \{'B': 2\}: SSP 1.0 has no per-component"):
+    with pytest.raises(ScenarioError, match=r"experiment.step_multiples: \{'B': 2\}: SSP 1.0 has no per-component"):
         export_ssp(parse_scenario_text(text), tmp_path / "x.ssp")

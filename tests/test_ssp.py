@@ -131,7 +131,8 @@ def test_export_ssp_of_a_multi_rate_scenario_says_how_and_set_makes_it_single_ra
            "-o", str(tmp_path / "s.ssp")]
     p = subprocess.run(cmd, capture_output=True, text=True)
     assert p.returncode == 2 and "--set 'experiment.step_multiples={}'" in p.stderr, p.stderr
-    p = subprocess.run(cmd + ["--set", "experiment.step_multiples={}", "--set", "road.speed=30 km/h"],
+    p = subprocess.run(cmd + ["--set", "experiment.step_multiples={}", "--set", "road.speed=30 km/h",
+                            "--set", "vehicle.speed=30 km/h"],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     road = zipfile.ZipFile(tmp_path / "s.ssp").read("resources/road.ssv").decode()

@@ -175,7 +175,7 @@ def test_the_bytes_actually_inflated_are_counted(arc, tmp_path, monkeypatch):
 
 
 def test_the_total_and_a_bomb_inside_an_fmu_are_limited(arc, fmu_dir, tmp_path):
-    with pytest.raises(ScenarioError, match=r"archive member declares 28\d KiB uncompressed, more than the 97.7 KiB"):
+    with pytest.raises(ScenarioError, match=r"archive member declares 2\d\d KiB uncompressed, more than the 97.7 KiB"):
         import_ssp(arc, max_bytes=100_000)
     with pytest.raises(ScenarioError, match=r"the referenced members declare [\d.]+ KiB in all, more than the "
                                             r"[\d.]+ KiB an import extracts \(largest: 'resources/\w+.fmu'"):

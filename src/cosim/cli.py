@@ -408,14 +408,14 @@ def _report(args) -> int:
 
 #: identify test -> the options it uses (any other given option is an error)
 IDENTIFY_OPTIONS = {
-    "vda": {"damper", "voltage", "data", "out"},
+    "vda": {"damper", "voltage", "data", "segment", "out"},
     "warming": {"out"},
     "constant-velocity": {"damper", "voltage", "out"},
-    "step": {"valve", "velocity", "u_from", "u_to", "data", "out"},
+    "step": {"valve", "velocity", "u_from", "u_to", "data", "segment", "out"},
     "tune": {"valve", "out"},
 }
 _IDENTIFY_FLAGS = {"damper": "--damper", "voltage": "--voltage", "valve": "--valve", "velocity": "--velocity",
-                   "u_from": "--u-from", "u_to": "--u-to", "data": "--data", "out": "--out"}
+                   "u_from": "--u-from", "u_to": "--u-to", "data": "--data", "segment": "--segment", "out": "--out"}
 
 
 def _identify(args) -> int:
@@ -432,7 +432,8 @@ def _identify(args) -> int:
         d["valve"] or "nominal"
     out = Path(args.out) if args.out else None
     if args.test == "vda":
-        r = idf.vda_test(damper, voltage=voltage) if args.data is None else io.vda_from_data(args.data)
+        r = idf.vda_test(damper, voltage=voltage) if args.data is None else \
+            io.vda_from_data(_input_file(args.data, "rig record"), segment=args.segment)
         print(f"{'hub [mm]':>8} {'rpm':>5} {'v_peak [m/s]':>12} {'F_comp [N]':>11} {'F_reb [N]':>11} {'work [J]':>9}")
         for p in r.points:
             print(f"{1000 * p.hub:8.0f} {p.rpm:5.0f} {p.v_peak:12.4f} {p.F_compression:11.1f} {p.F_rebound:11.1f} {p.work:9.2f}")
@@ -454,11 +455,16 @@ def _identify(args) -> int:
                                        d["u_from"] if d["u_from"] is not None else 0.5,
                                        d["u_to"] if d["u_to"] is not None else 3.0, valve=valve)
         else:
-            st = io.step_from_data(args.data)
+            st = io.step_from_data(_input_file(args.data, "rig record"), segment=args.segment)
         f = idf.fit_valve(st.t, st.y, "first_order" if valve == "first_order" else "second_order")
+        units = {"tau": "s", "zeta": "1", "t_d": "s"}
         for k, v in f.values.items():
             lo, hi = f.ci95[k]
-            print(f"{k:5s} = {v:.5g}  (95 % CI {lo:.5g} .. {hi:.5g})")
+            u = units.get(k, "")
+            u = "" if u in ("", "1") else f" {u}"
+            print(f"{k:5s} = {v:.5g}{u}  (95 % CI {lo:.5g} .. {hi:.5g}{u})")
+        if getattr(f, "at_bound", None):
+            print(f"cosim: warning: {', '.join(f.at_bound)} on the search bound: not identified", file=sys.stderr)
         paths = io.write_step(st, f, out) if out else []
     else:
         z = idf.ziegler_nichols(valve)
@@ -585,6 +591,8 @@ def _add_analysis_commands(cmd) -> None:
     idn.add_argument("--u-to", dest="u_to", type=float, help="step: voltage after the step [V] (default 3)")
     idn.add_argument("--data", help="your rig CSV (time, displacement, velocity, voltage, force in SI, or a dataset "
                                     "card YAML) instead of a simulated test (vda, step)")
+    idn.add_argument("--segment", type=int, help="with --data: the regular segment to use of a record with gaps "
+                                                 "(1, 2, ...; the error lists them)")
     idn.add_argument("--out", help="folder for CSV, JSON and plots")
 
 

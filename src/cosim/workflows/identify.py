@@ -206,6 +206,9 @@ class ValveFit:
     stderr: dict
     ci95: dict
     residual_std: float
+    #: parameters that ended on a bound of the search (``tau`` 0.1-100 ms, ``zeta`` 0.05-3, ``t_d`` 0-50 ms):
+    #: the optimum lies outside the range, so that value and its interval mean nothing
+    at_bound: tuple = ()
 
 
 def fit_valve(t: np.ndarray, y: np.ndarray, model: str = "second_order", p0: dict | None = None) -> ValveFit:
@@ -246,7 +249,9 @@ def fit_valve(t: np.ndarray, y: np.ndarray, model: str = "second_order", p0: dic
     vals = dict(zip(names, best.x.tolist()))
     stderr = dict(zip(names, se.tolist()))
     ci = {k: (vals[k] - 1.96 * stderr[k], vals[k] + 1.96 * stderr[k]) for k in names}
-    return ValveFit(model, vals, stderr, ci, math.sqrt(s2))
+    span = hi - lo
+    at = tuple(k for k, x, a, b, w in zip(names, best.x, lo, hi, span) if min(x - a, b - x) <= 1e-6 * w)
+    return ValveFit(model, vals, stderr, ci, math.sqrt(s2), at)
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,49 @@ from .data import DataError, load_rig_data
 from .identify import StepTest, VDAPoint, VDAResult
 
 
-def vda_from_data(path) -> VDAResult:
-    """VDA point of a measured sinusoidal stroke record (see module docstring)."""
-    d = load_rig_data(path)
+#: a voltage change larger than this [V] between two samples is a switch (both tests)
+SWITCH_V = 0.1
+#: fewest samples in the measured stroke cycle of a VDA record
+VDA_MIN_SAMPLES = 20
+#: largest rms deviation of the measured stroke from its fitted sine, as a fraction of the amplitude
+VDA_SINE_TOL = 0.1
+#: largest change of period or amplitude from the cycle before the measured one (a steady stroke)
+VDA_STEADY_TOL = 0.05
+#: largest disagreement of the velocity column's peak with amplitude x angular frequency of the stroke
+VDA_VELOCITY_TOL = 0.2
+#: largest spread (5th to 95th percentile) of the velocity around a voltage step, as a fraction of its median
+STEP_VELOCITY_TOL = 0.2
+#: largest standard deviation of the force before the step and in the settled tail, as a fraction of the step
+STEP_FORCE_TOL = 0.2
+#: largest change of the normalised response between the two halves of the settled tail (not settled)
+STEP_SETTLED_TOL = 0.05
+
+
+def switches(u: np.ndarray, threshold: float = SWITCH_V) -> np.ndarray:
+    """Sample indices ``k`` where the voltage switches (``|u[k] - u[k-1]| > threshold``), a run of such samples
+    (a ramped switch, an overshoot) counted once at its first sample. ``u`` shape (n,)."""
+    j = np.flatnonzero(np.abs(np.diff(u)) > threshold) + 1
+    if len(j) == 0:
+        return j
+    return j[np.concatenate([[True], np.diff(j) > 2])]
+
+
+def _not_the_test(path, test: str, reasons: list[str]) -> DataError:
+    what = {"vda": "a VDA test (a steady sinusoidal stroke at one voltage)",
+            "step": "a voltage step test (one voltage step at constant velocity)"}[test]
+    return DataError(f"{path}: not {what}: " + "; ".join(reasons) + ". identify fits only the test it names: "
+                     f"use 'cosim diagnose' for a record of another kind")
+
+
+def vda_from_data(path, segment: int | None = None) -> VDAResult:
+    """VDA point of a measured sinusoidal stroke record (see module docstring).
+
+    The record must be the test: the measured (last full) cycle is sampled by at least
+    :data:`VDA_MIN_SAMPLES` samples, its stroke is a sine (rms deviation from the fitted sine at most
+    :data:`VDA_SINE_TOL` of the amplitude) at one voltage (no switch), the cycle before it (if any) has the same
+    period and amplitude within :data:`VDA_STEADY_TOL`, and the velocity column peaks at ``A w`` within
+    :data:`VDA_VELOCITY_TOL`; else a :class:`DataError` says which check failed."""
+    d = load_rig_data(path, segment=segment)
     q = d.q - np.mean(d.q)
     up = np.flatnonzero((q[:-1] < 0) & (q[1:] >= 0))  # upward zero crossings of the stroke
     if len(up) < 2:
@@ -34,29 +74,109 @@ def vda_from_data(path) -> VDAResult:
     a, b = up[-2], up[-1]
     T = d.t[b] - d.t[a]
     F, v, qq = d.F[a:b + 1], d.v[a:b + 1], d.q[a:b + 1]
+    reasons = []
+    if b - a < VDA_MIN_SAMPLES:
+        reasons.append(f"the last stroke cycle (t = {d.t[a]:.4g}-{d.t[b]:.4g} s) has {b - a} samples, fewer than "
+                       f"{VDA_MIN_SAMPLES}")
+    else:
+        A, resid = _sine(d.t[a:b + 1], qq, T)
+        if not resid <= VDA_SINE_TOL * A:
+            reasons.append(f"the stroke in its last cycle (t = {d.t[a]:.4g}-{d.t[b]:.4g} s) is not a sine: it "
+                           f"deviates from the fitted sine by {1000 * resid:.3g} mm rms, {100 * resid / A:.0f} % of "
+                           f"its "
+                           f"{1000 * A:.3g} mm amplitude (at most {100 * VDA_SINE_TOL:.0f} %); {len(up) - 1} "
+                           f"zero crossings of the stroke in {d.t[-1] - d.t[0]:.4g} s")
+        elif len(up) >= 3:
+            a0 = up[-3]
+            T0 = d.t[a] - d.t[a0]
+            A0, _ = _sine(d.t[a0:a + 1], d.q[a0:a + 1], T0)
+            if abs(T0 - T) > VDA_STEADY_TOL * T or abs(A0 - A) > VDA_STEADY_TOL * A:
+                reasons.append(f"the stroke is not steady: the last cycle lasts {1000 * T:.4g} ms with amplitude "
+                               f"{1000 * A:.3g} mm, the one before {1000 * T0:.4g} ms and {1000 * A0:.3g} mm (more "
+                               f"than {100 * VDA_STEADY_TOL:.0f} % apart)")
+        if not reasons:
+            vp, aw = float(np.max(np.abs(v))), A * 2 * np.pi / T
+            if abs(vp - aw) > VDA_VELOCITY_TOL * aw:
+                reasons.append(f"the velocity column peaks at {vp:.4g} m/s in the last cycle, the stroke's amplitude x "
+                               f"angular frequency is {aw:.4g} m/s (check the velocity unit)")
+    sw = switches(d.u[a:b + 1])
+    if len(sw):
+        reasons.append(f"the voltage switches {len(sw)} time{'s' if len(sw) != 1 else ''} during the last stroke "
+                       f"cycle (t = {d.t[a]:.4g}-{d.t[b]:.4g} s; {len(switches(d.u))} switches in the record), a VDA "
+                       f"test holds one voltage")
+    if reasons:
+        raise _not_the_test(path, "vda", reasons)
     work = float(np.sum(F[:-1] * np.diff(qq)))
     pt = VDAPoint(float(qq.max() - qq.min()) / 2, 60.0 / T,  # hub = stroke amplitude (appendix C)
                   float(np.max(np.abs(v))), float(F.max()), float(F.min()), work)
     return VDAResult(f"data {Path(path).name}", [pt], {(pt.hub, pt.rpm): (qq, F)})
 
 
-def step_from_data(path, threshold: float = 0.1) -> StepTest:
-    """Normalised response to the first voltage step (``|du| > threshold`` V) in a measured record."""
-    d = load_rig_data(path)
-    jumps = np.flatnonzero(np.abs(np.diff(d.u)) > threshold)
-    if len(jumps) == 0:
+def _sine(t: np.ndarray, q: np.ndarray, T: float) -> tuple[float, float]:
+    """Least-squares ``q = c + a cos(w t) + b sin(w t)`` at ``w = 2 pi / T``: amplitude [m], rms residual [m]."""
+    w = 2 * np.pi / T
+    X = np.column_stack([np.ones_like(t), np.cos(w * (t - t[0])), np.sin(w * (t - t[0]))])
+    coef, *_ = np.linalg.lstsq(X, q, rcond=None)
+    r = q - X @ coef
+    return float(np.hypot(coef[1], coef[2])), float(np.sqrt(np.mean(r * r)))
+
+
+def step_from_data(path, threshold: float = SWITCH_V, segment: int | None = None) -> StepTest:
+    """Normalised response to the first voltage step (``|du| > threshold`` V) in a measured record.
+
+    The response runs from the step to the next switch (or the end of the record). The record must be the test:
+    20 ms of data before the step, a velocity that holds one sign and stays within :data:`STEP_VELOCITY_TOL` of
+    its median (5th to 95th percentile) around the step, a steady force before the step and at the end of the
+    response (standard deviation at most :data:`STEP_FORCE_TOL` of the step) and a settled end (the normalised
+    response changes by at most :data:`STEP_SETTLED_TOL` over its last 25 %); else a :class:`DataError` says
+    which check failed."""
+    d = load_rig_data(path, segment=segment)
+    sw = switches(d.u, threshold)
+    if len(sw) == 0:
         raise DataError(f"{path}: no voltage step larger than {threshold} V in column voltage")
-    k = int(jumps[0]) + 1
+    k = int(sw[0])
+    end = int(sw[1]) if len(sw) > 1 else len(d.t)
     t_step = d.t[k]
     before = (d.t >= t_step - 0.02) & (d.t < t_step)
-    after = d.t >= t_step
-    if before.sum() < 3 or after.sum() < 8:
-        raise DataError(f"{path}: the voltage step at t={t_step:.4g} s needs 20 ms of data before and after it")
+    after = np.zeros(len(d.t), bool)
+    after[k:end] = True
+    if before.sum() < 3 or after.sum() < 16:
+        raise DataError(f"{path}: the voltage step at t={t_step:.4g} s needs 20 ms of data before it and 16 samples "
+                        f"or more after it (it has {int(before.sum())} and {int(after.sum())})"
+                        + (f" (the next switch is at t={d.t[end]:.4g} s)" if end < len(d.t) else ""))
+    t_end = d.t[end - 1]
     F0 = float(np.mean(d.F[before]))
-    tail = after & (d.t >= t_step + 0.75 * (d.t[-1] - t_step))
+    tail = after & (d.t >= t_step + 0.75 * (t_end - t_step))
     F1 = float(np.mean(d.F[tail]))
     if abs(F1 - F0) < 1e-9:
         raise DataError(f"{path}: the force does not change across the voltage step at t={t_step:.4g} s")
+    reasons = []
+    span = f"t = {d.t[before][0]:.4g}-{t_end:.4g} s"
+    if len(sw) > 2:
+        span += f", before the next of the record's {len(sw)} voltage switches"
+    vv = d.v[before | after]
+    med = float(np.median(vv))
+    lo, hi = (float(x) for x in np.percentile(vv, [5, 95]))
+    if not (med != 0 and hi - lo <= STEP_VELOCITY_TOL * abs(med) and np.sign(lo) == np.sign(hi) == np.sign(med)):
+        flips = int(np.count_nonzero(np.diff(np.sign(vv)) != 0))
+        reasons.append(f"the velocity is not constant around the step ({span}): from {lo:.4g} to {hi:.4g} m/s "
+                       f"(5th-95th percentile), median {med:.4g} m/s, {flips} sign change{'s' if flips != 1 else ''}; "
+                       f"a step test holds it within {100 * STEP_VELOCITY_TOL:.0f} % of one value")
+    dF = abs(F1 - F0)
+    s0, s1 = float(np.std(d.F[before])), float(np.std(d.F[tail]))
+    if max(s0, s1) > STEP_FORCE_TOL * dF:
+        reasons.append(f"the force is not steady: its standard deviation is {s0:.4g} N before the step and {s1:.4g} N "
+                       f"at the end of the response, against a step of {dF:.4g} N (at most "
+                       f"{100 * STEP_FORCE_TOL:.0f} %)")
+    y_tail = (d.F[tail] - F0) / (F1 - F0)
+    h = len(y_tail) // 2
+    if not reasons and abs(np.mean(y_tail[h:]) - np.mean(y_tail[:h])) > STEP_SETTLED_TOL:
+        reasons.append(f"the force has not settled by t = {t_end:.4g} s: the normalised response still changes by "
+                       f"{abs(np.mean(y_tail[h:]) - np.mean(y_tail[:h])):.3g} over the last 25 % of the "
+                       f"{1000 * (t_end - t_step):.4g} ms after the step (at most {STEP_SETTLED_TOL}); hold the "
+                       f"voltage longer")
+    if reasons:
+        raise _not_the_test(path, "step", reasons)
     t = d.t[after] - t_step
     return StepTest(float(np.mean(d.v[after])), float(d.u[k - 1]), float(d.u[k]), t, (d.F[after] - F0) / (F1 - F0),
                     d.F[after])
@@ -158,6 +278,8 @@ def write_step(st: StepTest, fit, out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(1000 * st.t, st.y, ".", ms=3, label="response (normalised)")
     txt = ", ".join(f"{k} = {v * 1000:.3g} ms" if k != "zeta" else f"zeta = {v:.3g}" for k, v in fit.values.items())
+    if getattr(fit, "at_bound", ()):
+        txt += f" ({', '.join(fit.at_bound)} on the search bound: not identified)"
     ax.plot(1000 * st.t, y_fit, "-", label=f"fit ({fit.model}): {txt}")
     ax.set_xlabel("time since the voltage step [ms]")
     ax.set_ylabel("normalised force y [1]")
