@@ -300,6 +300,29 @@ class Bench:
                          err + err2, code != 0 or got.get("status") != "ok")
                 break
 
+    # ------------------------------------------------------------------ the README-only suite
+    def readme(self):
+        """``bench/reliability_readme.py``: about 250 cases written from the README alone by someone who did not
+        read the code; each row keeps its own verdict (``ok``) and reason."""
+        out = self.tmp / "readme.json"
+        subprocess.run([sys.executable, str(ROOT / "bench" / "reliability_readme.py"), "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=5400)
+        try:
+            rows = json.loads(out.read_text())["results"]
+        except (OSError, ValueError, KeyError):
+            self.add("readme", "bench/reliability_readme.py produced no report", 0, 1, "", False)
+            return
+        for r in rows:
+            ok = str(r.get("pass")) == "True" or r.get("pass") is True
+            reason = str(r.get("reason", ""))
+            self.rows.append({"group": f"readme:{r.get('family')}", "case": f"{r.get('id')} {r.get('title', '')}"[:200],
+                              "expected": 0, "exit": 0 if ok else 1,
+                              "traceback": (not ok) and "traceback" in reason.lower(),
+                              "lost": (not ok) and ("lost" in reason or "empty" in reason),
+                              "stale": (not ok) and ("stale" in reason or "mixed" in reason),
+                              "heap_messages": 0, "message": reason[:300]})
+            print(f"{'ok ' if ok else 'BAD'} readme:{r.get('family')} {r.get('id')}: {reason[:120]}", flush=True)
+
     # ------------------------------------------------------------------ bad input (exit 2, nothing started)
     def bad_run(self, name: str, text: str | bytes | None = None, args=None, group="input"):
         d = self.dir()
@@ -386,7 +409,7 @@ class Bench:
         self.bad_run("SSP that is not a zip", args=["run", not_zip, "--out", lambda d: d / "out"], group="ssp")
 
 
-FAMILIES = ("bad_inputs", "folders", "metric", "disk", "case_json", "signals")
+FAMILIES = ("bad_inputs", "folders", "metric", "disk", "case_json", "signals", "readme")
 
 
 def main(argv=None) -> int:

@@ -20,7 +20,7 @@ CLI = [sys.executable, "-m", "cosim"]
 def short(fmu_dir, tmp_path_factory):
     """A 1.5 s hump run (the obstacle at 1 s), written as CSV, Parquet and MAT."""
     out = tmp_path_factory.mktemp("run")
-    r = cosim.run(HUMP, set={"road.speed": "30 km/h", "road.t1": 0.5}, stop=1.5, out=out,
+    r = cosim.run(HUMP, set={"speed": "30 km/h", "road.t1": 0.5}, stop=1.5, out=out,
                   format=["csv", "parquet", "mat"], precision=17)
     return r, out
 
@@ -175,7 +175,7 @@ def test_api_sweep_returns_typed_cases(fmu_dir, tmp_path):
 
 
 def test_cli_set_stop_step_algorithm(fmu_dir, tmp_path):
-    p = subprocess.run(CLI + ["run", HUMP, "--set", "road.speed=30 km/h", "--set", "damper.scale=1.1", "--stop", "0.4",
+    p = subprocess.run(CLI + ["run", HUMP, "--set", "speed=30 km/h", "--set", "damper.scale=1.1", "--stop", "0.4",
                               "--step", "5e-4", "--algorithm", "jacobi", "--out", str(tmp_path), "--format", "parquet"],
                        capture_output=True, text=True)
     assert p.returncode in (0, 1), p.stderr
@@ -311,8 +311,9 @@ def test_run_plots_zoom_on_events_and_skip_what_is_missing(short, tmp_path):
 
 
 def test_readme_api_example_runs(fmu_dir, tmp_path, monkeypatch):
-    text = Path("README.md").read_text()
-    block = re.search(r"## Python API.*?```python\n(.*?)```", text, re.S)[1]
+    """The Python API page's first example (docs/python.md) runs as written."""
+    text = Path("docs/python.md").read_text()
+    block = re.search(r"# Python API.*?```python\n(.*?)```", text, re.S)[1]
     monkeypatch.chdir(Path.cwd())
     exec(compile(textwrap.dedent(block).replace("results/hump", str(tmp_path / "hump")), "README.md", "exec"), {})
 

@@ -61,8 +61,7 @@ def test_editing_the_base_scenario_content_runs_the_cases_again(fmu_dir, tmp_pat
     base = write(tmp_path / "base.yaml", BASE.read_text())
     f = write(tmp_path / "s.yaml", sweep_text(base=base))
     first = run(f, tmp_path / "o")
-    write(base, BASE.read_text().replace("parameters: {profile: hump, speed: 20 km/h", "parameters: {profile: hump, "
-                                         "speed: 30 km/h"))
+    write(base, BASE.read_text().replace("speed: 20 km/h", "speed: 30 km/h"))  # the road's and the vehicle's
     second = run(f, tmp_path / "o")
     assert (second.ran, second.skipped) == (2, 0)
     assert metric(second, 0) != metric(first, 0)

@@ -3,7 +3,7 @@
 Python API (names load lazily, so ``import cosim`` stays fast)::
 
     import cosim
-    r = cosim.run("scenarios/hump_passive.yaml", set={"road.speed": "30 km/h"}, stop=2.0)
+    r = cosim.run("scenarios/hump_passive.yaml", set={"speed": "30 km/h"}, stop=2.0)
     r.metrics, r.to_pandas(), r.to_xarray(), r.plot()
     cosim.read_results("results/hump_passive")
     cosim.load_scenario("scenarios/hump_passive.yaml")     # or a dict of the YAML schema

@@ -4,7 +4,7 @@
 
     import cosim
 
-    r = cosim.run("scenarios/hump_passive.yaml", set={"road.speed": "30 km/h"}, stop=2.0)
+    r = cosim.run("scenarios/hump_passive.yaml", set={"speed": "30 km/h"}, stop=2.0)
     r.metrics["rms_a_d"]            # 1.23 (a float with .unit == "m/s2")
     df = r.to_pandas()              # index time [s], one column per recorded variable, units in df.attrs
     r.plot("time")                  # figures as PNG (into out=, or a temporary folder)
@@ -171,7 +171,7 @@ def run(scenario, set: dict | None = None, stop: float | None = None, step: floa
     scenario : path, dict or Scenario
         See :func:`load_scenario`.
     set : dict, optional
-        Parameter overrides ``{"damper.valve": "nominal", "road.speed": "30 km/h"}``
+        Parameter overrides ``{"damper.valve": "nominal", "speed": "30 km/h"}`` (``speed`` sets the Road's and the QuarterTruck's)
         (units converted like in the file) and experiment fields.
     stop, step : float, optional
         Stop time and macro step [s]; ``algorithm``: ``gauss-seidel`` or ``jacobi``.

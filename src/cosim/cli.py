@@ -615,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario")
     r.add_argument("--out", help="output folder (default results/<scenario name>)")
     r.add_argument("--set", action="append", metavar="COMP.PARAM=VALUE",
-                   help="override a parameter or experiment field, e.g. damper.valve=nominal, road.speed='30 km/h' "
+                   help="override a parameter or experiment field, e.g. damper.valve=nominal, speed='30 km/h' (road and vehicle) "
                         "(repeatable; checked like the file)")
     r.add_argument("--stop", type=float, help="stop time [s] (overrides the file's experiment.stop)")
     r.add_argument("--step", type=float, help="macro step [s] (overrides experiment.step)")

@@ -41,10 +41,11 @@ import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic_core import PydanticCustomError
 
 from ..errors import FMUError, Problem, ScenarioError
 from .fmu import FMUInfo, VarInfo, locate_fmu, read_fmu
@@ -66,7 +67,59 @@ MAX_RECORDED_VALUES = 2**27
 MIN_STEP_ULPS = 1e6
 
 
+#: most characters of a value that a message echoes: a longer value is cut in the middle, with an ellipsis and
+#: its total length (a 1 MB ``--set`` value gives a one-line message, not a 1 MB one)
+SHOW_LIMIT = 80
+#: most characters of a message (values already cut to :data:`SHOW_LIMIT`): a net for text from elsewhere
+#: (an FMU error naming a 1 MB path, a YAML error quoting a 1 MB alias)
+MESSAGE_LIMIT = 1000
+
+
+def _cut(text: Any, limit: int = SHOW_LIMIT) -> str:
+    """``str(text)``, cut in the middle to ``limit`` characters with ``...`` and the total length."""
+    t = str(text)
+    if len(t) <= limit:
+        return t
+    tail = max(limit // 6, 4)
+    return f"{t[:limit - tail - 3]}...{t[-tail:]} ({len(t)} characters)"
+
+
+def _show(value: Any, limit: int = SHOW_LIMIT) -> str:
+    """``repr(value)`` for a message, cut to ``limit`` characters (see :func:`_cut`); a cut string gives its own
+    length, a cut list or mapping its number of items."""
+    r = repr(value)
+    if len(r) <= limit:
+        return r
+    tail = max(limit // 6, 4)
+    if isinstance(value, str):
+        size = f"{len(value)} characters"
+    elif isinstance(value, (list, tuple, dict)):
+        size = f"{type(value).__name__} of {len(value)} items"
+    else:
+        size = f"{len(r)} characters"
+    return f"{r[:limit - tail - 3]}...{r[-tail:]} ({size})"
+
+
 # --------------------------------------------------------------------------- schema
+
+
+#: the message of a boolean where a number is expected (pydantic, like Python, takes ``true`` for 1)
+_BOOL_MSG = ("{what} is expected, got the boolean {value} (YAML reads true/false, yes/no and on/off as booleans)")
+
+
+def _no_bool(what: str):
+    def check(v):
+        if isinstance(v, bool):
+            raise PydanticCustomError("bool_not_number", _BOOL_MSG, {"what": what, "value": str(v).lower()})
+        return v
+    return BeforeValidator(check)
+
+
+#: a whole number that is not a boolean (``step_multiples: {road: true}`` is refused, not read as 1); for other
+#: schemas with integer fields too (a sweep's ``lhs: {n:, seed:}``)
+Integer = Annotated[int, _no_bool("a whole number")]
+#: a real number that is not a boolean (``stop: true`` is refused, not read as 1.0)
+Real = Annotated[float, _no_bool("a number")]
 
 
 class _Strict(BaseModel):
@@ -76,7 +129,7 @@ class _Strict(BaseModel):
 class PortMapSpec(_Strict):
     name: str
     unit: str | None = None
-    sign: Literal[1, -1] = 1
+    sign: Annotated[Literal[1, -1], _no_bool("1 or -1")] = 1
 
 
 class ComponentSpec(_Strict):
@@ -89,44 +142,49 @@ class ConnectionSpec(_Strict):
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
     src: str = Field(alias="from")
     dst: str = Field(alias="to")
-    gain: float = 1.0
-    offset: float = 0.0
+    gain: Real = 1.0
+    offset: Real = 0.0
     convert_units: bool = True
 
 
 class ExperimentSpec(_Strict):
-    start: float = 0.0
-    stop: float
-    step: float
+    start: Real = 0.0
+    stop: Real
+    step: Real
     algorithm: Literal["gauss-seidel", "jacobi"] = "gauss-seidel"
     order: list[str] | None = None
-    step_multiples: dict[str, int] = Field(default_factory=dict)
+    step_multiples: dict[str, Integer] = Field(default_factory=dict)
+    #: a Road's and a QuarterTruck's ``speed`` may differ (else a located error: see :func:`_check_speeds`)
+    allow_speed_mismatch: bool = False
 
 
 class RecordSpec(_Strict):
     variables: list[str] = Field(default_factory=list)
-    interval: float | None = None
+    interval: Real | None = None
 
 
 class MetricSpec(_Strict):
     kind: str
     signal: str
     reference: str | None = None
-    max_lag: float = 0.02
-    lag_step: float | None = None
-    t_from: float | None = None
-    t_to: float | None = None
+    max_lag: Real = 0.02
+    lag_step: Real | None = None
+    t_from: Real | None = None
+    t_to: Real | None = None
 
 
 class BoundSpec(_Strict):
-    min: float | None = None
-    max: float | None = None
+    min: Real | None = None
+    max: Real | None = None
     reason: str | None = None
 
 
 class ScenarioSpec(_Strict):
     name: str | None = None
     description: str = ""
+    #: the vehicle's forward speed, set once: the ``speed`` of every Road and QuarterTruck component
+    #: (see :func:`_check_speeds`)
+    speed: Any = None
     components: dict[str, ComponentSpec]
     connections: list[Union[str, ConnectionSpec]] = Field(default_factory=list)
     experiment: ExperimentSpec
@@ -280,17 +338,56 @@ class _Lines:
         return self.map.get(())
 
 
-#: most YAML nodes a document may expand to, aliases counted at every use (an alias
-#: bomb - "billion laughs" - expands a few lines into 10^9 nodes)
-MAX_YAML_NODES = 200_000
+#: most YAML nodes (scalars, lists, mappings) a document may hold, counted twice over: as written (checked
+#: while the document is read, so a huge file is refused after this many nodes, not after reading all of it)
+#: and as expanded, an alias counted again at every use (an alias bomb - "billion laughs" - expands a few
+#: lines into 10^9 nodes). 500 000 admits any realistic inline data with room to spare - a 10 000-point
+#: ``[x, y]`` table is 30 001 nodes, a 100 000-point road profile as ``[x, z]`` pairs 300 001 - and bounds what
+#: a hostile document costs: PyYAML's nodes take about 650 bytes each, so at most about 330 MB and some 10-40 s
+#: of reading (the pure-Python parser) before the refusal. Longer data belong in a file (a Road's
+#: ``profile: csv`` with ``csv_file:``, a dataset card's ``file:``).
+MAX_YAML_NODES = 500_000
+
+
+class _TooManyNodes(Exception):
+    """Raised by :class:`_CountingLoader` at the first node beyond :data:`MAX_YAML_NODES`."""
+
+    def __init__(self, mark):
+        self.mark = mark
+
+
+class _CountingLoader(yaml.SafeLoader):
+    """The safe loader, counting the nodes it composes (as written: an alias composes no node)."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self.n_nodes = 0
+
+    def _count(self):
+        self.n_nodes += 1
+        if self.n_nodes > MAX_YAML_NODES:
+            raise _TooManyNodes(self.peek_event().start_mark)
+
+    def compose_scalar_node(self, anchor):
+        self._count()
+        return super().compose_scalar_node(anchor)
+
+    def compose_sequence_node(self, anchor):
+        self._count()
+        return super().compose_sequence_node(anchor)
+
+    def compose_mapping_node(self, anchor):
+        self._count()
+        return super().compose_mapping_node(anchor)
 
 
 def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tuple[Any, _Lines]:
     """Parse YAML ``text`` safely: ``(data, lines)`` or :class:`ScenarioError`.
 
     Rejects, each located by file:line: text that is not UTF-8 (a binary file), YAML
-    syntax errors, recursive aliases (``&a [*a]``), documents that expand to more than
-    :data:`MAX_YAML_NODES` nodes, and duplicate mapping keys (YAML keeps the last one
+    syntax errors, recursive aliases (``&a [*a]``), documents that hold more than
+    :data:`MAX_YAML_NODES` nodes as written, or expand to more through aliases (the two
+    told apart in the message), and duplicate mapping keys (YAML keeps the last one
     silently; every duplicate is reported at once).
     """
     if isinstance(text, bytes):
@@ -299,8 +396,9 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
         except UnicodeDecodeError as exc:
             raise ScenarioError([Problem(f"not a text {what} file: invalid UTF-8 at byte {exc.start}", fname,
                                          text.count(b"\n", 0, exc.start) + 1)]) from None
+    loader = None
     try:
-        loader = yaml.SafeLoader(text)
+        loader = _CountingLoader(text)
         try:
             node = loader.get_single_node()
         finally:
@@ -309,7 +407,13 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
         raise ScenarioError([_syntax_problem(exc, text, fname, what)]) from None
     except RecursionError:
         raise ScenarioError([Problem("YAML nested too deeply", fname)]) from None
-    check = _NodeCheck(fname)
+    except _TooManyNodes as exc:
+        hint = " (a Road's profile: csv with csv_file:)" if what == "scenario" else ""
+        raise ScenarioError([Problem(
+            f"the {what} holds more than {MAX_YAML_NODES} YAML nodes (values, lists and mappings, as written; line "
+            f"{exc.mark.line + 1} reached): cosim reads at most {MAX_YAML_NODES}; give long data in a file{hint}",
+            fname, exc.mark.line + 1)]) from None
+    check = _NodeCheck(fname, loader.n_nodes)
     if node is not None:
         try:
             check.walk(node, set())
@@ -322,10 +426,10 @@ def read_yaml_text(text: str | bytes, fname: str, what: str = "scenario") -> tup
         data = yaml.SafeLoader("").construct_document(node) if node is not None else None
     except yaml.YAMLError as exc:  # e.g. a bad merge key, an unknown tag
         mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError([Problem(f"malformed YAML: {getattr(exc, 'problem', None) or exc}", fname,
+        raise ScenarioError([Problem(f"malformed YAML: {_cut(getattr(exc, 'problem', None) or exc, 200)}", fname,
                                      mark.line + 1 if mark else None)]) from None
     except ValueError as exc:  # a scalar the constructors cannot convert (a bad timestamp, a huge integer)
-        raise ScenarioError([Problem(f"malformed YAML value: {exc}", fname)]) from None
+        raise ScenarioError([Problem(f"malformed YAML value: {_cut(exc, 200)}", fname)]) from None
     return data, lines
 
 
@@ -351,10 +455,13 @@ _MAX_INT_DIGITS = 400
 class _NodeCheck:
     """Walks a composed YAML node graph (aliases followed at every use): counts the nodes against
     :data:`MAX_YAML_NODES` and rejects recursive aliases (both at once, as :class:`ScenarioError`), and
-    collects every duplicate mapping key in ``problems``."""
+    collects every duplicate mapping key in ``problems``. ``written``: the nodes the document holds as
+    written (the loader's count, at most :data:`MAX_YAML_NODES`), so that a count beyond the limit here
+    comes from aliases."""
 
-    def __init__(self, fname: str):
+    def __init__(self, fname: str, written: int = 0):
         self.fname = fname
+        self.written = written
         self.problems: list[Problem] = []
         self.count = 0
         self.seen: set[int] = set()
@@ -363,8 +470,10 @@ class _NodeCheck:
         fname = self.fname
         self.count += 1
         if self.count > MAX_YAML_NODES:
-            raise ScenarioError([Problem(f"YAML expands to more than {MAX_YAML_NODES} nodes through aliases "
-                                         "(an alias bomb?)", fname, n.start_mark.line + 1)])
+            raise ScenarioError([Problem(f"YAML expands to more than {MAX_YAML_NODES} nodes through aliases (aliases "
+                                         f"counted at every use; the document as written holds {self.written} "
+                                         f"nodes): cosim reads at most {MAX_YAML_NODES}", fname,
+                                         n.start_mark.line + 1)])
         if id(n) in stack:
             raise ScenarioError([Problem("recursive YAML alias: a node contains itself", fname,
                                          n.start_mark.line + 1)])
@@ -376,7 +485,7 @@ class _NodeCheck:
                 for k, _ in n.value:
                     if isinstance(k, yaml.ScalarNode) and k.value != "<<":
                         if k.value in keys:
-                            self.problems.append(Problem(f"duplicate key {k.value!r} (first at line "
+                            self.problems.append(Problem(f"duplicate key {_show(k.value)} (first at line "
                                                          f"{keys[k.value]}); YAML would keep only the last",
                                                          fname, k.start_mark.line + 1))
                         else:
@@ -450,6 +559,8 @@ def parse_scenario_text(text: str, name: str = "<string>", base_dir: Path | None
 
 #: top-level sections an override key may address besides ``component.parameter``
 _OVERRIDE_SECTIONS = ("experiment", "record")
+#: top-level fields an override key may set directly (``--set speed=30km/h``)
+_OVERRIDE_FIELDS = ("speed",)
 
 
 def apply_overrides(data: Any, overrides: dict | None, origin: str | dict = "override") -> tuple[Any, dict, list[Problem]]:
@@ -479,9 +590,14 @@ def apply_overrides(data: Any, overrides: dict | None, origin: str | dict = "ove
     for key, value in overrides.items():
         origin = origins.get(key, origins.get("", "override"))
         head, dot, tail = str(key).partition(".")
+        if key in _OVERRIDE_FIELDS:
+            data[key] = value
+            marks[(key,)] = origin
+            continue
         if not dot or not tail:
-            problems.append(Problem(f"expected component.parameter or experiment.field, got {key!r}", origin,
-                                    where=str(key)))
+            problems.append(Problem(f"expected component.parameter, experiment.field or speed, got {_show(key)}",
+                                    origin,
+                                    where=_cut(key)))
             continue
         if head in _OVERRIDE_SECTIONS:
             sec = data.setdefault(head, {})
@@ -496,8 +612,8 @@ def apply_overrides(data: Any, overrides: dict | None, origin: str | dict = "ove
                 marks[("components", head, "parameters", tail)] = origin
         else:
             near = _close(head, list(comps) + list(_OVERRIDE_SECTIONS))
-            problems.append(Problem(f"unknown component {head!r}" + (f" (did you mean {near}?)" if near else ""),
-                                    origin, where=str(key)))
+            problems.append(Problem(f"unknown component {_show(head)}" + (f" (did you mean {near}?)" if near else ""),
+                                    origin, where=_cut(key)))
     return data, marks, problems
 
 
@@ -509,7 +625,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     """
     key, eq, raw = text.partition("=")
     if not eq or not key.strip():
-        raise ValueError(f"--set expects component.parameter=value, got {text!r}")
+        raise ValueError(f"--set expects component.parameter=value, got {_show(text)}")
     try:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except (yaml.YAMLError, ValueError):  # ValueError: a scalar YAML cannot convert (a huge integer, a bad date)
@@ -527,9 +643,17 @@ class _Ctx:
         self.bad: set[str] = set()  # sections that failed the schema check (their checks are skipped)
         self.port_maps: dict[tuple[str, str], Port | None] = {}  # (component, alias) -> port, None if bad
         self.warnings: list[Problem] = []  # advice: the run goes ahead
+        #: ``component.variable`` names already reported as unusable (a bad port map entry, a record entry that
+        #: failed): a metric on one is not reported again as "not recorded"
+        self.reported: set[str] = set()
 
     def add(self, msg: str, *loc, where: str | None = None) -> None:
-        """Record a problem at document path ``loc`` (an overridden path names its origin)."""
+        """Record a problem at document path ``loc`` (an overridden path names its origin).
+
+        Values in ``msg`` are cut by the caller (:func:`_show`); as a net, a message longer than
+        :data:`MESSAGE_LIMIT` and a ``where`` longer than 120 characters are cut here too."""
+        msg = _cut(msg, MESSAGE_LIMIT)
+        where = _cut(where, 120) if where is not None else None
         for n in range(len(loc), 0, -1):
             if tuple(loc[:n]) in self.marks:
                 self.problems.append(Problem(msg, self.marks[tuple(loc[:n])], None, where))
@@ -553,6 +677,7 @@ def build_scenario(data: Any, lines: _Lines, path: Path, overrides: dict | None 
     ctx.spec = spec
     comps = _check_components(ctx)
     fixed_inputs = _check_parameters(ctx, comps)
+    _check_speeds(ctx, comps)
     _check_port_maps(ctx, comps)
     conns, attempted = _check_connections(ctx, comps, fixed_inputs)
     _check_inputs(ctx, comps, attempted, fixed_inputs)
@@ -589,12 +714,15 @@ def _check_loops(ctx: _Ctx, comps, conns, exp: Experiment) -> None:
 
 def _schema_problems(ctx: _Ctx, exc: ValidationError, prefix: tuple = ()) -> None:
     for err in exc.errors():
+        if err["type"] == "string_type" and isinstance(err.get("input"), dict) and "str" in err["loc"]:
+            continue  # a mapping tried as the string form of a union (connection, port map): its own errors follow
         loc = prefix + tuple(err["loc"])
         # drop pydantic's union-branch labels from the location
         loc = tuple(x for x in loc if not (isinstance(x, str) and (x in ("str", "ConnectionSpec")
                                                                       or x.startswith("function-"))))
         where = ".".join(str(x) for x in loc) or None
-        ctx.add(f"{err['msg']}" + (f" (got {err['input']!r})" if err["type"] != "missing" and
+        echo = err["type"] not in ("missing", "bool_not_number")  # the boolean message names its value
+        ctx.add(f"{err['msg']}" + (f" (got {_show(err['input'])})" if echo and
                                    not isinstance(err.get("input"), (dict, list)) else ""), *loc, where=where)
 
 
@@ -682,15 +810,142 @@ def _check_parameters(ctx: _Ctx, comps: dict[str, Component]) -> set[tuple[str, 
     return fixed_inputs
 
 
+#: FMUs (model identifiers) with a ``speed`` parameter that is the vehicle's forward speed: the Road drives the
+#: profile under the tyre at it, the QuarterTruck's tyre footprint filter (tau = footprint / (3 V)) assumes it
+SPEED_FMUS = ("Road", "QuarterTruck")
+#: relative difference up to which two of those speeds are the same speed: 1e-3 admits a value rounded to 4
+#: significant digits (``5.556`` for 20 km/h; the FMUs' own defaults are 16.6667 and 16.667 m/s) and is far
+#: below any difference that changes a result (the footprint filter's tau moves by as much)
+SPEED_RTOL = 1e-3
+
+
+def _apply_top_speed(ctx: _Ctx, targets: list) -> set[str] | None:
+    """The top-level ``speed:`` applied to ``targets`` (see :func:`_check_speeds`); the names of the components
+    it set, or None when a problem was reported (nothing more to check)."""
+    spec = ctx.spec
+    from_top: set[str] = set()  # components whose speed the top-level speed: set
+    if spec.speed is not None:
+        if not targets:
+            ctx.add("speed: sets the speed of Road and QuarterTruck components; this scenario has none", "speed",
+                    where="speed")
+            return None
+        top_override = ("speed",) in ctx.marks
+        disagree = []  # components whose own speed in the file differs from the file's top-level speed
+        for c in targets:
+            own = "speed" in spec.components[c.name].parameters
+            own_override = ("components", c.name, "parameters", "speed") in ctx.marks
+            try:
+                (pv,) = _param_values(c.info, "speed", spec.speed)
+            except ValueError as exc:
+                ctx.add(str(exc), "speed", where="speed")
+                return None
+            if own and not own_override and not top_override:  # both in the file: they must agree
+                mine = next((p.value for p in c.params if p.var.name == "speed"), None)
+                if mine is not None and abs(mine - pv.value) > SPEED_RTOL * max(abs(mine), abs(pv.value)):
+                    disagree.append(f"{c.name}.speed = {_speed_text(ctx, c, mine, False)}")
+                continue
+            if own and own_override:
+                continue  # the component's own override stands (and is checked against the others below)
+            c.params = [p for p in c.params if p.var.name != "speed"] + [pv]
+            from_top.add(c.name)
+        if disagree:
+            ctx.add(f"the top-level speed {_show(spec.speed)} ({pv.value:.6g} m/s) sets the speed of every Road and "
+                    "QuarterTruck, but "
+                    f"{' and '.join(disagree)} in the same file: give the speed once (speed:, with no speed under the "
+                    "components), or make them equal", "speed", where="speed")
+            return None
+    return from_top
+
+
+def _check_speeds(ctx: _Ctx, comps: dict[str, Component]) -> None:
+    """One vehicle speed: the top-level ``speed:`` applied, then every Road's and QuarterTruck's ``speed`` equal.
+
+    ``speed:`` (in the file, or ``--set speed=...``) sets the speed of every component whose FMU is one of
+    :data:`SPEED_FMUS`; an override beats the file, so ``--set speed=30km/h`` replaces the speeds a file gives
+    its components, while a file's ``speed:`` only fills the components that give none (one they give
+    themselves must agree). Then, unless ``experiment.allow_speed_mismatch: true``, the speeds (after
+    overrides and unit conversion, the FMU's default where none is given) must agree within
+    :data:`SPEED_RTOL`, else one located error names each value and the fix: a Road at 30 km/h under a
+    QuarterTruck whose footprint filter assumes 20 km/h is a different, unintended model.
+    """
+    spec = ctx.spec
+    targets = [c for n, c in comps.items() if c.info.model_identifier in SPEED_FMUS and "speed" in c.info.variables]
+    from_top = _apply_top_speed(ctx, targets)
+    if from_top is None:
+        return
+    if spec.experiment.allow_speed_mismatch or not targets or \
+            not {c.info.model_identifier for c in targets} >= set(SPEED_FMUS):
+        return
+    speeds = []
+    for c in targets:
+        pv = next((p for p in c.params if p.var.name == "speed"), None)
+        if pv is None and "speed" in spec.components[c.name].parameters:
+            return  # its value was refused, reported at it
+        vi = c.info.variables["speed"]
+        v = pv.value if pv is not None else vi.start
+        try:
+            v = float(v)  # an FMU's start value may be held as its text
+        except (TypeError, ValueError):
+            return
+        if not math.isfinite(v) or v <= 0:
+            return  # no usable value to compare (reported, or the FMU's own business)
+        speeds.append((c, float(v)))
+    lo, hi = min(v for _, v in speeds), max(v for _, v in speeds)
+    if hi - lo <= SPEED_RTOL * hi:
+        return
+    own = [c for c, _ in speeds if "speed" in spec.components[c.name].parameters]
+    path = lambda c: ("components", c.name, "parameters", "speed")  # noqa: E731
+    # located at what the user set last (an override), else at the QuarterTruck's speed (or component) in the file
+    truck = next(c for c, _ in speeds if c.info.model_identifier == "QuarterTruck")
+    loc = next((path(c) for c, _ in speeds if path(c) in ctx.marks), None) or \
+        (("speed",) if ("speed",) in ctx.marks else None) or \
+        (path(truck) if truck in own else ("components", truck.name))
+    # the fix takes the speed the user set last (an override), else the road's
+    pick = next((v for c, v in speeds if path(c) in ctx.marks),
+                next(v for c, v in speeds if c.info.model_identifier == "Road"))
+    kmh = f"{pick * 3.6:.6g}"
+    names = [c.name for c, _ in speeds]
+    origins = [str(o) for p, o in ctx.marks.items() if p == ("speed",) or p in map(path, (c for c, _ in speeds))]
+    if any(" case " in o for o in origins):  # a sweep case
+        both = f"{' and '.join(f'{n}.speed' for n in names)} to the same value in every case"
+        once = f"sweep speed instead (grid: {{speed: [{kmh} km/h, ...]}})"
+    elif any(str(o).startswith("set=") for o in ctx.marks.values()):  # the API's set=
+        both = "set={" + ", ".join(f'"{n}.speed": "{kmh} km/h"' for n in names) + "}"
+        once = f'set={{"speed": "{kmh} km/h"}}'
+    else:
+        both = " ".join(f"--set {n}.speed={kmh}km/h" for n in names)
+        once = f"--set speed={kmh}km/h"
+    given = " but ".join(f"{c.name}.speed = {_speed_text(ctx, c, v, c.name in from_top)}" for c, v in speeds)
+    ctx.add(f"{given}: one vehicle, two speeds (the Road moves the profile under the tyre at its speed, the "
+            f"QuarterTruck's tyre footprint filter assumes its own). Set both: {both}, or once: {once} (in a file, "
+            f"top-level speed: {kmh} km/h); experiment.allow_speed_mismatch: true if they differ on purpose",
+            *loc, where=", ".join(f"{n}.speed" for n in names))
+
+
+def _speed_text(ctx: _Ctx, c: Component, v: float, from_top: bool) -> str:
+    """A speed for the mismatch message: as given (``'30 km/h'``) and in m/s, and where it came from (its own
+    entry, the top-level ``speed:`` when ``from_top``, or the FMU's default)."""
+    path = ("components", c.name, "parameters", "speed")
+    if from_top:
+        given = ctx.spec.speed
+        src = [f"speed from {ctx.marks[('speed',)]}" if ("speed",) in ctx.marks else "top-level speed:"]
+    else:
+        given = ctx.spec.components[c.name].parameters.get("speed")
+        src = [ctx.marks[path]] if path in ctx.marks else [] if given is not None else ["the FMU's default"]
+    if isinstance(given, str):
+        return f"{_show(given)} ({', '.join([f'{v:.6g} m/s'] + src)})"
+    return f"{v:.6g} m/s" + (f" ({', '.join(src)})" if src else "")
+
+
 def _port(ctx: _Ctx, comps: dict[str, Component], ref: str, loc: tuple, want: str | None) -> Port | None:
     """Resolve ``component.variable`` (through a port map) and check its causality."""
     cname, dot, vname = ref.partition(".")
     if not dot or not vname:
-        ctx.add(f"expected component.variable, got {ref!r}", *loc, where=ref)
+        ctx.add(f"expected component.variable, got {_show(ref)}", *loc, where=ref)
         return None
     if cname not in comps:
         if cname not in ctx.spec.components:
-            ctx.add(f"unknown component {cname!r}", *loc, where=ref)
+            ctx.add(f"unknown component {_show(cname)}", *loc, where=ref)
         return None
     pmap = ctx.spec.components[cname].ports
     alias = None
@@ -703,7 +958,7 @@ def _port(ctx: _Ctx, comps: dict[str, Component], ref: str, loc: tuple, want: st
         return None  # reported at the port-map entry
     if vi is None:
         near = _close(vname, comps[cname].info.variables)
-        ctx.add(f"unknown variable {vname!r} of FMU {comps[cname].fmu_path.name}"
+        ctx.add(f"unknown variable {_show(vname)} of FMU {comps[cname].fmu_path.name}"
                 + (f" (did you mean {near}?)" if near else ""), *loc, where=ref)
         return None
     if want in ("output", "input") and vi.causality != want:
@@ -726,9 +981,10 @@ def _check_port_maps(ctx: _Ctx, comps) -> None:
             vi = comps[cname].info.variables.get(pm.name)
             if vi is None:
                 near = _close(pm.name, comps[cname].info.variables)
-                ctx.add(f"port map: unknown variable {pm.name!r} of FMU {comps[cname].fmu_path.name}"
+                ctx.add(f"port map: unknown variable {_show(pm.name)} of FMU {comps[cname].fmu_path.name}"
                         + (f" (did you mean {near}?)" if near else ""), *ploc, where=f"{cname}.{alias}")
                 ctx.port_maps[(cname, alias)] = None
+                ctx.reported.add(f"{cname}.{alias}")
                 continue
             # a variable that declares no unit takes the entry's unit (third-party FMUs without units)
             their_unit = vi.unit if vi.unit is not None else pm.unit
@@ -736,9 +992,11 @@ def _check_port_maps(ctx: _Ctx, comps) -> None:
             try:
                 g, o = unit_factor(their_unit, our_unit) if vi.type == "Real" else (1.0, 0.0)
             except ValueError as exc:
-                ctx.add(f"mismatched units in the port map: {cname}.{alias} [{our_unit}] <- {pm.name} [{their_unit}]: "
+                ctx.add(f"mismatched units in the port map: {cname}.{alias} [{_cut(our_unit)}] <- {pm.name} "
+                        f"[{their_unit}]: "
                         f"{exc}", *ploc, where=f"{cname}.{alias}")
                 ctx.port_maps[(cname, alias)] = None
+                ctx.reported.add(f"{cname}.{alias}")
                 continue
             ctx.port_maps[(cname, alias)] = Port(cname, vi, alias, pm.sign * g, pm.sign * o, our_unit)
 
@@ -747,7 +1005,7 @@ def _connection_refs(ctx: _Ctx, c, loc) -> tuple | None:
     if isinstance(c, str):
         m = _CONN_RE.match(c)
         if not m:
-            ctx.add(f"connection must read 'component.output -> component.input', got {c!r}", *loc)
+            ctx.add(f"connection must read 'component.output -> component.input', got {_show(c)}", *loc)
             return None
         return f"{m[1]}.{m[2]}", f"{m[3]}.{m[4]}", 1.0, 0.0, True
     return c.src, c.dst, c.gain, c.offset, c.convert_units
@@ -771,7 +1029,8 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
         attempted.add(dst_ref.strip())
         nonfinite = [(n, v) for n, v in (("gain", gain), ("offset", offset)) if not math.isfinite(v)]
         for n, v in nonfinite:  # NaN or inf would reach the input and fail the run at t=0 in another variable
-            ctx.add(f"{n} of {src_ref} -> {dst_ref} must be a finite number, got {v}", *loc, n, where=dst_ref)
+            ctx.add(f"{n} of {_cut(src_ref)} -> {_cut(dst_ref)} must be a finite number, got {v}", *loc, n,
+                    where=dst_ref)
         if nonfinite:
             continue
         s = _port(ctx, comps, src_ref, loc, "output")
@@ -785,8 +1044,12 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
             try:
                 ug, uo = unit_factor(s.our_unit, d.our_unit) if conv else (1.0, 0.0)
             except ValueError as exc:
-                ctx.add(f"mismatched units: {s.name} [{s.our_unit}] -> {d.name} [{d.our_unit}]: {exc}", *loc,
-                        where=d.name)
+                bare = [(p, q) for p, q in ((s, d), (d, s)) if p.our_unit is None]
+                if bare:  # a third-party variable without a unit: say so, and give the port map that fixes it
+                    ctx.add(_no_unit_message(ctx, comps, *bare[0]), *loc, where=bare[0][0].name)
+                else:
+                    ctx.add(f"mismatched units: {s.name} [{_cut(s.our_unit)}] -> {d.name} [{_cut(d.our_unit)}]: {exc}",
+                            *loc, where=d.name)
                 continue
             # raw_src -> ours_src -> (unit, user gain/offset) -> ours_dst -> raw_dst
             a = gain * ug * s.scale
@@ -812,9 +1075,32 @@ def _check_connections(ctx: _Ctx, comps, fixed_inputs) -> tuple[list[Connection]
     return conns, attempted
 
 
+def _no_unit_message(ctx: _Ctx, comps, bare: Port, other: Port) -> str:
+    """The problem of connecting ``bare`` (a variable that declares no unit, e.g. of a third-party FMU) with
+    ``other`` (in a unit): cosim cannot convert, and a port map entry giving the unit fixes it. The entry is
+    shown as the exact YAML to add (flow style, to paste under the component)."""
+    cname, var, unit = bare.component, bare.var.name, other.our_unit
+    ports = ctx.spec.components[cname].ports
+    if bare.alias is not None:  # a port map entry already, without a unit
+        pm = ports[bare.alias]
+        sign = ", sign: -1" if not isinstance(pm, str) and pm.sign == -1 else ""
+        fix = f"write its entry under {cname}: ports: as `{bare.alias}: {{name: {var}, unit: {unit}{sign}}}`"
+    elif ports:
+        fix = f"add `{var}: {{name: {var}, unit: {unit}}}` under {cname}: ports:"
+    else:
+        fix = f"add `ports: {{{var}: {{name: {var}, unit: {unit}}}}}` to component {cname}"
+    return (f"{bare.name} declares no unit (FMU {comps[cname].fmu_path.name}), so {other.name} [{unit}] cannot be "
+            f"converted {'to' if bare.var.causality == 'input' else 'from'} it; say "
+            f"which unit it is in with a port map: {fix} (write the unit the FMU really uses if it is not {unit}; "
+            "cosim then converts)")
+
+
 def _check_inputs(ctx: _Ctx, comps, attempted, fixed_inputs) -> None:
     """Every input is connected or given a fixed value, except inputs the FMU declares optional (our cosim
-    annotation ``optional``), unless their ``requiredWhen`` condition on a parameter holds."""
+    annotation ``optional``), unless their ``requiredWhen`` condition on a parameter holds. Skipped when the
+    ``connections:`` section itself is malformed (reported): which inputs it connects is unknown."""
+    if "connections" in ctx.bad:
+        return
     for cname, comp in comps.items():
         aliases = {(pm if isinstance(pm, str) else pm.name): a for a, pm in ctx.spec.components[cname].ports.items()}
         for vname, vi in comp.info.variables.items():
@@ -883,10 +1169,11 @@ def _check_experiment(ctx: _Ctx, comps) -> Experiment:
     multiples: dict[str, int] = {}
     for cname, m in e.step_multiples.items():
         if cname not in ctx.spec.components:
-            ctx.add(f"step_multiples: unknown component {cname!r}", "experiment", "step_multiples", cname,
+            ctx.add(f"step_multiples: unknown component {_show(cname)}", "experiment", "step_multiples", cname,
                     where="experiment.step_multiples")
         elif not (isinstance(m, int) and not isinstance(m, bool) and m >= 1):
-            ctx.add(f"step_multiples.{cname} must be a whole number >= 1, got {m!r}", "experiment", "step_multiples",
+            ctx.add(f"step_multiples.{cname} must be a whole number >= 1, got {_show(m)}", "experiment",
+                    "step_multiples",
                     cname, where=f"experiment.step_multiples.{cname}")
         elif n_steps and n_steps % m:
             ctx.add(f"step_multiples.{cname} = {m}: the {n_steps} base steps are not a whole number of its "
@@ -933,13 +1220,16 @@ def _check_record(ctx: _Ctx, comps, conns, exp: Experiment) -> tuple[list[Port],
     for i, ref in enumerate(rec_refs):
         p = _port(ctx, comps, ref, ("record", "variables", i) if spec.record.variables else ("record",), None)
         if p is None:
+            ctx.reported.add(str(ref))
             continue
         if p.var.type != "Real":
             ctx.add(f"only Real variables can be recorded, {p.name} is {p.var.type}", "record", "variables", i,
                     where=p.name)
+            ctx.reported.add(str(ref))
             continue
         if p.var.causality in ("parameter", "calculatedParameter"):
             ctx.add(f"{p.name} is a parameter; record outputs or locals", "record", "variables", i, where=p.name)
+            ctx.reported.add(str(ref))
             continue
         if p.name not in [r.name for r in rec]:
             rec.append(p)
@@ -979,7 +1269,7 @@ def _check_metric(ctx: _Ctx, mname: str, m: MetricSpec, rec_names: set, exp: Exp
     loc = ("metrics", mname)
     where = f"metrics.{mname}"
     if m.kind not in KINDS:
-        ctx.add(f"unknown metric kind {m.kind!r}; known: {', '.join(sorted(KINDS))}", *loc, "kind", where=where)
+        ctx.add(f"unknown metric kind {_show(m.kind)}; known: {', '.join(sorted(KINDS))}", *loc, "kind", where=where)
         return False
     ok = True
     for opt in ("max_lag", "lag_step", "t_from", "t_to"):
@@ -996,7 +1286,7 @@ def _check_metric(ctx: _Ctx, mname: str, m: MetricSpec, rec_names: set, exp: Exp
                 ok = False
             continue
         if ref not in rec_names:
-            ctx.add(f"metric {role} {ref} is not recorded (add it to record.variables)", *loc, role, where=where)
+            ctx.add(f"metric {role} {_cut(ref)} is not recorded (add it to record.variables)", *loc, role, where=where)
             ok = False
     dt_rec = exp.step * record_every
     if ok and m.lag_step is not None and exp.n_steps:
@@ -1070,7 +1360,8 @@ def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: in
     """Metric kinds are known, their signals recorded, lag settings consistent with the record.
 
     ``failed``: components whose FMU could not be read (already reported); a signal of theirs is
-    not reported again as "not recorded"."""
+    not reported again as "not recorded", nor is a signal in ``ctx.reported`` (a bad port map entry,
+    a record entry reported as unusable): one located error each."""
     rec_names = {r.name for r in rec}
     units = {r.name: r.our_unit or "1" for r in rec}
     metrics: dict[str, Metric] = {}
@@ -1079,6 +1370,8 @@ def _check_metrics(ctx: _Ctx, rec: list[Port], exp: Experiment, record_every: in
     for mname, m in ctx.spec.metrics.items():
         if {str(x).partition('.')[0] for x in (m.signal, m.reference) if x} & failed:
             continue  # its component's FMU is the problem, reported once
+        if {m.signal, m.reference} & ctx.reported:
+            continue  # its port map entry or record entry is the problem, reported once
         if _check_metric(ctx, mname, m, rec_names, exp, record_every):
             opts = {"max_lag": m.max_lag, "lag_step": m.lag_step or (exp.step * record_every), "t_from": m.t_from,
                     "t_to": m.t_to}
@@ -1101,7 +1394,7 @@ def _check_expect(ctx: _Ctx) -> dict[str, Bound]:
     for mname, b in ctx.spec.expect.items():
         where = f"expect.{mname}"
         if mname not in ctx.spec.metrics:
-            ctx.add(f"expectation on undefined metric {mname!r}", "expect", mname, where=where)
+            ctx.add(f"expectation on undefined metric {_show(mname)}", "expect", mname, where=where)
         elif b.min is None and b.max is None:
             ctx.add("an expectation needs min and/or max", "expect", mname, where=where)
         elif bad := [(n, v) for n, v in (("min", b.min), ("max", b.max)) if v is not None and not math.isfinite(v)]:
@@ -1130,7 +1423,7 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
             raise ValueError(f"{pname} is {vi.type} [{vi.unit or '1'}], got a list of {len(value)} values")
         names = [f"{pname}[{i + 1}]" for i in range(len(value))]
         if names and names[0] not in info.variables:
-            raise ValueError(f"unknown array parameter {pname!r}")
+            raise ValueError(f"unknown array parameter {_show(pname)}")
         size = sum(1 for n in info.variables if n.startswith(pname + "[") and n.endswith("]"))
         if size != len(value):
             raise ValueError(f"array parameter {pname} has {size} elements in the FMU, got {len(value)} values")
@@ -1138,7 +1431,8 @@ def _param_values(info: FMUInfo, pname: str, value: Any) -> list[ParamValue]:
     vi = info.variables.get(pname)
     if vi is None:
         near = _close(pname, info.variables)
-        raise ValueError(f"unknown variable {pname!r} of FMU {info.path.name}" + (f" (did you mean {near}?)" if near else ""))
+        raise ValueError(f"unknown variable {_show(pname)} of FMU {info.path.name}"
+                         + (f" (did you mean {near}?)" if near else ""))
     if vi.causality not in ("parameter", "input"):
         raise ValueError(f"{pname} is an {vi.causality}, only parameters and inputs can be given values")
     if vi.variability == "constant":
@@ -1162,7 +1456,7 @@ def _in_range(info: FMUInfo, pv: ParamValue) -> ParamValue:
                              f"(declared by FMU {info.path.name})")
     if vi.type == "String" and vi.choices and v not in vi.choices:
         near = _close(v, vi.choices)
-        raise ValueError(f"{vi.name} = {v!r} is not one of {', '.join(vi.choices)}" +
+        raise ValueError(f"{vi.name} = {_show(v)} is not one of {', '.join(vi.choices)}" +
                          (f" (did you mean {near!r}?)" if near else ""))
     return pv
 
@@ -1172,7 +1466,7 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
     t = vi.type
     if t == "Real":
         if isinstance(value, bool):
-            raise ValueError(f"{pname} is Real, got boolean {value}")
+            raise ValueError(f"{pname} is Real: " + _BOOL_MSG.format(what="a number", value=str(value).lower()))
         if isinstance(value, (int, float)):
             try:
                 v = float(value)
@@ -1184,14 +1478,20 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
             try:
                 v = convert_string(value, vi.unit)
             except UnitSyntaxError:
-                raise ValueError(f"{pname} is Real [{vi.unit or '1'}], cannot read {value!r} as a number with unit") from None
+                raise ValueError(f"{pname} is Real [{vi.unit or '1'}], cannot read {_show(value)} as a number "
+                                 "with unit") from None
             except ValueError:
-                raise ValueError(f"mismatched units: {pname} is in {vi.unit or '1'}, got {value!r}") from None
+                if vi.unit is None:  # a third-party FMU's parameter without a unit: cosim cannot convert to it
+                    raise ValueError(f"{pname} declares no unit in its FMU, so {_show(value)} cannot be converted to "
+                                     "it: give a plain number in the unit the FMU expects") from None
+                raise ValueError(f"mismatched units: {pname} is in {vi.unit or '1'}, got {_show(value)}") from None
             return [ParamValue(vi, _finite(vi, pname, v, value))]
-        raise ValueError(f"{pname} is Real, got {type(value).__name__} {value!r}")
+        raise ValueError(f"{pname} is Real, got {type(value).__name__} {_show(value)}")
     if t in ("Integer", "Enumeration"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{pname} is Integer, got {_show(value)}")
+        if isinstance(value, bool):
+            raise ValueError(f"{pname} is {t}: " + _BOOL_MSG.format(what="a whole number", value=str(value).lower()))
+        if not isinstance(value, int):
+            raise ValueError(f"{pname} is {t}, got {_show(value)}")
         if not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
             wrapped = (value - FMI_INTEGER_MIN) % 2**32 + FMI_INTEGER_MIN
             raise ValueError(f"{pname} = {value} is outside the FMI {t} range [{FMI_INTEGER_MIN}, {FMI_INTEGER_MAX}] "
@@ -1199,19 +1499,13 @@ def _typed_values(vi: VarInfo, pname: str, value: Any) -> list[ParamValue]:
         return [ParamValue(vi, int(value))]
     if t == "Boolean":
         if not isinstance(value, bool):
-            raise ValueError(f"{pname} is Boolean, got {value!r}")
+            raise ValueError(f"{pname} is Boolean, got {_show(value)}")
         return [ParamValue(vi, value)]
     if t == "String":
         if not isinstance(value, str):
-            raise ValueError(f"{pname} is String, got {type(value).__name__} {value!r}")
+            raise ValueError(f"{pname} is String, got {type(value).__name__} {_show(value)}")
         return [ParamValue(vi, str(value))]
     raise ValueError(f"{pname}: unsupported type {t}")
-
-
-def _show(value: Any, limit: int = 60) -> str:
-    """``repr(value)``, cut in the middle when longer than ``limit`` characters (a 5000-digit ``--set`` value)."""
-    r = repr(value)
-    return r if len(r) <= limit else f"{r[:limit // 2]}...{r[-10:]} ({len(r)} characters)"
 
 
 def _finite(vi: VarInfo, pname: str, v: float, given: Any) -> float:

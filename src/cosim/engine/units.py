@@ -89,18 +89,35 @@ def unit_factor(from_unit: str | None, to_unit: str | None) -> tuple[float, floa
     """
     if (from_unit or "1") == (to_unit or "1"):
         return 1.0, 0.0
+    for u in (from_unit, to_unit):
+        if u is not None and len(u) > MAX_QUANTITY_CHARS:
+            raise ValueError(f"unit {_show(u)} is not a unit (longer than {MAX_QUANTITY_CHARS} characters)")
     a, b = _fast(pint_unit(from_unit)), _fast(pint_unit(to_unit))
     if a is not None and b is not None:
         if not all(math.isclose(x, y, abs_tol=1e-12) for x, y in zip(a[1], b[1])):
-            raise ValueError(f"units {from_unit!r} and {to_unit!r} are not compatible (DimensionalityError)")
+            raise ValueError(f"units {_show(from_unit)} and {_show(to_unit)} are not compatible (DimensionalityError)")
         return a[0] / b[0], 0.0
     u = ureg()
     try:
         z = u.Quantity(0.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
         one = u.Quantity(1.0, pint_unit(from_unit)).to(pint_unit(to_unit)).magnitude
     except Exception as exc:
-        raise ValueError(f"units {from_unit!r} and {to_unit!r} are not compatible ({type(exc).__name__})") from None
+        raise ValueError(f"units {_show(from_unit)} and {_show(to_unit)} are not compatible "
+                         f"({type(exc).__name__})") from None
     return one - z, z
+
+
+#: most characters of a number with a unit (``"1.2345678901234567e-05 kg.m2/s2"`` is 32): a longer text is not
+#: handed to pint, whose parser takes time growing with the square of the length (a 16 000-character text
+#: took 30 s, a 1 MB one hours)
+MAX_QUANTITY_CHARS = 100
+
+
+def _show(value) -> str:
+    """``repr(value)`` for a message, cut in the middle to 80 characters with its length."""
+    r = repr(value)
+    n = len(value) if isinstance(value, str) else len(r)
+    return r if len(r) <= 80 else f"{r[:64]}...{r[-13:]} ({n} characters)"
 
 
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
@@ -116,6 +133,9 @@ def convert_string(text: str, to_unit: str | None) -> float:
     Raises :class:`UnitSyntaxError` when ``text`` cannot be read and ValueError when the
     units do not match.
     """
+    if len(text) > MAX_QUANTITY_CHARS:
+        raise UnitSyntaxError(f"cannot read {_show(text)} as a number with unit (longer than {MAX_QUANTITY_CHARS} "
+                              "characters)")
     m = _NUMBER.match(text)
     if m is not None:
         value, unit = float(m[1]), m[2]
@@ -125,14 +145,14 @@ def convert_string(text: str, to_unit: str | None) -> float:
         if fast_from is not None and fast_to is not None:
             if all(math.isclose(x, y, abs_tol=1e-12) for x, y in zip(fast_from[1], fast_to[1])):
                 return value * fast_from[0] / fast_to[0]
-            raise ValueError(f"units {unit!r} and {to_unit!r} are not compatible")
+            raise ValueError(f"units {_show(unit)} and {_show(to_unit)} are not compatible")
     try:
         q = ureg().Quantity(text)
     except Exception:
-        raise UnitSyntaxError(f"cannot read {text!r} as a number with unit") from None
+        raise UnitSyntaxError(f"cannot read {_show(text)} as a number with unit") from None
     if isinstance(q, (int, float)):
         return float(q)
     try:
         return float(q.to(pint_unit(to_unit)).magnitude)
     except Exception:
-        raise ValueError(f"units of {text!r} and {to_unit!r} are not compatible") from None
+        raise ValueError(f"units of {_show(text)} and {_show(to_unit)} are not compatible") from None

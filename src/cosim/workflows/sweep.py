@@ -62,6 +62,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..engine import interrupt
+from ..engine.scenario import Integer, Real
 from ..errors import CosimError, Interrupted, OutputError, Problem, ScenarioError
 from ..engine.results import atomic_write
 
@@ -82,9 +83,9 @@ class SweepOptionError(CosimError, ValueError):
 
 class LHSSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    n: int = Field(gt=0)
-    seed: int = 0
-    ranges: dict[str, tuple[float, float]]
+    n: Integer = Field(gt=0)  # a whole number, not a YAML boolean
+    seed: Integer = 0
+    ranges: dict[str, tuple[Real, Real]]
 
 
 class SweepSpec(BaseModel):
