@@ -22,8 +22,18 @@ def _early_signal(signum, frame):  # pragma: no cover - timing dependent
         os._exit(128 + signum)
 
 
-for _sig in (signal.SIGINT, signal.SIGTERM):
-    signal.signal(_sig, _early_signal)
+def _started_as_command() -> bool:
+    """True when this process is the ``cosim`` command (the console script, ``python -m cosim`` or ``python -m
+    cosim.cli``), not a program that imports the module (a test session, a notebook): only then may a signal
+    during the imports end the process."""
+    arg0 = os.path.basename(sys.argv[0] if sys.argv else "")
+    parent = os.path.basename(os.path.dirname(sys.argv[0])) if sys.argv else ""
+    return arg0 == "cosim" or (parent == "cosim" and arg0 in ("__main__.py", "cli.py"))
+
+
+if _started_as_command():
+    for _sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_sig, _early_signal)
 
 import argparse  # noqa: E402
 from pathlib import Path  # noqa: E402

@@ -197,19 +197,27 @@ def _jsonable(obj):
 
 
 def write_json(obj, path: Path) -> list[Path]:
+    """``obj`` as strict JSON (a non-finite number is null), written all or nothing."""
+    from ..engine.results import atomic_write
+    from ..engine.runfolder import strict_json
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(obj), indent=2))
-    return [path]
+    text = strict_json(_jsonable(obj), indent=2)
+    return [atomic_write(path, lambda fh: fh.write(text))]
 
 
 def _write_csv(path: Path, header: list[str], rows) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
+    """A CSV with a header row, written all or nothing."""
+    from ..engine.results import atomic_write
+
+    def write(fh):
         w = csv.writer(fh)
         w.writerow(header)
         w.writerows(rows)
-    return path
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return atomic_write(path, write, newline="")
 
 
 def write_vda(r: VDAResult, out: Path) -> list[Path]:
