@@ -503,9 +503,8 @@ def _sweep(args) -> int:
         print(f"cosim: warning: {w}", file=sys.stderr)
     for i, probs in check_cases(sw).items():  # every case checked before a cluster starts
         print(f"cosim: case {i} {sw.cases[i]} is invalid and will not run: {probs[0]}", file=sys.stderr)
-    out = Path(args.out or Path("results") / "sweeps" / sw.name)
+    out = prepare_out_dir(Path(args.out or Path("results") / "sweeps" / sw.name))  # a file as --out: exit 2
     check_out(sw, out)  # another sweep's folder is refused before a cluster starts
-    out = prepare_out_dir(out)
     client = None if args.serial else get_client(args.scheduler, args.workers)
     try:
         res = run_sweep(sw, out, client=client, serial=args.serial, progress=_verbosity(args) >= 0)

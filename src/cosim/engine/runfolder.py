@@ -148,8 +148,8 @@ class RunFolder:
         label = f"{option} {shown(out)}" if option else shown(out)
         try:
             is_dir = stat.S_ISDIR(out.stat().st_mode)
-        except FileNotFoundError:
-            is_dir = True  # made below
+        except (FileNotFoundError, NotADirectoryError):  # made below, or mkdir says why not
+            is_dir = True
         except OSError as exc:  # a name too long, a loop of links, a component that is a file
             raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
         if not is_dir:
