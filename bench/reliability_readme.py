@@ -7,11 +7,11 @@ traceback, nothing written outside the named folder, nothing left in the case's 
 $TMPDIR, no process left behind, and that a results folder which loads is complete and
 from the run it claims (rows, metadata.stop, parameters, data against summary.json).
 
-    .venv/bin/python bench/reliability_readme.py [--out /tmp/reliability_readme.json]
+    .venv/bin/python bench/reliability_readme.py [--out $TMPDIR/reliability_readme.json]
         [--family results|sweep|signals|numbers|rig|hostile|cli] [--only ID,ID] [--jobs 2]
 
 Each case runs in its own temporary folder (copies of what it needs); nothing is written
-into /work/main except this report when --out points there. Exit status is always 0.
+into the checkout except this report when --out points there. Exit status is always 0.
 """
 from __future__ import annotations
 
@@ -2445,8 +2445,8 @@ def run_case(c: Case, base: Path, fixtures: Path) -> dict:
             q = Path(t) if os.path.isabs(t) else (ctx.top / t)
             if os.path.lexists(q):
                 reasons.append(f"escaped: {q} exists")
-        for pat in ("/work/main/results/rrx*", "/work/main/rrx*", "/work/rrx*", "/work/main/results/escaped*",
-                    "/work/main/escaped*", "/tmp/escaped*", "/tmp/rrx_slip*"):
+        for pat in (f"{MAIN}/results/rrx*", f"{MAIN}/rrx*", f"{MAIN.parent}/rrx*", f"{MAIN}/results/escaped*",
+                    f"{MAIN}/escaped*", f"{tempfile.gettempdir()}/escaped*", f"{tempfile.gettempdir()}/rrx_slip*"):
             hits = glob.glob(pat)
             if hits:
                 reasons.append(f"written into {hits[:3]}")

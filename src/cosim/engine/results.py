@@ -43,20 +43,12 @@ def prepare_out_dir(path: Path, option: str = "--out") -> Path:
     Raises :class:`~cosim.errors.OutputError` with exit code 2 (invalid input) if
     ``path`` names a file or cannot be created or written (read-only, no permission).
     """
-    import stat
 
-    from .runfolder import shown
+    from .runfolder import refuse_non_folder, shown
 
     out = Path(path)
     label = f"{option} {shown(out)}"
-    try:
-        is_dir = stat.S_ISDIR(out.stat().st_mode)
-    except (FileNotFoundError, NotADirectoryError):  # made below, or mkdir says why not
-        is_dir = True
-    except OSError as exc:  # a name too long, a loop of links, a component that is a file
-        raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
-    if not is_dir:
-        raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+    refuse_non_folder(out, label)
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".cosim-write-test-{os.getpid()}"

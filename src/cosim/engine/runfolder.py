@@ -61,6 +61,21 @@ def shown(path, limit: int = 160) -> str:
     return text if len(text) <= limit else f"{text[: limit // 2 - 2]}...{text[-(limit // 2 - 1):]}"
 
 
+def refuse_non_folder(out: Path, label: str) -> None:
+    """:class:`OutputError` (exit 2) when ``out`` exists and is not a folder or cannot even be looked at (a name
+    too long, a loop of links); a missing path, or one through a file, is left to ``mkdir`` to report."""
+    import stat
+
+    try:
+        is_dir = stat.S_ISDIR(out.stat().st_mode)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError as exc:
+        raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
+    if not is_dir:
+        raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+
+
 def now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
@@ -142,18 +157,10 @@ class RunFolder:
         """
         import fcntl
 
-        import stat
 
         out = Path(path)
         label = f"{option} {shown(out)}" if option else shown(out)
-        try:
-            is_dir = stat.S_ISDIR(out.stat().st_mode)
-        except (FileNotFoundError, NotADirectoryError):  # made below, or mkdir says why not
-            is_dir = True
-        except OSError as exc:  # a name too long, a loop of links, a component that is a file
-            raise OutputError(f"{label}: cannot write there: {exc.strerror or exc}", exit_code=2) from None
-        if not is_dir:
-            raise OutputError(f"{label}: exists and is not a folder", exit_code=2)
+        refuse_non_folder(out, label)
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
